@@ -1,0 +1,1 @@
+"""MAVLink side of the companion: connection, autopilot profiles, frames, telemetry, setpoints."""

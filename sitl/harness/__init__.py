@@ -1,0 +1,1 @@
+"""In-process experiments: paper cases, metrics, reports, the JSBSim cross-check, benchmarks."""
