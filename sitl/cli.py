@@ -37,15 +37,66 @@ def cmd_crosscheck(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from sitl.harness.bench import plant_benchmarks
+    from sitl.harness.bench import control_benchmarks, plant_benchmarks
 
     vehicle = load_vehicle(args.vehicle)
     out: dict[str, object] = dict(plant_benchmarks(vehicle))
+    out.update(control_benchmarks(vehicle))
     if args.json:
         print(json.dumps(out))
     else:
         for k, v in out.items():
             print(f"{k:32s} {v}")
+    return 0
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    from sitl.harness.experiment import compare, load_controller_set
+    from sitl.harness.report import comparison_json, comparison_table, write_csv, write_plots
+    from sitl.scenario import load_scenario, paper_case_path
+
+    vehicle = load_vehicle(args.vehicle)
+    scenario = load_scenario(args.scenario if args.scenario else paper_case_path(args.case))
+    case = None if args.scenario else args.case
+    gains = load_controller_set(args.gains, args.ftc_gains)
+    if args.ftc_gains is not None and args.compare_paper_ftc:
+        from companion.control.gains import default_gains_path, load_gains
+
+        gains = {"pid": gains["pid"], "ntsm": gains["ntsm"],
+                 "ftc": load_gains(default_gains_path("ftc", args.gains) if args.gains else default_gains_path("ftc")),
+                 "ftc_tuned": gains["ftc"]}
+    elif args.ftc_gains is not None:
+        gains["ftc"] = gains.pop("ftc")
+    record = bool(args.csv or args.plot)
+    results = compare(vehicle, scenario, gains, args.fault_model, args.engine, record=record)
+    prefix = scenario.name + ("" if args.fault_model == "paper" else f"_{args.fault_model}")
+    if args.json:
+        print(json.dumps(comparison_json(case, scenario, args.fault_model, results)))
+    else:
+        print(comparison_table(case, scenario, args.fault_model, results))
+    if args.csv:
+        for p in write_csv(results, args.csv, prefix):
+            print(f"wrote {p}", file=sys.stderr)
+    if args.plot:
+        for p in write_plots(results, args.plot, prefix, f"Case {case}" if case is not None else scenario.name):
+            print(f"wrote {p}", file=sys.stderr)
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """The main job. Until the MAVLink companion flight lands (issues #4, #5), the in-process
+    reproduction: the paper's helix with the arm swinging and faults from 1 s, all four controllers."""
+    print("make demo: in-process simulation (no MAVLink yet; the SITL bridge and companion service are")
+    print("still to come): PID, NTSM, the paper-gain FTC and our tuned FTC on the paper's helix with")
+    print("the arm swinging and the faults of CONTROL_SPEC 4.5 from t = 1 s.\n")
+    from companion.control.gains import CONTROLLERS_DIR
+
+    for case in (1, 2, 3):
+        ns = argparse.Namespace(vehicle=args.vehicle, case=case, scenario=None, gains=None,
+                                ftc_gains=CONTROLLERS_DIR / "ftc_tuned.toml", compare_paper_ftc=True,
+                                fault_model="paper", engine="native", json=False, csv=None, plot=None)
+        cmd_experiment(ns)
+        print()
     return 0
 
 
@@ -60,6 +111,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-arm", action="store_true", help="without the arm's reaction wrench")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.set_defaults(func=cmd_crosscheck)
+
+    p = sub.add_parser("experiment", help="in-process experiments (no MAVLink)")
+    esub = p.add_subparsers(dest="experiment", required=True)
+    p = esub.add_parser("paper", help="PID vs NTSM vs FTC on the paper's helix with faults")
+    p.add_argument("--case", type=int, choices=(0, 1, 2, 3), default=1,
+                   help="0 no fault, 1 loss of effectiveness, 2 bias, 3 staggered (default 1)")
+    _vehicle_arg(p)
+    p.add_argument("--gains", type=Path, default=None, help="directory with pid/ntsm/ftc.toml")
+    p.add_argument("--ftc-gains", type=Path, default=None, help="gain file for the FTC (e.g. ftc_tuned.toml)")
+    p.add_argument("--compare-paper-ftc", action="store_true",
+                   help="with --ftc-gains: run the paper-gain FTC too, as a fourth controller")
+    p.add_argument("--scenario", type=Path, default=None, help="scenario TOML (instead of --case)")
+    p.add_argument("--fault-model", choices=("paper", "rotor"), default="paper",
+                   help="paper: Eq. 8 on U1..U4, no saturation; rotor: per-rotor faults, saturation, motor lag")
+    p.add_argument("--engine", choices=("native", "jsbsim"), default="native", help="rigid-body engine")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument("--csv", type=Path, default=None, metavar="DIR", help="write time series")
+    p.add_argument("--plot", type=Path, default=None, metavar="DIR", help="write figures (needs the plot extra)")
+    p.set_defaults(func=cmd_experiment)
+
+    p = sub.add_parser("demo", help="the main job (what `make demo` runs)")
+    _vehicle_arg(p)
+    p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("bench", help="benchmarks (medians of repeated blocks)")
     _vehicle_arg(p)
@@ -76,6 +150,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"sitl: {exc}", file=sys.stderr)
         return 2
+    except RuntimeError as exc:
+        print(f"sitl: {exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -1,0 +1,75 @@
+"""Quad-X allocation of (U1, tau_x, tau_y, tau_z) to rotor thrusts, with priority desaturation.
+
+Rotor thrusts T = B^-1 U from the vehicle's geometry (B: thrust, r x thrust and the yaw reaction
+per rotor, FLU). Saturation to [0, T_max] keeps priorities (CONTROL_SPEC 1.11 / 5.2 item 8):
+collective thrust first, then roll/pitch, then yaw: each lower-priority part is scaled down by the
+largest factor in [0, 1] that keeps every rotor inside its limits given the parts above it.
+Pure function of floats; the realized U = B T is returned too, for the ESOs ("applied" input).
+"""
+
+from __future__ import annotations
+
+from companion.vehicle import VehicleModel
+
+
+class QuadXAllocator:
+    def __init__(self, vehicle: VehicleModel) -> None:
+        rs = vehicle.rotors
+        self.t_max = rs.max_thrust_n
+        self.rotors = rs.rotors
+        # B rows: U1, tau_x, tau_y, tau_z ; columns: rotors
+        B = [[1.0] * 4,
+             [r.position_m[1] for r in rs.rotors],
+             [-r.position_m[0] for r in rs.rotors],
+             [r.yaw_sign * rs.yaw_moment_per_thrust_m for r in rs.rotors]]
+        self.B = B
+        Binv = _inv4(B)
+        # columns of B^-1: the rotor-thrust direction of each generalized input
+        self.col = [[Binv[i][j] for i in range(4)] for j in range(4)]
+
+    def allocate(
+        self, U: tuple[float, float, float, float] | list[float]
+    ) -> tuple[list[float], tuple[float, float, float, float]]:
+        """Rotor thrusts [N] for U, and the U they realize."""
+        tmax = self.t_max
+        c0, c1, c2, c3 = self.col
+        U1 = min(max(U[0], 0.0), 4.0 * tmax)
+        base = [c0[i] * U1 for i in range(4)]
+        rp = [c1[i] * U[1] + c2[i] * U[2] for i in range(4)]
+        k = _scale(base, rp, tmax)
+        T = [base[i] + k * rp[i] for i in range(4)]
+        yaw = [c3[i] * U[3] for i in range(4)]
+        k = _scale(T, yaw, tmax)
+        T = [min(max(T[i] + k * yaw[i], 0.0), tmax) for i in range(4)]
+        B = self.B
+        realized = tuple(sum(B[r][i] * T[i] for i in range(4)) for r in range(4))
+        return T, (realized[0], realized[1], realized[2], realized[3])
+
+
+def _scale(base: list[float], extra: list[float], tmax: float) -> float:
+    """Largest k in [0, 1] with 0 <= base + k*extra <= tmax for every rotor."""
+    k = 1.0
+    for b, d in zip(base, extra, strict=True):
+        if d > 0.0 and b + d > tmax:
+            k = min(k, max(0.0, (tmax - b) / d))
+        elif d < 0.0 and b + d < 0.0:
+            k = min(k, max(0.0, -b / d))
+    return k
+
+
+def _inv4(M: list[list[float]]) -> list[list[float]]:
+    """Gauss-Jordan inverse of a 4x4 matrix (once, at set-up)."""
+    n = 4
+    A = [list(row) + [1.0 if i == j else 0.0 for j in range(n)] for i, row in enumerate(M)]
+    for c in range(n):
+        p = max(range(c, n), key=lambda r: abs(A[r][c]))
+        if abs(A[p][c]) < 1e-12:
+            raise ValueError("rotor geometry gives a singular allocation matrix")
+        A[c], A[p] = A[p], A[c]
+        pv = A[c][c]
+        A[c] = [x / pv for x in A[c]]
+        for r in range(n):
+            if r != c:
+                f = A[r][c]
+                A[r] = [a - f * b for a, b in zip(A[r], A[c], strict=True)]
+    return [row[n:] for row in A]

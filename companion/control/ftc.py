@@ -1,0 +1,264 @@
+"""The proposed fault-tolerant controller and the NTSM baseline (CONTROL_SPEC sections 2, 3.2).
+
+Back-stepping cascade, per control tick (spec 2.5, forward Euler at the tick dt):
+
+1. position ESO (Eq. 37) with the previous tick's *applied* thrust and the current R b3;
+2. position NTSM: e3 = p - p_d, e4 = v - v_d, s_p = e3 + gamma^-1 sig^mu(e4) (Eq. 36),
+   v_p = p_d_ddot + g b3 - gamma mu^-1 sig^(2-mu)(e4) - b1 s_p - b2 sig^lambda(s_p) - z3p,
+   u_p = (m v_p - b1_hat R b3) / rho1_hat (Variant B, Eq. 40) or the 3-vector Variant A,
+   then the adaptive step (Eqs. 38-39) with projection;
+3. U1 = u_p . R b3, (phi_d, theta_d) from u_p (Eqs. 41-45), then the command filter (spec 2.4);
+4. attitude ESO (Eqs. 30-31) with the previous applied torques; attitude NTSM (Eqs. 20, 32)
+   u_a = (J v_a - u_ba_hat) / rho_a_hat; adaptive step (Eqs. 28-29) with projection.
+
+With ``adaptive`` and ``eso`` off (``ntsm.toml``) this is the NTSM baseline: rho_hat = 1,
+u_b_hat = 0, z3 = 0. Errors are e = actual - desired (spec 5.2 item 10).
+
+Our additions (all off in the paper gain sets): leakage -k_l (rho_hat - 1) and -k_l u_b_hat, and a
+dead zone that freezes adaptation while |s_i| is small (spec 5.3).
+
+Every estimate is readable after each step: ``rho_hat``, ``b_hat`` (U1..U4), ``eso_position`` and
+``eso_attitude`` (z1, z2, z3 per axis), ``s_position``, ``s_attitude``.
+"""
+
+from __future__ import annotations
+
+import math
+
+from companion.control.common import (
+    ControlOutput,
+    Measurement,
+    eso_step,
+    extract_thrust_attitude,
+    wrap_pi,
+)
+from companion.control.gains import FtcGains
+from companion.trajectory import Reference
+from companion.vehicle import VehicleModel
+
+
+class BacksteppingNtsmController:
+    def __init__(self, gains: FtcGains, vehicle: VehicleModel) -> None:
+        self.gains = gains
+        self.name = gains.name
+        self.m = vehicle.total_mass_kg
+        self.g = vehicle.gravity_m_s2
+        self.J = vehicle.inertia_diag_kg_m2
+        Ixx, Iyy, Izz = self.J
+        # f1(x2) coefficients of spec Eq. (4)
+        self._f1c = ((Iyy - Izz) / Ixx, (Izz - Ixx) / Iyy, (Ixx - Iyy) / Izz)
+        self.adaptive = gains.adaptive
+        self.use_eso = gains.eso
+        self.variant = gains.position_adaptation.variant
+        self.tilt_max = math.radians(gains.tilt_max_deg)
+        self._wf2 = gains.filter_omega_rad_s**2
+        self._2zw = 2.0 * gains.filter_zeta * gains.filter_omega_rad_s
+        pe, ae = gains.position_eso, gains.attitude_eso
+        self._eso_p = (pe.kappa1, pe.kappa2, pe.kappa3, pe.zeta1, pe.zeta2, pe.v,
+                       pe.v ** (1.0 - pe.zeta1), pe.v ** (1.0 - pe.zeta2))
+        self._eso_a = (ae.kappa1, ae.kappa2, ae.kappa3, ae.zeta1, ae.zeta2, ae.v,
+                       ae.v ** (1.0 - ae.zeta1), ae.v ** (1.0 - ae.zeta2))
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the initial estimates: rho_hat = 1, b_hat = 0, ESOs re-seeded at the next step."""
+        self.rho_hat = [1.0, 1.0, 1.0, 1.0]  # U1 (Variant B), U2, U3, U4
+        self.b_hat = [0.0, 0.0, 0.0, 0.0]
+        self.rho_p = [1.0, 1.0, 1.0]  # Variant A: per world axis
+        self.b_p = [0.0, 0.0, 0.0]
+        self.eso_position = [[0.0, 0.0, 0.0] for _ in range(3)]  # [axis] -> [z1, z2, z3]
+        self.eso_attitude = [[0.0, 0.0, 0.0] for _ in range(3)]
+        self.s_position = [0.0, 0.0, 0.0]
+        self.s_attitude = [0.0, 0.0, 0.0]
+        self.applied = [self.m * self.g, 0.0, 0.0, 0.0]
+        self.produced = [self.m * self.g, 0.0, 0.0, 0.0]  # applied, through the actuator lag model
+        self._xi = [0.0, 0.0]
+        self._xi_dot = [0.0, 0.0]
+        self._started = False  # ESOs and the command filter start from the first measurement
+
+    def note_applied(self, u: tuple[float, float, float, float] | list[float]) -> None:
+        """The input actually applied after saturation/allocation (fed to the ESOs, spec 5.2.3)."""
+        self.applied = [u[0], u[1], u[2], u[3]]
+
+    actuator_time_constant_s = 0.0
+
+    def set_actuator_model(self, time_constant_s: float) -> None:
+        """First-order actuator (motor) lag the ESOs and adaptive laws should assume between the
+        applied input and the force it produces. 0 (default, the paper's setting): instant."""
+        if not (time_constant_s >= 0.0 and math.isfinite(time_constant_s)):
+            raise ValueError(f"actuator time constant must be >= 0 s, got {time_constant_s}")
+        self.actuator_time_constant_s = time_constant_s
+
+    # ------------------------------------------------------------------------------------------
+
+    def step(self, meas: Measurement, ref: Reference, dt: float) -> ControlOutput:
+        m, g = self.m, self.g
+        gp = self.gains.position
+        ga = self.gains.attitude
+        bz = meas.body_z
+        pos, vel = meas.position_m, meas.velocity_m_s
+        eta, x2 = meas.euler_rad, meas.euler_rates_rad_s
+        first = not self._started
+        if first:
+            for i in range(3):
+                self.eso_position[i] = [pos[i], vel[i], 0.0]
+                self.eso_attitude[i] = [eta[i], x2[i], 0.0]
+            self._started = True
+        use_eso, adaptive = self.use_eso, self.adaptive
+        rho, bh = self.rho_hat, self.b_hat
+        tau_act = self.actuator_time_constant_s
+        if tau_act > 0.0:
+            a = 1.0 - math.exp(-dt / tau_act)
+            prod, app = self.produced, self.applied
+            for i in range(4):
+                prod[i] += a * (app[i] - prod[i])
+            applied = prod
+        else:
+            applied = self.applied
+        varA = self.variant == "A"
+
+        # 1. position ESO (previous applied thrust, current R b3)
+        if use_eso:
+            k1, k2, k3, z1e, z2e, v, v1, v2 = self._eso_p
+            U1a = applied[0]
+            for i in range(3):
+                z = self.eso_position[i]
+                if varA:
+                    model = (self.rho_p[i] * U1a * bz[i] + self.b_p[i]) / m
+                else:
+                    model = (rho[0] * U1a + bh[0]) * bz[i] / m
+                if i == 2:
+                    model -= g
+                eso_step(z, z[0] - pos[i], model, dt, k1[i], k2[i], k3[i], z1e, z2e, v, v1, v2)
+
+        # 2. position NTSM -> u_p
+        rp = ref.position_m
+        rv = ref.velocity_m_s
+        ra = ref.acceleration_m_s2
+        up = [0.0, 0.0, 0.0]
+        sp = self.s_position
+        Np = [0.0, 0.0, 0.0]
+        for i in range(3):
+            e3 = pos[i] - rp[i]
+            e4 = vel[i] - rv[i]
+            mu = gp.mu[i]
+            ae4 = abs(e4)
+            gi = gp.gamma[i]
+            sig_mu = math.copysign(ae4**mu, e4) if e4 != 0.0 else 0.0
+            s = e3 + sig_mu / gi
+            sp[i] = s
+            Np[i] = mu / gi * ae4 ** (mu - 1.0)
+            sig_2mu = math.copysign(ae4 ** (2.0 - mu), e4) if e4 != 0.0 else 0.0
+            sig_lam = math.copysign(abs(s) ** gp.lam[i], s) if s != 0.0 else 0.0
+            vp = ra[i] - gi / mu * sig_2mu - gp.b1[i] * s - gp.b2[i] * sig_lam
+            if i == 2:
+                vp += g
+            if use_eso:
+                vp -= self.eso_position[i][2]
+            up[i] = m * vp
+        if adaptive:
+            if varA:
+                for i in range(3):
+                    up[i] = (up[i] - self.b_p[i]) / self.rho_p[i]
+            else:
+                for i in range(3):
+                    up[i] = (up[i] - bh[0] * bz[i]) / rho[0]
+            self._adapt_position(up, sp, Np, bz, dt)
+
+        # 3. thrust and desired attitude, command filter
+        U1, phi_d, theta_d = extract_thrust_attitude(up[0], up[1], up[2], ref.yaw_rad, bz,
+                                                     0.1 * m * g, self.tilt_max)
+        xi, xid = self._xi, self._xi_dot
+        if first:
+            xi[0], xi[1] = phi_d, theta_d
+        x1d = (xi[0], xi[1], ref.yaw_rad)
+        x1d_dot = (xid[0], xid[1], ref.yaw_rate_rad_s)
+        acc0 = self._wf2 * (phi_d - xi[0]) - self._2zw * xid[0]
+        acc1 = self._wf2 * (theta_d - xi[1]) - self._2zw * xid[1]
+        x1d_ddot = (acc0, acc1, 0.0)
+        xi[0] += dt * xid[0]
+        xi[1] += dt * xid[1]
+        xid[0] += dt * acc0
+        xid[1] += dt * acc1
+
+        # 4. attitude ESO (previous applied torques), NTSM, adaptation
+        J = self.J
+        c = self._f1c
+        f1 = (c[0] * x2[1] * x2[2], c[1] * x2[0] * x2[2], c[2] * x2[0] * x2[1])
+        if use_eso:
+            k1, k2, k3, z1e, z2e, v, v1, v2 = self._eso_a
+            ap = applied
+            for i in range(3):
+                z = self.eso_attitude[i]
+                model = f1[i] + (rho[i + 1] * ap[i + 1] + bh[i + 1]) / J[i]
+                e = z[0] - eta[i]
+                if i == 2:
+                    e = wrap_pi(e)
+                eso_step(z, e, model, dt, k1[i], k2[i], k3[i], z1e, z2e, v, v1, v2)
+        ua = [0.0, 0.0, 0.0]
+        sa = self.s_attitude
+        Na = [0.0, 0.0, 0.0]
+        for i in range(3):
+            e1 = eta[i] - x1d[i]
+            if i == 2:
+                e1 = wrap_pi(e1)
+            e2 = x2[i] - x1d_dot[i]
+            mu = ga.mu[i]
+            gi = ga.gamma[i]
+            ae2 = abs(e2)
+            sig_mu = math.copysign(ae2**mu, e2) if e2 != 0.0 else 0.0
+            s = e1 + sig_mu / gi
+            sa[i] = s
+            Na[i] = mu / gi * ae2 ** (mu - 1.0)
+            sig_2mu = math.copysign(ae2 ** (2.0 - mu), e2) if e2 != 0.0 else 0.0
+            sig_lam = math.copysign(abs(s) ** ga.lam[i], s) if s != 0.0 else 0.0
+            va = x1d_ddot[i] - f1[i] - gi / mu * sig_2mu - ga.b1[i] * s - ga.b2[i] * sig_lam
+            if use_eso:
+                va -= self.eso_attitude[i][2]
+            u = J[i] * va
+            if adaptive:
+                u = (u - bh[i + 1]) / rho[i + 1]
+            ua[i] = u
+        if adaptive:
+            self._adapt_attitude(ua, sa, Na, dt)
+        out = ControlOutput(U1, (ua[0], ua[1], ua[2]), (phi_d, theta_d, ref.yaw_rad))
+        self.applied = [U1, ua[0], ua[1], ua[2]]  # until the shell says otherwise (note_applied)
+        return out
+
+    # -- adaptive laws with projection ---------------------------------------------------------
+
+    def _adapt_position(self, up: list[float], sp: list[float], Np: list[float],
+                        bz: tuple[float, float, float], dt: float) -> None:
+        ad = self.gains.position_adaptation
+        m = self.m
+        dz = ad.dead_zone
+        if self.variant == "A":
+            for i in range(3):
+                if abs(sp[i]) < dz:
+                    continue
+                drho = ad.delta * Np[i] * up[i] * sp[i] / m - ad.leakage * (self.rho_p[i] - 1.0)
+                db = ad.sigma * Np[i] * sp[i] / m - ad.leakage * self.b_p[i]
+                self.rho_p[i] = min(1.0, max(ad.rho_min, self.rho_p[i] + dt * drho))
+                self.b_p[i] = min(ad.bias_max, max(-ad.bias_max, self.b_p[i] + dt * db))
+            return
+        if dz > 0.0 and math.sqrt(sp[0] ** 2 + sp[1] ** 2 + sp[2] ** 2) < dz:
+            return
+        U1c = up[0] * bz[0] + up[1] * bz[1] + up[2] * bz[2]
+        sNb = sp[0] * Np[0] * bz[0] + sp[1] * Np[1] * bz[1] + sp[2] * Np[2] * bz[2]
+        drho = ad.delta * sNb * U1c / m - ad.leakage * (self.rho_hat[0] - 1.0)
+        db = ad.sigma * sNb / m - ad.leakage * self.b_hat[0]
+        self.rho_hat[0] = min(1.0, max(ad.rho_min, self.rho_hat[0] + dt * drho))
+        self.b_hat[0] = min(ad.bias_max, max(-ad.bias_max, self.b_hat[0] + dt * db))
+
+    def _adapt_attitude(self, ua: list[float], sa: list[float], Na: list[float], dt: float) -> None:
+        ad = self.gains.attitude_adaptation
+        J = self.J
+        for i in range(3):
+            if abs(sa[i]) < ad.dead_zone:
+                continue
+            k = Na[i] * sa[i] / J[i]
+            j = i + 1
+            drho = ad.delta * k * ua[i] - ad.leakage * (self.rho_hat[j] - 1.0)
+            db = ad.sigma * k - ad.leakage * self.b_hat[j]
+            self.rho_hat[j] = min(1.0, max(ad.rho_min, self.rho_hat[j] + dt * drho))
+            self.b_hat[j] = min(ad.bias_max, max(-ad.bias_max, self.b_hat[j] + dt * db))

@@ -1,0 +1,200 @@
+"""Controller gain sets: ``firmware_params/controllers/{pid,ntsm,ftc,ftc_tuned}.toml``.
+
+Loaded into frozen dataclasses and validated against CONTROL_SPEC 5.1: 1 < mu < 2,
+0 < lambda < 1, positive gains, 0 < zeta1, zeta2 < 1, v > 0, rho_min in (0, 1), and an ESO whose
+linear-zone error polynomial s^3 + k1 s^2 + (k2 / v^(1-z1)) s + k3 / v^(1-z2) is Hurwitz. A
+violation raises :class:`~companion.config.ConfigError` naming the file, the key and the rule.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from companion.config import ConfigError, Table
+from companion.vehicle import FIRMWARE_PARAMS
+
+CONTROLLERS_DIR = FIRMWARE_PARAMS / "controllers"
+
+V3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class NtsmAxisGains:
+    """Sliding surface s = e + gamma^-1 sig^mu(e_dot) and reaching law b1 s + b2 sig^lambda(s)."""
+
+    gamma: V3
+    mu: V3
+    lam: V3
+    b1: V3
+    b2: V3
+
+
+@dataclass(frozen=True)
+class AdaptationGains:
+    """Eqs. 28-29 / 38-39 with projection; leakage and dead zone are our optional additions."""
+
+    delta: float
+    sigma: float
+    rho_min: float
+    bias_max: float  # N for the thrust channel, N*m for torques
+    leakage: float = 0.0  # -k_l (rho_hat - 1) and -k_l b_hat [1/s]
+    dead_zone: float = 0.0  # adaptation frozen while |s_i| < dead_zone
+    variant: str = "B"  # position only: "A" (3-vector rho_p) or "B" (scalar rho1, spec 1.10)
+
+
+@dataclass(frozen=True)
+class EsoGains:
+    kappa1: V3
+    kappa2: V3
+    kappa3: V3
+    zeta1: float
+    zeta2: float
+    v: float
+
+
+@dataclass(frozen=True)
+class FtcGains:
+    """The proposed FTC; with ``adaptive`` and ``eso`` off it is the NTSM baseline (spec 3.2)."""
+
+    name: str
+    source: str
+    position: NtsmAxisGains
+    attitude: NtsmAxisGains
+    position_adaptation: AdaptationGains
+    attitude_adaptation: AdaptationGains
+    position_eso: EsoGains
+    attitude_eso: EsoGains
+    adaptive: bool
+    eso: bool
+    filter_omega_rad_s: float
+    filter_zeta: float
+    tilt_max_deg: float
+    kind: str = "ftc"
+
+
+@dataclass(frozen=True)
+class PidGains:
+    name: str
+    source: str
+    kp_position: V3  # N/m
+    kd_position: V3  # N/(m/s)
+    ki_position: V3  # N/(m*s)
+    kp_attitude: V3  # N*m/rad
+    kd_attitude: V3
+    ki_attitude: V3
+    filter_omega_rad_s: float
+    filter_zeta: float
+    tilt_max_deg: float
+    kind: str = "pid"
+
+
+Gains = FtcGains | PidGains
+
+
+def _v3(t: Table, name: str, default: object = None, **rules: object) -> V3:
+    args = {} if default is None else {"default": default}
+    v = t.vector(name, 3, broadcast=True, **args, **rules)  # type: ignore[arg-type]
+    return (v[0], v[1], v[2])
+
+
+def _ntsm(t: Table) -> NtsmAxisGains:
+    gamma = _v3(t, "gamma", positive=True)
+    mu = _v3(t, "mu", lo=1.0, hi=2.0, lo_open=True, hi_open=True)
+    lam = _v3(t, "lambda", lo=0.0, hi=1.0, lo_open=True, hi_open=True)
+    b1 = _v3(t, "b1", positive=True)
+    b2 = _v3(t, "b2", positive=True)
+    return NtsmAxisGains(gamma, mu, lam, b1, b2)
+
+
+def _adaptation(t: Table, position: bool) -> AdaptationGains:
+    allowed = ["delta", "sigma", "rho_min", "bias_max", "leakage", "dead_zone"]
+    if position:
+        allowed.append("variant")
+    t.unknown_keys(allowed)
+    return AdaptationGains(
+        delta=t.number("delta", positive=True),
+        sigma=t.number("sigma", positive=True),
+        rho_min=t.number("rho_min", 0.3, lo=0.0, hi=1.0, lo_open=True, hi_open=True),
+        bias_max=t.number("bias_max", positive=True),
+        leakage=t.number("leakage", 0.0, nonnegative=True),
+        dead_zone=t.number("dead_zone", 0.0, nonnegative=True),
+        variant=t.string("variant", "B", choices=("A", "B")) if position else "B",
+    )
+
+
+def _eso(t: Table) -> EsoGains:
+    t.unknown_keys(["kappa1", "kappa2", "kappa3", "zeta1", "zeta2", "v"])
+    k1 = _v3(t, "kappa1", positive=True)
+    k2 = _v3(t, "kappa2", positive=True)
+    k3 = _v3(t, "kappa3", positive=True)
+    z1 = t.number("zeta1", lo=0.0, hi=1.0, lo_open=True, hi_open=True)
+    z2 = t.number("zeta2", lo=0.0, hi=1.0, lo_open=True, hi_open=True)
+    v = t.number("v", positive=True)
+    for i in range(3):
+        a2 = k1[i]
+        a1 = k2[i] / v ** (1.0 - z1)
+        a0 = k3[i] / v ** (1.0 - z2)
+        if not a2 * a1 > a0:  # Routh for s^3 + a2 s^2 + a1 s + a0 (all a > 0 already)
+            raise t.error(
+                "kappa3",
+                "a Hurwitz linear-zone ESO: kappa1*kappa2/v^(1-zeta1) > kappa3/v^(1-zeta2) "
+                f"(axis {i}: {a2 * a1:.4g} <= {a0:.4g})",
+                k3,
+            )
+    return EsoGains(k1, k2, k3, z1, z2, v)
+
+
+def _common(root: Table) -> tuple[float, float, float]:
+    cf = root.table("command_filter", optional=True)
+    cf.unknown_keys(["omega_rad_s", "zeta"])
+    lim = root.table("limits", optional=True)
+    lim.unknown_keys(["tilt_max_deg"])
+    return (
+        cf.number("omega_rad_s", 50.0, positive=True),
+        cf.number("zeta", 1.0, positive=True),
+        lim.number("tilt_max_deg", 35.0, lo=1.0, hi=89.0),
+    )
+
+
+def load_gains(path: str | Path) -> Gains:
+    """Load and validate a gain file (``[controller] type`` = pid, ntsm or ftc)."""
+    root = Table.load(path)
+    ct = root.table("controller")
+    ct.unknown_keys(["type", "name", "description"])
+    kind = ct.string("type", choices=("pid", "ntsm", "ftc"))
+    name = ct.string("name", Path(path).stem)
+    wf, zf, tilt = _common(root)
+    if kind == "pid":
+        root.unknown_keys(["controller", "command_filter", "limits", "position", "attitude"])
+        pt, at = root.table("position"), root.table("attitude")
+        pt.unknown_keys(["kp", "kd", "ki"])
+        at.unknown_keys(["kp", "kd", "ki"])
+        return PidGains(
+            name, str(path),
+            _v3(pt, "kp", positive=True), _v3(pt, "kd", positive=True), _v3(pt, "ki", nonnegative=True),
+            _v3(at, "kp", positive=True), _v3(at, "kd", positive=True), _v3(at, "ki", nonnegative=True),
+            wf, zf, tilt,
+        )
+    root.unknown_keys(["controller", "command_filter", "limits", "position", "attitude"])
+    pt, at = root.table("position"), root.table("attitude")
+    sections = ["gamma", "mu", "lambda", "b1", "b2"]
+    if kind == "ftc":
+        sections += ["adaptation", "eso"]
+    pt.unknown_keys(sections)
+    at.unknown_keys(sections)
+    if kind == "ftc":
+        pa, aa = _adaptation(pt.table("adaptation"), True), _adaptation(at.table("adaptation"), False)
+        pe, ae = _eso(pt.table("eso")), _eso(at.table("eso"))
+    else:  # NTSM baseline: no adaptation, no ESO (these values are never used)
+        pa = aa = AdaptationGains(1.0, 1.0, 0.3, 1.0)
+        pe = ae = EsoGains((1.0,) * 3, (1.0,) * 3, (0.1,) * 3, 0.5, 0.25, 1.0)
+    return FtcGains(name, str(path), _ntsm(pt), _ntsm(at), pa, aa, pe, ae, kind == "ftc",
+                    kind == "ftc", wf, zf, tilt, kind)
+
+
+def default_gains_path(kind: str, gains_dir: Path = CONTROLLERS_DIR) -> Path:
+    p = gains_dir / f"{kind}.toml"
+    if not p.exists():
+        raise ConfigError(p, "<file>", f"a gain file for controller '{kind}'", "not found")
+    return p

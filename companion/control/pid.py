@@ -1,0 +1,80 @@
+"""PID baseline (CONTROL_SPEC 3.1): the paper's gains as force/torque per unit error.
+
+Position: u_p = m (p_d_ddot + g b3) + Kp e_p + Kd (v_d - v) + Ki int(e_p) [N], e_p = p_d - p;
+then U1 and (phi_d, theta_d) by Eqs. 41-45 and the command filter of spec 2.4.
+Attitude: u_a = Kp e_eta + Kd (x1d_dot - x2) + Ki int(e_eta) [N*m], e_eta = x1d - x1.
+(Classical error sign: desired - actual; spec 5.2 item 10.)
+"""
+
+from __future__ import annotations
+
+import math
+
+from companion.control.common import ControlOutput, Measurement, extract_thrust_attitude, wrap_pi
+from companion.control.gains import PidGains
+from companion.trajectory import Reference
+from companion.vehicle import VehicleModel
+
+
+class PidController:
+    def __init__(self, gains: PidGains, vehicle: VehicleModel) -> None:
+        self.gains = gains
+        self.name = gains.name
+        self.m = vehicle.total_mass_kg
+        self.g = vehicle.gravity_m_s2
+        self.tilt_max = math.radians(gains.tilt_max_deg)
+        self._wf2 = gains.filter_omega_rad_s**2
+        self._2zw = 2.0 * gains.filter_zeta * gains.filter_omega_rad_s
+        self.reset()
+
+    def reset(self) -> None:
+        self.int_position = [0.0, 0.0, 0.0]
+        self.int_attitude = [0.0, 0.0, 0.0]
+        self._xi = [0.0, 0.0]
+        self._xi_dot = [0.0, 0.0]
+        self._filter_started = False
+        # estimates a logger may ask every controller for: PID has none
+        self.rho_hat = [1.0, 1.0, 1.0, 1.0]
+        self.b_hat = [0.0, 0.0, 0.0, 0.0]
+
+    def note_applied(self, u: tuple[float, float, float, float] | list[float]) -> None:
+        """PID has no model-based estimator to feed."""
+
+    def step(self, meas: Measurement, ref: Reference, dt: float) -> ControlOutput:
+        gn = self.gains
+        m, g = self.m, self.g
+        pos, vel = meas.position_m, meas.velocity_m_s
+        rp, rv, ra = ref.position_m, ref.velocity_m_s, ref.acceleration_m_s2
+        ip = self.int_position
+        up = [0.0, 0.0, 0.0]
+        for i in range(3):
+            e = rp[i] - pos[i]
+            up[i] = m * ra[i] + gn.kp_position[i] * e + gn.kd_position[i] * (rv[i] - vel[i]) \
+                + gn.ki_position[i] * ip[i]
+            ip[i] += dt * e
+        up[2] += m * g
+        U1, phi_d, theta_d = extract_thrust_attitude(up[0], up[1], up[2], ref.yaw_rad, meas.body_z,
+                                                     0.1 * m * g, self.tilt_max)
+        xi, xid = self._xi, self._xi_dot
+        if not self._filter_started:
+            xi[0], xi[1] = phi_d, theta_d
+            self._filter_started = True
+        x1d = (xi[0], xi[1], ref.yaw_rad)
+        x1d_dot = (xid[0], xid[1], ref.yaw_rate_rad_s)
+        acc0 = self._wf2 * (phi_d - xi[0]) - self._2zw * xid[0]
+        acc1 = self._wf2 * (theta_d - xi[1]) - self._2zw * xid[1]
+        xi[0] += dt * xid[0]
+        xi[1] += dt * xid[1]
+        xid[0] += dt * acc0
+        xid[1] += dt * acc1
+        eta, x2 = meas.euler_rad, meas.euler_rates_rad_s
+        ia = self.int_attitude
+        ua = [0.0, 0.0, 0.0]
+        for i in range(3):
+            e = x1d[i] - eta[i]
+            if i == 2:
+                e = wrap_pi(e)
+            ua[i] = gn.kp_attitude[i] * e + gn.kd_attitude[i] * (x1d_dot[i] - x2[i]) \
+                + gn.ki_attitude[i] * ia[i]
+            ia[i] += dt * e
+        return ControlOutput(U1, (ua[0], ua[1], ua[2]), (phi_d, theta_d, ref.yaw_rad))

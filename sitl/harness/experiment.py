@@ -1,0 +1,246 @@
+"""In-process experiments: a controller flies the plant through a scenario (no MAVLink).
+
+``run_one`` closes the loop at the scenario's dt (1 kHz): measurement from the plant state ->
+controller -> (paper fault model) U1..U4 straight into the plant's paper mode with the Eq. (8)
+fault, or (rotor fault model) quad-X allocation with priority desaturation -> rotor signals -> the
+plant's rotor mode with per-rotor faults, saturation and motor lag. The ESOs are told the input
+actually applied (after allocation and saturation; spec 5.2 item 3).
+
+Metrics (spec 4.3): e = p_d - p per axis for samples with t >= the fault onset; RMSE and MAE
+(maximum absolute error). A run whose state goes non-finite, whose position error exceeds
+``DIVERGED_ERROR_M`` or whose tilt exceeds ``DIVERGED_TILT_DEG`` stops and is reported as
+diverged, with the time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from companion.control.allocation import QuadXAllocator
+from companion.control.common import measure
+from companion.control.factory import Controller, make_controller
+from companion.control.ftc import BacksteppingNtsmController
+from companion.control.gains import FtcGains, PidGains, default_gains_path, load_gains
+from companion.vehicle import VehicleModel
+from sitl.plant.jsbsim_engine import make_plant
+from sitl.scenario import Scenario
+
+DIVERGED_ERROR_M = 5.0
+DIVERGED_TILT_DEG = 80.0
+
+
+@dataclass
+class RunResult:
+    controller: str
+    scenario: str
+    fault_model: str
+    rmse_m: list[float]
+    mae_m: list[float]
+    diverged: bool = False
+    diverged_at_s: float | None = None
+    steps: int = 0
+    final_rho_hat: list[float] = field(default_factory=list)
+    final_b_hat: list[float] = field(default_factory=list)
+    series: dict[str, list[Any]] | None = None
+
+    def summary(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"rmse_m": self.rmse_m, "mae_m": self.mae_m, "diverged": self.diverged}
+        if self.diverged:
+            out["diverged_at_s"] = self.diverged_at_s
+        if self.final_rho_hat:
+            out["rho_hat_final"] = self.final_rho_hat
+            out["b_hat_final"] = self.final_b_hat
+        return out
+
+
+SERIES_KEYS = (
+    "t", "x", "y", "z", "x_ref", "y_ref", "z_ref", "ex", "ey", "ez", "roll", "pitch", "yaw",
+    "roll_sp", "pitch_sp", "U1", "U2", "U3", "U4", "U1_applied", "U2_applied", "U3_applied", "U4_applied",
+    "rho1", "rho2", "rho3", "rho4", "ub1", "ub2", "ub3", "ub4",
+    "rho1_hat", "rho2_hat", "rho3_hat", "rho4_hat", "ub1_hat", "ub2_hat", "ub3_hat", "ub4_hat",
+    "dist_ax", "dist_ay", "dist_az", "dist_droll", "dist_dpitch", "dist_dyaw",
+    "z3_px", "z3_py", "z3_pz", "z3_roll", "z3_pitch", "z3_yaw", "s_px", "s_py", "s_pz",
+    "arm_fx", "arm_fy", "arm_fz", "arm_mx", "arm_my", "arm_mz",
+)
+
+
+def run_one(
+    controller: Controller,
+    vehicle: VehicleModel,
+    scenario: Scenario,
+    fault_model: str = "paper",
+    engine: str = "native",
+    coupling: str | None = None,
+    record: bool = False,
+) -> RunResult:
+    """Fly ``scenario`` with ``controller``; ``vehicle`` is the plant's (the controller keeps
+    its own model, so model-mismatch studies pass different vehicles)."""
+    veh = scenario.vehicle_for(vehicle)
+    faults = scenario.faults(fault_model)
+    if coupling is None:
+        # paper mode reproduces the paper (spec 1.2 lumped arm, as CONTROL_SPEC 4.8 did); the
+        # rotor fault model flies the physical plant (coupled multibody arm)
+        coupling = "lumped" if fault_model == "paper" else veh.arm.coupling
+    if engine == "jsbsim":
+        coupling = "lumped"
+    plant = make_plant(engine, veh, faults=faults, wind=scenario.wind, ground_z_m=None, coupling=coupling)
+    alloc = QuadXAllocator(veh)
+    rotors = veh.rotors
+    dt = scenario.dt_s
+    traj = scenario.trajectory
+    ref0 = traj(0.0)
+    v0 = scenario.initial_velocity_m_s or ref0.velocity_m_s
+    if fault_model == "paper":
+        # spec 4.2: level, at rest in rotation (the reproduction's initial condition)
+        state = plant.initial_state(position_m=scenario.initial_position_m, velocity_m_s=v0)
+    else:
+        # rotors cannot deliver the instant 80 N*m the level start asks for (the helix needs
+        # 0.38 rad of roll at t = 0): start trimmed, attitude and rotor thrust on the reference
+        q0, thrust0 = trim(ref0.acceleration_m_s2, ref0.yaw_rad, veh.total_mass_kg, veh.gravity_m_s2)
+        u0 = rotors.signal_from_thrust(thrust0 / 4.0)
+        state = plant.initial_state(position_m=scenario.initial_position_m, velocity_m_s=v0,
+                                    attitude_q=q0, motor_signal=(u0, u0, u0, u0))
+    controller.reset()
+    if hasattr(controller, "set_actuator_model"):
+        # rotors lag; the paper's generalized inputs act at once
+        controller.set_actuator_model(0.0 if fault_model == "paper" else rotors.motor_time_constant_s)
+    n = round(scenario.duration_s / dt)
+    t_from = scenario.metrics_from_s
+    sq = [0.0, 0.0, 0.0]
+    mx = [0.0, 0.0, 0.0]
+    count = 0
+    series: dict[str, list[Any]] | None = {k: [] for k in SERIES_KEYS} if record else None
+    is_ftc = isinstance(controller, BacksteppingNtsmController)
+    cos_tilt_min = math.cos(math.radians(DIVERGED_TILT_DEG))
+    diverged_at: float | None = None
+    m_ctrl = getattr(controller, "m", veh.total_mass_kg)
+    try:
+        for k in range(n):
+            t = k * dt
+            meas = measure(t, state.position_m, state.velocity_m_s, state.attitude_q, state.body_rates_rad_s)
+            ref = traj(t)
+            out = controller.step(meas, ref, dt)
+            u = out.u
+            if not all(math.isfinite(c) for c in u):
+                diverged_at = t
+                break
+            if fault_model == "paper":
+                applied = u
+                controller.note_applied(applied)
+                new = plant.step_generalized(state, u, dt)
+            else:
+                T, applied = alloc.allocate(u)
+                controller.note_applied(applied)
+                signals = [rotors.signal_from_thrust(x) for x in T]
+                new = plant.step_rotor(state, signals, dt)
+            p = state.position_m
+            rp = ref.position_m
+            e = (rp[0] - p[0], rp[1] - p[1], rp[2] - p[2])
+            if t >= t_from - 1e-12:
+                for i in range(3):
+                    sq[i] += e[i] * e[i]
+                    mx[i] = max(mx[i], abs(e[i]))
+                count += 1
+            if series is not None:
+                _record(series, t, state, new, meas, ref, out, applied, e, controller, is_ftc, plant, m_ctrl)
+            state = new
+            bad = (not all(math.isfinite(c) for c in state.position_m + state.attitude_q)
+                   or max(abs(c) for c in e) > DIVERGED_ERROR_M or meas.body_z[2] < cos_tilt_min)
+            if bad:
+                diverged_at = t + dt
+                break
+    finally:
+        if hasattr(plant, "close"):
+            plant.close()
+    rmse = [math.sqrt(s / count) if count else math.nan for s in sq]
+    res = RunResult(controller.name, scenario.name, fault_model, rmse, mx, diverged_at is not None,
+                    diverged_at, k + 1, list(controller.rho_hat), list(controller.b_hat), series)
+    return res
+
+
+def trim(acc: tuple[float, float, float], yaw: float, m: float, g: float
+         ) -> tuple[tuple[float, float, float, float], float]:
+    """Attitude and collective thrust that produce the acceleration ``acc`` (Eqs. 41-45)."""
+    from companion.control.common import extract_thrust_attitude
+    from companion.rotation import euler_to_quat
+
+    up = (m * acc[0], m * acc[1], m * (acc[2] + g))
+    n = math.sqrt(sum(c * c for c in up))
+    _, phi, theta = extract_thrust_attitude(up[0], up[1], up[2], yaw, (0.0, 0.0, 1.0), 0.0, math.pi / 2)
+    return euler_to_quat(phi, theta, yaw), n
+
+
+def _record(series: dict[str, list[Any]], t: float, state: Any, new: Any, meas: Any, ref: Any, out: Any,
+            applied: Any, e: Any, controller: Any, is_ftc: bool, plant: Any, m: float) -> None:
+    info = new.info
+    add = series
+    add["t"].append(t)
+    for i, c in enumerate("xyz"):
+        add[c].append(state.position_m[i])
+        add[f"{c}_ref"].append(ref.position_m[i])
+        add[f"e{c}"].append(e[i])
+    for i, c in enumerate(("roll", "pitch", "yaw")):
+        add[c].append(meas.euler_rad[i])
+    add["roll_sp"].append(out.attitude_sp_rad[0])
+    add["pitch_sp"].append(out.attitude_sp_rad[1])
+    for i in range(4):
+        add[f"U{i + 1}"].append(out.u[i])
+        add[f"U{i + 1}_applied"].append(applied[i])
+    rho, ub = plant.faults.virtual_effects(t)
+    for i in range(4):
+        add[f"rho{i + 1}"].append(rho[i])
+        add[f"ub{i + 1}"].append(ub[i])
+        add[f"rho{i + 1}_hat"].append(controller.rho_hat[i])
+        add[f"ub{i + 1}_hat"].append(controller.b_hat[i])
+    J = plant.vehicle.inertia_diag_kg_m2
+    df, dm = info.disturbance_force_world_n, info.disturbance_moment_body_nm
+    for i, c in enumerate(("ax", "ay", "az")):
+        add[f"dist_{c}"].append(df[i] / m)
+    for i, c in enumerate(("droll", "dpitch", "dyaw")):
+        add[f"dist_{c}"].append(dm[i] / J[i])
+    for i, c in enumerate(("px", "py", "pz")):
+        add[f"z3_{c}"].append(controller.eso_position[i][2] if is_ftc else 0.0)
+        add[f"s_{c}"].append(controller.s_position[i] if is_ftc else 0.0)
+    for i, c in enumerate(("roll", "pitch", "yaw")):
+        add[f"z3_{c}"].append(controller.eso_attitude[i][2] if is_ftc else 0.0)
+    af, am = info.arm_force_world_n, info.arm_moment_body_nm
+    for i, c in enumerate("xyz"):
+        add[f"arm_f{c}"].append(af[i])
+        add[f"arm_m{c}"].append(am[i])
+
+
+def load_controller_set(gains_dir: Path | None, ftc_gains: Path | None) -> dict[str, FtcGains | PidGains]:
+    """The three controllers of a comparison: pid, ntsm, ftc (``ftc_gains`` overrides ftc)."""
+    out: dict[str, FtcGains | PidGains] = {}
+    for kind in ("pid", "ntsm", "ftc"):
+        path = ftc_gains if (kind == "ftc" and ftc_gains is not None) else (
+            default_gains_path(kind, gains_dir) if gains_dir else default_gains_path(kind))
+        out[kind] = load_gains(path)
+    return out
+
+
+def compare(vehicle: VehicleModel, scenario: Scenario, gains: dict[str, FtcGains | PidGains],
+            fault_model: str = "paper", engine: str = "native", record: bool = False) -> dict[str, RunResult]:
+    return {name: run_one(make_controller(g, vehicle), vehicle, scenario, fault_model, engine, record=record)
+            for name, g in gains.items()}
+
+
+def _reduction(ours: list[float], pid: list[float]) -> list[float]:
+    return [round(100.0 * (1.0 - a / b), 2) if b > 0 else math.nan for a, b in zip(ours, pid, strict=True)]
+
+
+def reductions(results: dict[str, RunResult]) -> dict[str, dict[str, list[float]]]:
+    """100 (1 - metric / metric_PID) per axis for every controller but PID."""
+    pid = results["pid"]
+    out = {}
+    for name, r in results.items():
+        if name == "pid":
+            continue
+        if r.diverged or pid.diverged:  # metrics of a cut-short run compare nothing
+            out[name] = {"rmse": [math.nan] * 3, "mae": [math.nan] * 3}
+            continue
+        out[name] = {"rmse": _reduction(r.rmse_m, pid.rmse_m), "mae": _reduction(r.mae_m, pid.mae_m)}
+    return out

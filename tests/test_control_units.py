@@ -1,0 +1,154 @@
+"""Unit tests of the control math (issue #3)."""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from companion.config import ConfigError
+from companion.control.allocation import QuadXAllocator
+from companion.control.common import eso_step, extract_thrust_attitude, fal, measure, sig
+from companion.control.factory import make_controller
+from companion.control.gains import CONTROLLERS_DIR, load_gains
+from companion.rotation import euler_to_quat, quat_to_matrix
+from companion.trajectory import Hover
+from companion.vehicle import VehicleModel
+
+finite = st.floats(min_value=-50.0, max_value=50.0)
+
+
+@given(finite, st.floats(min_value=0.05, max_value=3.0))
+def test_sig_is_odd_and_matches_its_definition(x: float, a: float) -> None:
+    assert sig(-x, a) == -sig(x, a)
+    assert sig(x, a) == pytest.approx(abs(x) ** a * (1 if x > 0 else -1 if x < 0 else 0))
+
+
+def test_sig_at_zero_is_zero_for_small_exponents() -> None:
+    assert sig(0.0, 0.2) == 0.0
+    assert sig(0.0, 1.2) == 0.0
+
+
+@given(finite)
+def test_fal_is_odd(e: float) -> None:
+    assert fal(-e, 0.5, 0.3) == pytest.approx(-fal(e, 0.5, 0.3))
+
+
+@pytest.mark.parametrize("zeta", [0.25, 0.5, 0.9])
+def test_fal_is_continuous_at_the_linear_zone_edge(zeta: float) -> None:
+    v = 0.3
+    for edge in (v, -v):
+        inside = fal(edge * (1 - 1e-12), zeta, v)
+        outside = fal(edge * (1 + 1e-12), zeta, v)
+        assert inside == pytest.approx(outside, rel=1e-9)
+        assert outside == pytest.approx(math.copysign(v**zeta, edge))
+
+
+def test_ntsm_is_nonsingular_at_zero_velocity_error(vehicle: VehicleModel) -> None:
+    # e2 = 0 exactly: N = (mu/gamma)|e2|^(mu-1) = 0 and sig^(2-mu)(0) = 0; the control stays finite
+    ctrl = make_controller(CONTROLLERS_DIR / "ftc.toml", vehicle)
+    m = measure(0.0, (0.1, -0.1, 0.0), (0.0, 0.0, 0.0), euler_to_quat(0.05, -0.02, 0.0), (0.0, 0.0, 0.0))
+    out = ctrl.step(m, Hover((0.0, 0.0, 0.0))(0.0), 1e-3)
+    assert all(math.isfinite(c) for c in out.u)
+    assert ctrl.s_position[0] == pytest.approx(0.1)  # s = e1 + gamma^-1 sig^mu(0) = e1
+
+
+def _eso_on_double_integrator(disturbance, seconds: float = 3.0, dt: float = 1e-3, scale: float = 1.0):
+    """y_ddot = u + d(t) with a known u; the ESO is told u and must find d. ``scale`` moves every
+    linear-zone pole of the paper's ESO by that factor (kappa_i * scale^i)."""
+    k1, k2, k3, z1e, z2e, v = 50.0 * scale, 500.0 * scale**2, 2000.0 * scale**3, 0.5, 0.25, 0.3
+    v1, v2 = v ** (1 - z1e), v ** (1 - z2e)
+    y, yd = 0.0, 0.0
+    z = [0.0, 0.0, 0.0]
+    worst_late = 0.0
+    n = round(seconds / dt)
+    for k in range(n):
+        t = k * dt
+        u = math.sin(3.0 * t)
+        eso_step(z, z[0] - y, u, dt, k1, k2, k3, z1e, z2e, v, v1, v2)
+        d = disturbance(t)
+        y, yd = y + dt * yd, yd + dt * (u + d)
+        if t > seconds - 1.0:
+            worst_late = max(worst_late, abs(z[2] - disturbance(t)))
+    return worst_late
+
+
+def test_eso_recovers_a_constant_disturbance() -> None:
+    assert _eso_on_double_integrator(lambda t: 1.5) < 0.01
+
+
+@pytest.mark.parametrize("scale", [1.0, 4.0])
+def test_eso_recovers_a_sinusoidal_disturbance_as_its_linear_design_predicts(scale: float) -> None:
+    # In the linear zone d -> z3 is a0 / (s^3 + a2 s^2 + a1 s + a0), a2 = k1, a1 = k2 / v^0.5,
+    # a0 = k3 / v^0.75: at 0.5 Hz the paper's ESO (poles -9.2, -20.4 +- 11j) lags 33 deg, leaving an
+    # error of 0.55 of the amplitude (CONTROL_SPEC 4.8: "too slow for the arm"); 4x faster, 0.14.
+    w = math.pi
+    a2, a1, a0 = 50.0 * scale, 500.0 * scale**2 / 0.3**0.5, 2000.0 * scale**3 / 0.3**0.75
+    s_ = 1j * w
+    H = a0 / (s_**3 + a2 * s_**2 + a1 * s_ + a0)
+    theory = abs(1.0 - H)
+    err = _eso_on_double_integrator(lambda t: math.sin(w * t), seconds=8.0, scale=scale)
+    assert err == pytest.approx(theory, rel=0.1)
+    assert (err < 0.2) == (scale > 1.0)
+
+
+@given(st.floats(5.0, 40.0), st.floats(-0.5, 0.5), st.floats(-0.5, 0.5), st.floats(-3.0, 3.0))
+def test_thrust_attitude_extraction_inverts_eq43(U1: float, phi: float, theta: float, psi: float) -> None:
+    R = quat_to_matrix(euler_to_quat(phi, theta, psi))
+    bz = (R[0][2], R[1][2], R[2][2])
+    up = [U1 * c for c in bz]
+    T, phi_d, theta_d = extract_thrust_attitude(up[0], up[1], up[2], psi, bz, 0.0, math.pi / 2)
+    assert phi_d == pytest.approx(phi, abs=1e-9)
+    assert theta_d == pytest.approx(theta, abs=1e-9)
+    assert pytest.approx(U1, rel=1e-9) == T  # u_p along the current body z: projection = |u_p|
+
+
+def test_allocation_exact_when_feasible_and_prioritized_when_not(vehicle: VehicleModel) -> None:
+    alloc = QuadXAllocator(vehicle)
+    U = (19.62, 0.2, -0.1, 0.03)
+    T, realized = alloc.allocate(U)
+    assert realized == pytest.approx(U, abs=1e-9)
+    assert all(0.0 <= x <= 10.0 for x in T)
+    T, realized = alloc.allocate((30.0, 20.0, 0.0, 0.5))  # impossible roll: thrust is kept
+    assert realized[0] == pytest.approx(30.0)
+    assert 0.0 < realized[1] < 20.0
+    assert all(-1e-12 <= x <= 10.0 + 1e-12 for x in T)
+
+
+BASE = (CONTROLLERS_DIR / "ftc.toml").read_text()
+
+
+@pytest.mark.parametrize(
+    "pattern, repl, key, rule",
+    [
+        (r"^mu = 1.2", "mu = 2.5", "position.mu[0]", "< 2.0"),
+        (r"^mu = 1.2", "mu = 1.0", "position.mu[0]", "> 1.0"),
+        (r"^lambda = 0.8", "lambda = 1.2", "position.lambda[0]", "< 1.0"),
+        (r"^b1 = 20.0", "b1 = -20.0", "position.b1[0]", "positive"),
+        (r"^delta = 10.0", "delta = 0.0", "position.adaptation.delta", "positive"),
+        (r"^kappa3 = 2000.0", "kappa3 = 90000.0", "position.eso.kappa3", "Hurwitz"),
+        (r"^zeta1 = 0.5", "zeta1 = 1.5", "position.eso.zeta1", "< 1.0"),
+        (r"^variant = \"B\"", 'variant = "C"', "position.adaptation.variant", "one of"),
+        (r"^gamma = 3.0", "gama = 3.0", "position.gama", "a known key"),
+    ],
+)
+def test_gain_validation_names_file_key_and_rule(tmp_path: Path, pattern: str, repl: str, key: str,
+                                                 rule: str) -> None:
+    text, n = re.subn(pattern, repl, BASE, count=1, flags=re.M)
+    assert n == 1
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(ConfigError) as err:
+        load_gains(p)
+    assert err.value.key == key
+    assert rule in err.value.expected
+    assert str(p) in str(err.value)
+
+
+def test_every_shipped_gain_file_loads() -> None:
+    for p in sorted(CONTROLLERS_DIR.glob("*.toml")):
+        assert load_gains(p).name
