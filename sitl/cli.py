@@ -100,6 +100,47 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    import signal
+
+    from sitl.bridge import Bridge, BridgeConfig
+
+    cfg = BridgeConfig(
+        vehicle=args.vehicle, params=list(args.params or []), scenario=args.scenario, lockstep=not args.realtime,
+        speed=args.speed, frame_hz=args.frame_hz, duration_s=args.duration, host=args.host,
+        offboard_port=args.offboard_port, offboard_remote_port=args.offboard_remote_port, gcs_port=args.gcs_port,
+        gcs_remote_port=args.gcs_remote_port, lockstep_timeout_s=args.lockstep_timeout, tlog=args.tlog,
+        summary_json=args.summary_json, signing_key=args.signing_key, engine=args.engine,
+    )
+    try:
+        bridge = Bridge(cfg)
+    except OSError as exc:
+        print(f"sitl run: cannot open the MAVLink ports: {exc}", file=sys.stderr)
+        return 1
+    except ValueError as exc:
+        print(f"sitl run: {exc}", file=sys.stderr)
+        return 2
+
+    def stop(signum: int, frame: object) -> None:
+        bridge.stop_requested = True
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    print(f"sitl run: {'lockstep' if cfg.lockstep else 'realtime'}; offboard link {cfg.host}:{cfg.offboard_port} -> "
+          f"{cfg.offboard_remote_port}, ground station {cfg.host}:{cfg.gcs_port} -> {cfg.gcs_remote_port}",
+          file=sys.stderr, flush=True)
+    summary = bridge.run()
+    print(f"sitl run: {summary['sim_time_s']:.3f} s simulated in {summary['wall_time_s']:.3f} s, "
+          f"{summary['malformed_dropped']} malformed packets dropped", file=sys.stderr)
+    return 0
+
+
+def cmd_inject(args: argparse.Namespace) -> int:
+    from sitl.inject import run_inject
+
+    return run_inject(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sitl", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -130,6 +171,43 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--csv", type=Path, default=None, metavar="DIR", help="write time series")
     p.add_argument("--plot", type=Path, default=None, metavar="DIR", help="write figures (needs the plot extra)")
     p.set_defaults(func=cmd_experiment)
+
+    p = sub.add_parser("run", help="the simulated vehicle: a PX4-like autopilot over MAVLink")
+    _vehicle_arg(p)
+    clock = p.add_mutually_exclusive_group()
+    clock.add_argument("--lockstep", action="store_true", default=True,
+                       help="advance sim time as the companion answers (default)")
+    clock.add_argument("--realtime", action="store_true", help="run on the wall clock")
+    p.add_argument("--speed", type=float, default=1.0, help="with --realtime: K x real time")
+    p.add_argument("--duration", type=float, default=None, help="stop after this much sim time [s]")
+    p.add_argument("--params", type=Path, action="append", help="QGC .params file to load (repeatable)")
+    p.add_argument("--scenario", type=Path, default=None, help="scenario TOML (faults, arm motion, wind)")
+    p.add_argument("--tlog", type=Path, default=None, help="record every packet both ways")
+    p.add_argument("--summary-json", type=Path, default=None, help="write what happened, at exit")
+    p.add_argument("--signing-key", type=Path, default=None, help="32-byte MAVLink 2 signing key file")
+    p.add_argument("--engine", choices=("native", "jsbsim"), default="native")
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--offboard-port", type=int, default=14580, help="local port of the offboard-API link")
+    p.add_argument("--offboard-remote-port", type=int, default=14540, help="the companion's port")
+    p.add_argument("--gcs-port", type=int, default=18570, help="local port of the ground-station link")
+    p.add_argument("--gcs-remote-port", type=int, default=14550, help="the ground station's port")
+    p.add_argument("--frame-hz", type=float, default=250.0, help="telemetry frame rate (sim time)")
+    p.add_argument("--lockstep-timeout", type=float, default=0.05, help="wall-time bound of a lockstep wait [s]")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("inject", help="inject a motor fault into a running vehicle")
+    p.add_argument("--connect", default="udpin:127.0.0.1:14550", help="pymavlink connection (the GCS link)")
+    p.add_argument("--motor", type=int, required=True, help="motor 1..4 (0 with --clear: all)")
+    p.add_argument("--effectiveness", type=float, default=None, help="0..1 (1 healthy)")
+    p.add_argument("--bias", type=float, default=None, help="thrust bias [N]")
+    p.add_argument("--at", type=float, default=None, help="sim time [s] at which the fault starts")
+    p.add_argument("--off", action="store_true", help="motor off")
+    p.add_argument("--clear", action="store_true", help="remove the fault")
+    p.add_argument("--standard", action="store_true", help="send only MAV_CMD_INJECT_FAILURE (works on PX4)")
+    p.add_argument("--type", choices=("slow", "stuck", "intermittent"), default="slow",
+                   help="with --standard and no --off/--clear")
+    p.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for each confirmation")
+    p.set_defaults(func=cmd_inject)
 
     p = sub.add_parser("demo", help="the main job (what `make demo` runs)")
     _vehicle_arg(p)

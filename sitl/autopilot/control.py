@@ -1,0 +1,273 @@
+"""PX4's multicopter inner loops, in the project's internal frames (body FLU, world z up; the
+quaternion algebra is frame-agnostic, and the bridge converts MAVLink's FRD/NED in frames.py).
+
+* :class:`RateControl` follows ``src/lib/rate_control/rate_control.cpp`` (PX4_CORE.md 2.1-2.2):
+  tau = K (P e + I - D w_dot) + FF w_sp, D on the measured angular acceleration, the torque uses the
+  integrator before its update, the integrator only unwinds on the saturated side, its gain shrinks
+  for large errors (f = max(0, 1 - (e / 400 deg/s)^2)), it is clamped to MC_*_INT_LIM, frozen while
+  (maybe) landed and reset while disarmed.
+* :func:`attitude_rates` follows ``AttitudeControl.cpp`` (PX4_CORE.md 3.1): reduced-attitude law with
+  MC_YAW_WEIGHT, w_sp = K e, yaw-rate feed-forward about world z, clamp to MC_*RATE_MAX.
+* :class:`Mixer` follows the control allocator (PX4_CORE.md 4.2-4.5): effectiveness from the rotor
+  geometry, mix = pinv(B) with PX4's normalization, sequential desaturation with MC_AIRMODE = 0,
+  clip to [0, 1], then the THR_MDL_FAC inverse in the output driver.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from companion.vehicle import VehicleModel
+
+Quat = tuple[float, float, float, float]
+
+
+def qmul(a: Sequence[float], b: Sequence[float]) -> Quat:
+    aw, ax, ay, az = a[0], a[1], a[2], a[3]
+    bw, bx, by, bz = b[0], b[1], b[2], b[3]
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
+
+
+def qinv(q: Sequence[float]) -> Quat:
+    return (q[0], -q[1], -q[2], -q[3])
+
+
+def qcanonical(q: Sequence[float]) -> Quat:
+    return (q[0], q[1], q[2], q[3]) if q[0] >= 0.0 else (-q[0], -q[1], -q[2], -q[3])
+
+
+def body_z(q: Sequence[float]) -> tuple[float, float, float]:
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    return (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
+
+
+def quat_between(u: Sequence[float], v: Sequence[float]) -> Quat:
+    """Shortest rotation taking unit vector u to unit vector v (PX4 Quatf(u, v))."""
+    cx = u[1] * v[2] - u[2] * v[1]
+    cy = u[2] * v[0] - u[0] * v[2]
+    cz = u[0] * v[1] - u[1] * v[0]
+    d = u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+    w = 1.0 + d
+    n = math.sqrt(w * w + cx * cx + cy * cy + cz * cz)
+    if n < 1e-12:
+        return (0.0, 1.0, 0.0, 0.0)
+    return (w / n, cx / n, cy / n, cz / n)
+
+
+def attitude_rates(q: Sequence[float], q_sp: Sequence[float], gains: Sequence[float], yaw_weight: float,
+                   rate_max: Sequence[float], yaw_rate_ff: float = 0.0) -> tuple[float, float, float]:
+    """Body-rate setpoint [rad/s] from attitude q and setpoint q_sp (PX4 AttitudeControl::update)."""
+    e_z = body_z(q)
+    e_zd = body_z(q_sp)
+    q_red = quat_between(e_z, e_zd)
+    if abs(q_red[1]) > 1.0 - 1e-5 or abs(q_red[2]) > 1.0 - 1e-5:
+        q_red = (q_sp[0], q_sp[1], q_sp[2], q_sp[3])
+    else:
+        q_red = qmul(q_red, q)
+    q_mix = qcanonical(qmul(qinv(q_red), q_sp))
+    mw = max(-1.0, min(1.0, q_mix[0]))
+    mz = max(-1.0, min(1.0, q_mix[3]))
+    wy = max(0.0, min(1.0, yaw_weight))
+    q_d = qmul(q_red, (math.cos(wy * math.acos(mw)), 0.0, 0.0, math.sin(wy * math.asin(mz))))
+    qe = qcanonical(qmul(qinv(q), q_d))
+    e = (2.0 * qe[1], 2.0 * qe[2], 2.0 * qe[3])
+    k_yaw = gains[2] / wy if wy > 1e-4 else gains[2]
+    sp = [gains[0] * e[0], gains[1] * e[1], k_yaw * e[2]]
+    if math.isfinite(yaw_rate_ff) and yaw_rate_ff != 0.0:
+        # world-z yaw rate in body axes: R^T e3 = third row of R
+        w, x, y, z = q[0], q[1], q[2], q[3]
+        zb = (2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
+        for i in range(3):
+            sp[i] += zb[i] * yaw_rate_ff
+    return (max(-rate_max[0], min(rate_max[0], sp[0])),
+            max(-rate_max[1], min(rate_max[1], sp[1])),
+            max(-rate_max[2], min(rate_max[2], sp[2])))
+
+
+class RateControl:
+    """PX4 rate controller (one instance per vehicle, three axes)."""
+
+    I_REDUCTION_RATE = math.radians(400.0)
+
+    def __init__(self) -> None:
+        self.P = [0.15, 0.15, 0.2]
+        self.I = [0.2, 0.2, 0.1]
+        self.D = [0.003, 0.003, 0.0]
+        self.FF = [0.0, 0.0, 0.0]
+        self.K = [1.0, 1.0, 1.0]
+        self.lim = [0.3, 0.3, 0.3]
+        self.integral = [0.0, 0.0, 0.0]
+        self.sat_pos = [False, False, False]
+        self.sat_neg = [False, False, False]
+
+    def set_gains(self, params: object) -> None:
+        get = params.get  # type: ignore[attr-defined]
+        for i, ax in enumerate(("ROLL", "PITCH", "YAW")):
+            self.P[i] = get(f"MC_{ax}RATE_P")
+            self.I[i] = get(f"MC_{ax}RATE_I")
+            self.D[i] = get(f"MC_{ax}RATE_D")
+            self.FF[i] = get(f"MC_{ax}RATE_FF")
+            self.K[i] = get(f"MC_{ax}RATE_K")
+        self.lim = [get("MC_RR_INT_LIM"), get("MC_PR_INT_LIM"), get("MC_YR_INT_LIM")]
+
+    def reset(self) -> None:
+        self.integral = [0.0, 0.0, 0.0]
+
+    def set_saturation(self, pos: Sequence[bool], neg: Sequence[bool]) -> None:
+        self.sat_pos = list(pos)
+        self.sat_neg = list(neg)
+
+    def update(self, rate: Sequence[float], rate_sp: Sequence[float], accel: Sequence[float], dt: float,
+               landed: bool) -> tuple[float, float, float]:
+        out = []
+        for i in range(3):
+            sp = rate_sp[i] if math.isfinite(rate_sp[i]) else rate[i]  # NaN -> no error on that axis
+            e = sp - rate[i]
+            K = self.K[i]
+            tau = K * (self.P[i] * e + self.integral[i] - self.D[i] * accel[i]) + self.FF[i] * sp
+            out.append(tau if math.isfinite(tau) else 0.0)
+            if not landed:
+                ei = e
+                if self.sat_pos[i]:
+                    ei = min(ei, 0.0)
+                if self.sat_neg[i]:
+                    ei = max(ei, 0.0)
+                f = max(0.0, 1.0 - (ei / self.I_REDUCTION_RATE) ** 2)
+                v = self.integral[i] + f * K * self.I[i] * ei * dt
+                if math.isfinite(v):
+                    self.integral[i] = max(-self.lim[i], min(self.lim[i], v))
+        return (out[0], out[1], out[2])
+
+
+class Mixer:
+    """Normalized quad-X allocation with PX4's sequential desaturation (airmode 0)."""
+
+    def __init__(self, vehicle: VehicleModel) -> None:
+        rs = vehicle.rotors
+        n = len(rs.rotors)
+        # effectiveness per unit "ct" in FLU: moment = r x (0, 0, 1) + yaw reaction; force z = 1
+        B = np.zeros((4, n))
+        for i, r in enumerate(rs.rotors):
+            x, y, _ = r.position_m
+            B[0, i] = y
+            B[1, i] = -x
+            B[2, i] = r.yaw_sign * rs.yaw_moment_per_thrust_m
+            B[3, i] = 1.0
+        mix = np.linalg.pinv(B)  # n x 4: columns roll, pitch, yaw, thrust
+        roll_scale = math.sqrt(float(np.sum(mix[:, 0] ** 2)) / (n / 2.0))
+        pitch_scale = math.sqrt(float(np.sum(mix[:, 1] ** 2)) / (n / 2.0))
+        s_rp = max(roll_scale, pitch_scale)
+        mix[:, 0] /= s_rp
+        mix[:, 1] /= s_rp
+        mix[:, 2] /= float(np.max(mix[:, 2]))
+        mix[:, 3] /= float(np.mean(np.abs(mix[:, 3])))
+        mix[np.abs(mix) < 1e-3] = 0.0
+        self.mix = mix.tolist()
+        self.n = n
+        self.thr_fac = rs.thr_mdl_fac
+        # physical torque [N*m] of a unit normalized torque command, for logs and the companion
+        self.B = B
+        self.max_thrust_n = rs.max_thrust_n
+
+    def _gain(self, d: Sequence[float], u: Sequence[float], lo: float, hi: Sequence[float]) -> float:
+        k_min = k_max = 0.0
+        for i in range(self.n):
+            if abs(d[i]) < 0.2:
+                continue
+            if u[i] < lo:
+                k = (lo - u[i]) / d[i]
+                k_min, k_max = min(k_min, k), max(k_max, k)
+            if u[i] > hi[i]:
+                k = (hi[i] - u[i]) / d[i]
+                k_min, k_max = min(k_min, k), max(k_max, k)
+        return k_min + k_max
+
+    def _desaturate(self, u: list[float], d: Sequence[float], hi: Sequence[float], increase_only: bool) -> None:
+        g = self._gain(d, u, 0.0, hi)
+        if increase_only and g < 0.0:
+            return
+        for i in range(self.n):
+            u[i] += g * d[i]
+        g = self._gain(d, u, 0.0, hi)
+        for i in range(self.n):
+            u[i] += 0.5 * g * d[i]
+
+    def allocate(self, torque: Sequence[float], thrust: float) -> tuple[list[float], list[bool], list[bool]]:
+        """Relative motor thrusts in [0, 1] for normalized torque (FLU) and collective thrust,
+        plus the per-axis saturation flags the rate controller's anti-windup needs."""
+        mix = self.mix
+        n = self.n
+        col = [[mix[i][j] for i in range(n)] for j in range(4)]
+        u = [col[0][i] * torque[0] + col[1][i] * torque[1] + col[3][i] * thrust for i in range(n)]
+        hi = [1.0] * n
+        self._desaturate(u, [-c for c in col[3]], hi, increase_only=True)  # only lower thrust
+        self._desaturate(u, col[0], hi, increase_only=False)
+        self._desaturate(u, col[1], hi, increase_only=False)
+        # yaw, with 15 % headroom at the top, then thrust reduce-only again (mixYaw)
+        for i in range(n):
+            u[i] += col[2][i] * torque[2]
+        hi_yaw = [1.15] * n
+        self._desaturate(u, col[2], hi_yaw, increase_only=False)
+        self._desaturate(u, [-c for c in col[3]], hi, increase_only=True)
+        out = [min(max(x, 0.0), 1.0) for x in u]
+        # achieved torque -> saturation flags (sign of the unallocated part)
+        achieved = [sum(self.B[r][i] * out[i] for i in range(n)) for r in range(3)]
+        wanted = [sum(self.B[r][i] * (col[0][i] * torque[0] + col[1][i] * torque[1] + col[2][i] * torque[2]
+                                      + col[3][i] * thrust) for i in range(n)) for r in range(3)]
+        sat_pos = [wanted[r] - achieved[r] > 1e-6 for r in range(3)]
+        sat_neg = [wanted[r] - achieved[r] < -1e-6 for r in range(3)]
+        return out, sat_pos, sat_neg
+
+    def signal(self, rel_thrust: float) -> float:
+        """THR_MDL_FAC inverse (PX4 output driver): motor signal for a relative thrust."""
+        k = self.thr_fac
+        y = min(max(rel_thrust, 0.0), 1.0)
+        if k <= 1e-9:
+            return y
+        b = 1.0 - k
+        return -b / (2.0 * k) + math.sqrt(b * b / (4.0 * k * k) + y / k)
+
+
+class LandDetector:
+    """PX4's multicopter land detector, reduced to what the SITL needs (PX4_CORE.md 6.1)."""
+
+    def __init__(self) -> None:
+        self.landed = True
+        self.maybe_landed = True
+        self.ground_contact = True
+        self._t_gc = self._t_ml = self._t_l = 0.0
+
+    def update(self, armed: bool, vz: float, vxy: float, rate_xy: float, thrust: float, climb_ctrl: bool,
+               params: object, dt: float) -> None:
+        get = params.get  # type: ignore[attr-defined]
+        if not armed:
+            self.landed = self.maybe_landed = self.ground_contact = True
+            self._t_gc = self._t_ml = self._t_l = 0.0
+            return
+        hover, tmin = get("MPC_THR_HOVER"), get("MPC_THR_MIN")
+        zmax = get("LNDMC_Z_VEL_MAX") * (2.5 if self.maybe_landed else 1.0)
+        rot_max = math.radians(get("LNDMC_ROT_MAX")) * (2.5 if self.maybe_landed else 1.0)
+        low_thr = thrust <= tmin + (hover - tmin) * 0.3
+        gc = low_thr and abs(vz) <= zmax and vxy <= get("LNDMC_XY_VEL_MAX")
+        ml_thr = thrust <= (tmin + (hover - tmin) * 0.1 if climb_ctrl else 0.08 + 0.01)
+        ml = gc and ml_thr and rate_xy <= rot_max
+        stage = get("LNDMC_TRIG_TIME") / 3.0
+        self.ground_contact, self._t_gc = _hyst(gc, self.ground_contact, self._t_gc, stage, dt)
+        self.maybe_landed, self._t_ml = _hyst(ml, self.maybe_landed, self._t_ml, stage, dt)
+        self.landed, self._t_l = _hyst(self.maybe_landed, self.landed, self._t_l, stage, dt)
+
+
+def _hyst(want: bool, state: bool, timer: float, delay: float, dt: float) -> tuple[bool, float]:
+    """false -> true after ``delay`` of wanting it; true -> false at once."""
+    if not want:
+        return False, 0.0
+    if state:
+        return True, 0.0
+    timer += dt
+    return (True, 0.0) if timer >= delay else (False, timer)

@@ -1,0 +1,367 @@
+"""The PX4-like autopilot core: commander (modes, arming, offboard signal and failsafe,
+auto-disarm), the autopilot's own hold/land position control, and the inner loops of
+``control.py``. Pure: every input carries a sim time, ``step(t, state, dt)`` returns the motor
+signals; no sockets, no clocks. The bridge decodes MAVLink into the calls below and encodes the
+state it reads back (``heartbeat_mode``, ``statustext`` outbox, ``events``).
+
+Sources (see PX4_CORE.md): custom_mode layout ``px4_custom_mode.h`` (7.5); mode requirements and
+arming in a mode ``mode_requirements.cpp`` (7.1); offboard signal ``offboardCheck.cpp`` (7.2);
+offboard loss ``failsafe.cpp`` with COM_OBL_RC_ACT and no Hold delay (7.3); auto-disarm
+``Commander.cpp handleAutoDisarm`` (6.3); rate-setpoint publication only in OFFBOARD and
+THROTTLE_IGNORE not counting as proof of life (5, MAVLINK_REFERENCE 1.1).
+
+The core never learns about plant faults (as on a real vehicle).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from companion.rotation import euler_to_quat, quat_to_euler
+from companion.vehicle import VehicleModel
+from sitl.autopilot.control import LandDetector, Mixer, RateControl, attitude_rates
+from sitl.autopilot.params import ParamStore
+
+# PX4 main modes and AUTO sub modes
+MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO, MAIN_ACRO, MAIN_OFFBOARD, MAIN_STABILIZED = 1, 2, 3, 4, 5, 6, 7
+SUB_READY, SUB_TAKEOFF, SUB_LOITER, SUB_MISSION, SUB_RTL, SUB_LAND = 1, 2, 3, 4, 5, 6
+
+# nav states we implement -> (main mode, sub mode) as HEARTBEAT shows them
+NAV_MODES: dict[str, tuple[int, int]] = {
+    "OFFBOARD": (MAIN_OFFBOARD, 0),
+    "POSCTL": (MAIN_POSCTL, 0),
+    "ALTCTL": (MAIN_ALTCTL, 0),
+    "STAB": (MAIN_STABILIZED, 0),
+    "AUTO_LOITER": (MAIN_AUTO, SUB_LOITER),
+    "AUTO_RTL": (MAIN_AUTO, SUB_RTL),
+    "AUTO_LAND": (MAIN_AUTO, SUB_LAND),
+    "TERMINATION": (MAIN_MANUAL, 0),  # PX4 reports termination as MANUAL
+}
+NO_ARMING_IN = ("AUTO_LAND", "AUTO_RTL", "TERMINATION")
+# COM_OBL_RC_ACT -> action
+OBL_ACTIONS = {0: "POSCTL", 1: "ALTCTL", 2: "STAB", 3: "AUTO_RTL", 4: "AUTO_LAND", 5: "AUTO_LOITER",
+               6: "TERMINATION", 7: "DISARM"}
+
+MAV_SEVERITY_CRITICAL, MAV_SEVERITY_WARNING, MAV_SEVERITY_INFO = 2, 4, 6
+
+
+def encode_custom_mode(main: int, sub: int) -> int:
+    return (main << 16) | (sub << 24)
+
+
+def decode_custom_mode(custom_mode: int) -> tuple[int, int]:
+    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+
+
+def nav_state_for(main: int, sub: int) -> str | None:
+    for name, (m, s) in NAV_MODES.items():
+        if name == "TERMINATION":
+            continue
+        if m == main and (s == sub or (m != MAIN_AUTO and sub == 0)):
+            return name
+    if main == MAIN_AUTO and sub == SUB_LOITER:
+        return "AUTO_LOITER"
+    return None
+
+
+@dataclass
+class Setpoint:
+    """An offboard setpoint, internal frames: kind 'rates' (FLU rad/s), 'attitude' (quaternion
+    body FLU -> world z-up) or 'torque' (normalized FLU torques); thrust normalized 0..1."""
+
+    t: float
+    kind: str
+    thrust: float
+    rates: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    q: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+    torque: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw_rate: float = math.nan
+
+
+@dataclass
+class Event:
+    t: float
+    kind: str  # "mode", "arm", "disarm", "failsafe", "failsafe_clear", "denied"
+    text: str
+
+
+@dataclass
+class AutopilotCore:
+    vehicle: VehicleModel
+    params: ParamStore
+    armed: bool = False
+    user_mode: str = "AUTO_LOITER"
+    nav_state: str = "AUTO_LOITER"
+    events: list[Event] = field(default_factory=list)
+    outbox: list[tuple[int, str]] = field(default_factory=list)  # STATUSTEXT (severity, text)
+
+    def __post_init__(self) -> None:
+        self.rate = RateControl()
+        self.mixer = Mixer(self.vehicle)
+        self.land = LandDetector()
+        self.apply_params()
+        self.offboard_t = -math.inf  # last proof of life
+        self.setpoint: Setpoint | None = None
+        self.armed_t = 0.0
+        self.taken_off = False
+        self.landed_since: float | None = None
+        self.hold_pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.home: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.hold_yaw = 0.0
+        self.rates_sp = (0.0, 0.0, 0.0)
+        self.thrust_sp = 0.0
+        self.q_sp = (1.0, 0.0, 0.0, 0.0)
+        self.torque = (0.0, 0.0, 0.0)
+        self.motor_rel = [0.0, 0.0, 0.0, 0.0]
+        self.motor_signal = [0.0, 0.0, 0.0, 0.0]
+        self._last_rate = (0.0, 0.0, 0.0)
+        self._accel = [0.0, 0.0, 0.0]
+        self._state: Any = None
+        self.t = 0.0
+
+    # -- parameters ---------------------------------------------------------------------------
+
+    def apply_params(self) -> None:
+        self.rate.set_gains(self.params)
+        self.mixer.thr_fac = self.params.get("THR_MDL_FAC")
+        p = self.params
+        self.att_gains = (p.get("MC_ROLL_P"), p.get("MC_PITCH_P"), p.get("MC_YAW_P"))
+        self.rate_max = tuple(math.radians(p.get(n)) for n in ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX",
+                                                                "MC_YAWRATE_MAX"))
+
+    # -- messages from the link (already in internal frames) ----------------------------------
+
+    def _say(self, severity: int, text: str) -> None:
+        self.outbox.append((severity, text))
+
+    def _event(self, kind: str, text: str) -> None:
+        self.events.append(Event(self.t, kind, text))
+
+    def offboard_setpoint(self, sp: Setpoint) -> None:
+        """Proof of life for every setpoint that carries thrust (PX4 PR #27627); the setpoint itself
+        acts only while in OFFBOARD (``vehicle_rates_setpoint`` is published only there)."""
+        self.offboard_t = sp.t
+        self.setpoint = sp
+
+    def offboard_signal(self, t: float) -> bool:
+        return t - self.offboard_t < self.params.get("COM_OF_LOSS_T")
+
+    def arm(self, t: float, arm: bool, force: bool) -> tuple[bool, str]:
+        """MAV_CMD_COMPONENT_ARM_DISARM. Returns (accepted, reason)."""
+        self.t = t
+        if arm:
+            if self.armed:
+                return True, "already armed"
+            if not force:
+                if self.nav_state in NO_ARMING_IN:
+                    return self._deny("Arming denied: not possible in this flight mode")
+                if self.nav_state == "OFFBOARD" and not self.offboard_signal(t):
+                    return self._deny("Arming denied: no offboard signal")
+                if self._state is not None and not self.land.landed:
+                    return self._deny("Arming denied: vehicle not landed")
+            self.armed = True
+            self.armed_t = t
+            if self._state is not None:
+                self.home = self._state.position_m
+            self.taken_off = False
+            self.landed_since = None
+            self.rate.reset()
+            self._capture_hold()
+            self._event("arm", "armed" + (" (forced)" if force else ""))
+            self._say(MAV_SEVERITY_INFO, "Armed by external command")
+            return True, "armed"
+        if not self.armed:
+            return True, "already disarmed"
+        if not force and not self.land.landed:
+            return self._deny("Disarming denied: not landed")
+        self._disarm("external command" + (" (forced)" if force else ""))
+        return True, "disarmed"
+
+    def _deny(self, text: str) -> tuple[bool, str]:
+        self._say(MAV_SEVERITY_CRITICAL, text)
+        self._event("denied", text)
+        return False, text
+
+    def _disarm(self, why: str) -> None:
+        self.armed = False
+        self.rate.reset()
+        self._event("disarm", f"disarmed: {why}")
+        self._say(MAV_SEVERITY_INFO, f"Disarmed by {why}")
+
+    def set_mode(self, t: float, main: int, sub: int) -> tuple[bool, str]:
+        """MAV_CMD_DO_SET_MODE with PX4 custom main/sub mode."""
+        self.t = t
+        nav = nav_state_for(main, sub)
+        if nav is None:
+            return self._deny(f"Mode change denied: mode {main}.{sub} not supported")
+        if nav == "OFFBOARD" and not self.offboard_signal(t):
+            return self._deny("Switching to Offboard is currently not available: no offboard signal")
+        if nav != self.user_mode:
+            self.user_mode = nav
+            self._enter(nav, "user request")
+        return True, nav
+
+    def _enter(self, nav: str, why: str) -> None:
+        if nav == self.nav_state:
+            return
+        old = self.nav_state
+        self.nav_state = nav
+        if nav in ("POSCTL", "ALTCTL", "AUTO_LOITER", "AUTO_LAND", "AUTO_RTL", "STAB"):
+            self._capture_hold()
+        self._event("mode", f"{old} -> {nav} ({why})")
+
+    def _capture_hold(self) -> None:
+        s = self._state
+        if s is not None:
+            self.hold_pos = s.position_m
+            self.hold_yaw = quat_to_euler(s.attitude_q)[2]
+
+    def heartbeat_mode(self) -> tuple[int, int]:
+        return NAV_MODES[self.nav_state]
+
+    # -- the loop ------------------------------------------------------------------------------
+
+    def _commander(self, t: float) -> None:
+        p = self.params
+        # offboard loss is a mode fallback, no Hold delay; re-evaluated each cycle (PX4_CORE 7.3)
+        if self.armed and self.user_mode == "OFFBOARD":
+            if not self.offboard_signal(t):
+                action = OBL_ACTIONS.get(int(p.get("COM_OBL_RC_ACT")), "POSCTL")
+                if self.nav_state == "OFFBOARD":
+                    self._event("failsafe", f"offboard signal lost: {action}")
+                    self._say(MAV_SEVERITY_WARNING, f"Failsafe activated: offboard signal lost, {action}")
+                    if action == "DISARM":
+                        self._disarm("failsafe")
+                        self.nav_state = self.user_mode
+                        return
+                    self._enter(action, "offboard signal lost")
+            elif self.nav_state != "OFFBOARD":
+                self._event("failsafe_clear", "offboard signal regained")
+                self._enter("OFFBOARD", "offboard signal regained")
+        elif self.nav_state != self.user_mode and not self.armed:
+            self.nav_state = self.user_mode
+        # auto-disarm (PX4_CORE 6.3)
+        if self.armed:
+            if not self.land.landed:
+                self.taken_off = True
+                self.landed_since = None
+            elif self.taken_off:
+                if self.landed_since is None:
+                    self.landed_since = t
+                lim = p.get("COM_DISARM_LAND")
+                if lim > 0 and t - self.landed_since >= lim:
+                    self._disarm("auto-disarm after landing")
+            else:
+                lim = p.get("COM_DISARM_PRFLT")
+                if lim > 0 and t - self.armed_t >= lim:
+                    self._disarm("auto-disarm: no take-off")
+
+    def step(self, t: float, state: Any, dt: float) -> list[float]:
+        """One control period at sim time t with the (true) vehicle state; returns motor signals."""
+        self.t = t
+        self._state = state
+        for _ in self.params.drain_changes():
+            self.apply_params()
+        w = state.body_rates_rad_s
+        a = 0.1  # 1st-order low-pass on the rate derivative (D term input; ~20 Hz at 1 kHz)
+        for i in range(3):
+            raw = (w[i] - self._last_rate[i]) / dt if dt > 0 else 0.0
+            self._accel[i] += a * (raw - self._accel[i])
+        self._last_rate = w
+        self._commander(t)
+        vz = state.velocity_m_s[2]
+        vxy = math.hypot(state.velocity_m_s[0], state.velocity_m_s[1])
+        self.land.update(self.armed, vz, vxy, math.hypot(w[0], w[1]), self.thrust_sp,
+                         self.nav_state not in ("OFFBOARD", "STAB", "TERMINATION"), self.params, dt)
+        if not self.armed or self.nav_state == "TERMINATION":
+            self.rate.reset()
+            self.thrust_sp = 0.0
+            self.motor_rel = [0.0, 0.0, 0.0, 0.0]
+            self.motor_signal = [0.0, 0.0, 0.0, 0.0]
+            return self.motor_signal
+        torque_direct = None
+        if self.nav_state == "OFFBOARD" and self.setpoint is not None:
+            sp = self.setpoint
+            self.thrust_sp = sp.thrust
+            if sp.kind == "rates":
+                self.rates_sp = sp.rates
+            elif sp.kind == "attitude":
+                self.q_sp = sp.q
+                self.rates_sp = attitude_rates(state.attitude_q, sp.q, self.att_gains,
+                                               self.params.get("MC_YAW_WEIGHT"), self.rate_max, sp.yaw_rate)
+            else:
+                torque_direct = sp.torque
+        else:
+            self._position_mode(state)
+            self.rates_sp = attitude_rates(state.attitude_q, self.q_sp, self.att_gains,
+                                           self.params.get("MC_YAW_WEIGHT"), self.rate_max)
+        landed = self.land.maybe_landed or self.land.landed
+        if torque_direct is None:
+            tau = self.rate.update(w, self.rates_sp, self._accel, dt, landed)
+        else:
+            tau = torque_direct
+            self.rate.reset()
+        self.torque = tau
+        rel, sat_pos, sat_neg = self.mixer.allocate(tau, self.thrust_sp)
+        self.rate.set_saturation(sat_pos, sat_neg)
+        self.motor_rel = rel
+        self.motor_signal = [self.mixer.signal(x) for x in rel]
+        return self.motor_signal
+
+    def _position_mode(self, state: Any) -> None:
+        """The autopilot's own simple modes: POSCTL/Hold/RTL hold position, ALTCTL holds altitude
+        level, STAB holds level at hover thrust, LAND descends at MPC_LAND_SPEED then idles.
+        Cascade: position P -> velocity P -> acceleration -> tilt and collective thrust scaled by
+        MPC_THR_HOVER (no hover-thrust estimator: the SITL sets it from the vehicle at start)."""
+        p = self.params
+        hover = p.get("MPC_THR_HOVER")
+        g = 9.81
+        pos, vel = state.position_m, state.velocity_m_s
+        nav = self.nav_state
+        ax = ay = az = 0.0
+        if nav in ("POSCTL", "AUTO_LOITER", "AUTO_RTL", "AUTO_LAND"):
+            for i, kp_v in ((0, 1.8), (1, 1.8)):
+                v_sp = max(-3.0, min(3.0, 0.95 * (self.hold_pos[i] - pos[i])))
+                acc = kp_v * (v_sp - vel[i])
+                if i == 0:
+                    ax = acc
+                else:
+                    ay = acc
+        if nav == "AUTO_RTL":
+            # return to the arming position at the current altitude, then land there
+            self.hold_pos = (self.home[0], self.home[1], self.hold_pos[2])
+            if math.hypot(pos[0] - self.home[0], pos[1] - self.home[1]) < 0.5 and math.hypot(vel[0], vel[1]) < 0.5:
+                nav = "AUTO_LAND"
+        if nav == "AUTO_LAND":
+            vz_sp = -p.get("MPC_LAND_SPEED")
+        elif nav in ("POSCTL", "AUTO_LOITER", "AUTO_RTL", "ALTCTL"):
+            vz_sp = max(-1.0, min(1.0, 1.0 * (self.hold_pos[2] - pos[2])))
+        else:
+            vz_sp = None
+        if vz_sp is not None:
+            az = 4.0 * (vz_sp - vel[2])
+        if self.land.maybe_landed and nav == "AUTO_LAND":  # touchdown: idle
+            self.thrust_sp = 0.0
+            self.q_sp = euler_to_quat(0.0, 0.0, self.hold_yaw)
+            return
+        if nav == "STAB":
+            self.thrust_sp = hover
+            self.q_sp = euler_to_quat(0.0, 0.0, self.hold_yaw)
+            return
+        fx, fy, fz = ax, ay, az + g
+        fz = max(fz, 0.2 * g)
+        tilt_max = math.radians(35.0)
+        n_xy = math.hypot(fx, fy)
+        if n_xy > fz * math.tan(tilt_max):
+            s = fz * math.tan(tilt_max) / n_xy
+            fx, fy = fx * s, fy * s
+        yaw = self.hold_yaw
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        n = math.sqrt(fx * fx + fy * fy + fz * fz)
+        phi = math.asin(max(-1.0, min(1.0, (fx * sy - fy * cy) / n)))
+        theta = math.atan2(fx * cy + fy * sy, fz)
+        self.q_sp = euler_to_quat(phi, theta, yaw)
+        self.thrust_sp = max(p.get("MPC_THR_MIN") if not self.land.landed else 0.0,
+                             min(1.0, hover * n / g))

@@ -1,0 +1,278 @@
+"""The SITL bridge over real UDP on 127.0.0.1 (issue #4). Every wait is bounded; every bridge stops."""
+
+from __future__ import annotations
+
+import math
+import os
+import random
+import struct
+import time
+
+import pytest
+from mavclient import Client, RunningBridge, mavlink
+
+from sitl.autopilot.core import decode_custom_mode
+
+
+def stream(c: Client, seconds: float, thrust: float, mask: int = 128, on_msg=None, rate=(0.0, 0.0, 0.0)) -> None:
+    """Answer ATTITUDE_QUATERNION with a rates setpoint for ``seconds`` of sim time."""
+    start = None
+
+    def answer(m) -> bool:
+        nonlocal start
+        if m.get_type() != "ATTITUDE_QUATERNION":
+            if on_msg:
+                on_msg(m)
+            return False
+        start = m.time_boot_ms if start is None else start
+        c.rates(m.time_boot_ms, *rate, thrust, mask)
+        return (m.time_boot_ms - start) / 1000.0 >= seconds
+
+    assert c.wait(answer, timeout=30.0) is not None
+
+
+def test_heartbeat_fields_and_mode_decoding() -> None:
+    with RunningBridge(lockstep=False) as rb, rb.client() as c:
+        hb = c.wait_type("HEARTBEAT")
+        assert hb.type == mavlink.MAV_TYPE_QUADROTOR and hb.autopilot == mavlink.MAV_AUTOPILOT_PX4
+        assert hb.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        assert hb.system_status == mavlink.MAV_STATE_STANDBY
+        assert decode_custom_mode(hb.custom_mode) == (4, 3)  # AUTO.LOITER (Hold) at boot
+        assert hb.custom_mode == 50593792
+        assert hb.get_srcSystem() == 1 and hb.get_srcComponent() == 1
+
+
+def test_full_parameter_download_is_consistent() -> None:
+    with RunningBridge(lockstep=False) as rb, rb.client("gcs") as c:
+        c.mav.param_request_list_send(1, 1)
+        got: dict[int, object] = {}
+        count = None
+        while True:
+            m = c.wait_type("PARAM_VALUE", timeout=5.0)
+            assert m is not None, f"download stalled after {len(got)} of {count}"
+            count = m.param_count
+            got[m.param_index] = m
+            if len(got) == count:
+                break
+        assert set(got) == set(range(count))
+        assert len({m.param_id for m in got.values()}) == count
+        v = {m.param_id: m for m in got.values()}
+        assert v["COM_OF_LOSS_T"].param_value == pytest.approx(1.0)
+        # INT32 travels byte-wise, as PX4 sends it
+        obl = v["COM_OBL_RC_ACT"]
+        assert obl.param_type == 6
+        assert struct.unpack("<i", struct.pack("<f", obl.param_value))[0] == 0
+        assert struct.unpack("<i", struct.pack("<f", v["MAV_SYS_ID"].param_value))[0] == 1
+
+
+def test_param_set_echo_and_refusal() -> None:
+    with RunningBridge(lockstep=False) as rb, rb.client("gcs") as c:
+        c.mav.param_set_send(1, 1, b"COM_OF_LOSS_T", 0.5, 9)
+        m = c.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "COM_OF_LOSS_T")
+        assert m.param_value == pytest.approx(0.5)
+        c.mav.param_set_send(1, 1, b"COM_OF_LOSS_T", 99.0, 9)  # range 0..60: refused, echo unchanged
+        m = c.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "COM_OF_LOSS_T")
+        assert m.param_value == pytest.approx(0.5)
+        c.mav.param_set_send(1, 1, b"NO_SUCH_PARAM", 1.0, 9)
+        st = c.wait(lambda m: m.get_type() == "STATUSTEXT" and "unknown parameter" in m.text)
+        assert st is not None
+        # INT32 set byte-wise (PX4 clients) and as a plain float (others) both work
+        c.mav.param_set_send(1, 1, b"COM_OBL_RC_ACT", struct.unpack("<f", struct.pack("<i", 4))[0], 6)
+        m = c.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "COM_OBL_RC_ACT")
+        assert struct.unpack("<i", struct.pack("<f", m.param_value))[0] == 4
+        c.mav.param_set_send(1, 1, b"COM_OBL_RC_ACT", 5.0, 6)
+        m = c.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "COM_OBL_RC_ACT")
+        assert struct.unpack("<i", struct.pack("<f", m.param_value))[0] == 5
+
+
+def test_offboard_refused_without_stream_accepted_with_one_and_arming_rules() -> None:
+    with RunningBridge(lockstep=False) as rb, rb.client() as c:
+        ack = c.command(mavlink.MAV_CMD_DO_SET_MODE, 29, 6, 0)
+        assert ack.result == mavlink.MAV_RESULT_DENIED
+        ack = c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 6)  # AUTO.LAND: arming not allowed there
+        assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+        ack = c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0)
+        assert ack.result == mavlink.MAV_RESULT_DENIED
+        assert c.wait(lambda m: m.get_type() == "STATUSTEXT" and "Arming denied" in m.text) is not None
+        stream(c, 0.3, 0.0)
+        ack = c.command(mavlink.MAV_CMD_DO_SET_MODE, 29, 6, 0)
+        assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+        hb = c.wait(lambda m: m.get_type() == "HEARTBEAT" and decode_custom_mode(m.custom_mode) == (6, 0), 3.0)
+        assert hb is not None
+        stream(c, 0.2, 0.0)
+        ack = c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, math.nan)  # NaN in an unused param: fine
+        assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+        beats = []
+        stream(c, 1.2, 0.0, on_msg=lambda m: beats.append(m) if m.get_type() == "HEARTBEAT" else None)
+        assert beats and beats[-1].base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        assert beats[-1].system_status == mavlink.MAV_STATE_ACTIVE
+        ack = c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 7)  # neither 0 nor 1
+        assert ack.result == mavlink.MAV_RESULT_DENIED
+        ack = c.command(12345)
+        assert ack.result == mavlink.MAV_RESULT_UNSUPPORTED
+
+
+def test_throttle_ignore_is_not_proof_of_life() -> None:
+    with RunningBridge(lockstep=False) as rb, rb.client() as c:
+        stream(c, 0.3, 0.5, mask=128 | 64)
+        assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 29, 6, 0).result == mavlink.MAV_RESULT_DENIED
+
+
+def test_lockstep_offboard_loss_fails_safe_within_the_timeout() -> None:
+    with RunningBridge(lockstep=True, frame_hz=250.0) as rb, rb.client() as c:
+        c.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 4000)
+        assert c.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 245, 1e6).result == mavlink.MAV_RESULT_ACCEPTED
+        gcs = rb.client("gcs")
+        gcs.mav.param_set_send(1, 1, b"COM_OBL_RC_ACT", struct.unpack("<f", struct.pack("<i", 4))[0], 6)  # Land
+        assert gcs.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "COM_OBL_RC_ACT") is not None
+        gcs.close()
+        stream(c, 0.5, 0.0)
+        assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 29, 6, 0).result == mavlink.MAV_RESULT_ACCEPTED
+        assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0).result == mavlink.MAV_RESULT_ACCEPTED
+        stream(c, 2.0, 0.6)  # climb
+        last = c.wait_type("ATTITUDE_QUATERNION")
+        t_stop = last.time_boot_ms / 1000.0  # the last setpoint answers this frame
+        c.rates(last.time_boot_ms, 0.0, 0.0, 0.0, 0.6)
+        hb = c.wait(lambda m: m.get_type() == "HEARTBEAT" and decode_custom_mode(m.custom_mode) == (4, 6), 20.0)
+        assert hb is not None
+        summary = rb.stop()
+    fs = [e for e in summary["mode_changes"] if "offboard signal lost" in e["text"]]
+    assert fs and "AUTO_LAND" in fs[0]["text"]
+    # the bridge stamps a setpoint with the sim time of its arrival: at most one frame after t_stop
+    delay = fs[0]["t"] - t_stop
+    assert 1.0 - 1e-6 <= delay <= 1.0 + 0.004 + 0.004 + 1e-6  # COM_OF_LOSS_T + a frame + a control period
+
+
+def test_failure_injection_denied_then_effective() -> None:
+    with RunningBridge(lockstep=False) as rb, rb.client() as c:
+        ack = c.command(mavlink.MAV_CMD_INJECT_FAILURE, mavlink.FAILURE_UNIT_SYSTEM_MOTOR, 1, 1)
+        assert ack.result == mavlink.MAV_RESULT_DENIED
+        gcs = rb.client("gcs")
+        gcs.mav.param_set_send(1, 1, b"SYS_FAILURE_EN", struct.unpack("<f", struct.pack("<i", 1))[0], 6)
+        assert gcs.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "SYS_FAILURE_EN") is not None
+        gcs.close()
+        c.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS, 20000)
+        stream(c, 0.3, 0.0)
+        assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 29, 6, 0).result == mavlink.MAV_RESULT_ACCEPTED
+        assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0).result == mavlink.MAV_RESULT_ACCEPTED
+        stream(c, 1.5, 0.6)
+        ack = c.command(mavlink.MAV_CMD_INJECT_FAILURE, mavlink.FAILURE_UNIT_SYSTEM_MOTOR, 1, 1)  # motor 1 off
+        assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+        att = []
+        stream(c, 0.4, 0.6, on_msg=lambda m: att.append(m) if m.get_type() == "ATTITUDE" else None)
+        assert att, "no ATTITUDE during the failure"
+        last = att[-1]
+        # motor 1 (front-right) off: the vehicle rolls right and pitches nose-down (FRD: roll > 0, pitch < 0)
+        assert abs(last.roll) > 0.05 or abs(last.pitch) > 0.05
+        out = c.wait_type("ACTUATOR_OUTPUT_STATUS")
+        assert out is not None and out.active == 0b1111
+        # the rate controller fights it: the dead motor's neighbours differ strongly
+        assert max(out.actuator[:4]) - min(out.actuator[:4]) > 0.2
+        summary = rb.stop()
+    assert summary["faults_applied"] and summary["faults_applied"][0]["motor"] == 1
+
+
+def test_torque_input_needs_sim_torque_en() -> None:
+    with RunningBridge(lockstep=False) as rb, rb.client() as c:
+        gcs = rb.client("gcs")
+        gcs.mav.param_set_send(1, 1, b"SIM_TORQUE_EN", struct.unpack("<f", struct.pack("<i", 1))[0], 6)
+        assert gcs.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "SIM_TORQUE_EN") is not None
+        gcs.close()
+        stream(c, 0.3, 0.0)
+        assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 29, 6, 0).result == mavlink.MAV_RESULT_ACCEPTED
+        assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0).result == mavlink.MAV_RESULT_ACCEPTED
+        stream(c, 1.0, 0.6)
+
+        def torque(m) -> bool:
+            if m.get_type() == "ATTITUDE_QUATERNION":
+                c.mav.set_actuator_control_target_send(m.time_boot_ms * 1000, 0, 1, 1,
+                                                       [0.05, 0.0, 0.0, 0.6, 0, 0, 0, 0])
+            return m.get_type() == "ATTITUDE" and m.rollspeed > 1.0
+
+        assert c.wait(torque, timeout=10.0) is not None  # a positive roll torque spins it up (FRD roll)
+
+
+def test_signing_rejects_unsigned_setpoints(tmp_path) -> None:
+    key = os.urandom(32)
+    kf = tmp_path / "key.bin"
+    kf.write_bytes(key)
+    with RunningBridge(lockstep=False, signing_key=kf) as rb:
+        with rb.client() as bad:  # unsigned: its setpoints are rejected and do not count
+            bad.wait_type("HEARTBEAT")
+            for k in range(50):
+                bad.rates(k, 0.0, 0.0, 0.0, 0.3)
+            assert bad.command(mavlink.MAV_CMD_DO_SET_MODE, 29, 6, 0, timeout=1.0) is None  # not even acked
+        with rb.client(key=key) as good:
+            hb = good.wait_type("HEARTBEAT")
+            assert hb is not None  # the bridge signs: our signed link accepted it
+            stream(good, 0.3, 0.0)
+            assert good.command(mavlink.MAV_CMD_DO_SET_MODE, 29, 6, 0).result == mavlink.MAV_RESULT_ACCEPTED
+        summary = rb.stop()
+    assert summary["rejected_signing"] >= 50
+
+
+def test_fuzz_never_crashes_and_telemetry_keeps_flowing() -> None:
+    rng = random.Random(7)
+    with RunningBridge(lockstep=False) as rb, rb.client() as c:
+        c.wait_type("HEARTBEAT")
+        good = mavlink.MAVLink_set_attitude_target_message(0, 1, 1, 128, [1, 0, 0, 0], 0, 0, 0, 0.5).pack(c.mav)
+        nan_msg = mavlink.MAVLink_set_attitude_target_message(0, 1, 1, 128, [1, 0, 0, 0], math.nan, 0, 0, 0.5)
+        nan_frame = nan_msg.pack(c.mav)
+        targets = [("127.0.0.1", rb.cfg.offboard_port), ("127.0.0.1", rb.cfg.gcs_port)]
+        for k in range(3000):
+            kind = k % 5
+            if kind == 0:
+                data = bytes(rng.getrandbits(8) for _ in range(rng.randint(1, 300)))
+            elif kind == 1:
+                data = good[: rng.randint(1, len(good) - 1)]  # truncated
+            elif kind == 2:
+                b = bytearray(good)
+                b[-1] ^= 0xFF  # bad CRC
+                data = bytes(b)
+            elif kind == 3:
+                b = bytearray(good)
+                b[7] = 0xEE  # unknown message id
+                data = bytes(b)
+            else:
+                data = nan_frame
+            c.link.sock.sendto(data, targets[k % 2])
+            if k % 100 == 99:
+                time.sleep(0.005)  # paced: a flood larger than the socket buffer would just be lost
+        c.inbox.clear()
+        hb = c.wait_type("HEARTBEAT", timeout=5.0)
+        att = c.wait_type("ATTITUDE", timeout=5.0)
+        assert hb is not None and att is not None
+        summary = rb.stop()
+    # random, truncated, bad CRC, unknown id: 600 each (allowing a little loss on a busy loopback)
+    assert summary["malformed_dropped"] >= 0.95 * 2400
+    assert summary["invalid_setpoints"] >= 0.95 * 600  # the NaN setpoints
+    assert summary["final"]["position_m"] == [0.0, 0.0, 0.0]  # nothing moved the vehicle
+    assert not summary["final"]["armed"]
+
+
+def test_tlog_parses_with_pymavlink(tmp_path) -> None:
+    from pymavlink import mavutil
+
+    path = tmp_path / "run.tlog"
+    with RunningBridge(lockstep=False, tlog=path) as rb, rb.client() as c:
+        c.wait_type("HEARTBEAT")
+        c.command(mavlink.MAV_CMD_REQUEST_MESSAGE, 148)
+        rb.stop()
+    log = mavutil.mavlink_connection(str(path))
+    types = set()
+    while (m := log.recv_match()) is not None:
+        types.add(m.get_type())
+    assert {"HEARTBEAT", "ATTITUDE", "COMMAND_LONG", "COMMAND_ACK", "AUTOPILOT_VERSION"} <= types
+
+
+def test_autopilot_version_and_timesync() -> None:
+    with RunningBridge(lockstep=False) as rb, rb.client() as c:
+        seen = []
+        ack = c.command(mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1, on_msg=seen.append)
+        assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+        v = next((m for m in seen if m.get_type() == "AUTOPILOT_VERSION"), None) or c.wait_type("AUTOPILOT_VERSION")
+        assert v.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        c.mav.timesync_send(0, 123456789)
+        ts = c.wait(lambda m: m.get_type() == "TIMESYNC" and m.ts1 == 123456789)
+        assert ts is not None and ts.tc1 > 0
