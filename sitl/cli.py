@@ -37,11 +37,12 @@ def cmd_crosscheck(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from sitl.harness.bench import control_benchmarks, plant_benchmarks
+    from sitl.harness.bench import control_benchmarks, lockstep_benchmarks, plant_benchmarks
 
     vehicle = load_vehicle(args.vehicle)
     out: dict[str, object] = dict(plant_benchmarks(vehicle))
     out.update(control_benchmarks(vehicle))
+    out.update(lockstep_benchmarks())
     if args.json:
         print(json.dumps(out))
     else:

@@ -276,3 +276,33 @@ def test_autopilot_version_and_timesync() -> None:
         c.mav.timesync_send(0, 123456789)
         ts = c.wait(lambda m: m.get_type() == "TIMESYNC" and m.ts1 == 123456789)
         assert ts is not None and ts.tc1 > 0
+
+
+def _inject_args(port: int, **kw):
+    import argparse
+
+    base = dict(connect=f"udpin:127.0.0.1:{port}", motor=2, effectiveness=None, bias=None, at=None, off=False,
+                clear=False, standard=False, type="slow", timeout=3.0)
+    base.update(kw)
+    return argparse.Namespace(**base)
+
+
+def test_sitl_inject_confirms_denies_and_times_out(capsys) -> None:
+    from mavclient import free_udp_ports
+    from sitl.inject import run_inject
+
+    with RunningBridge(lockstep=False) as rb:
+        port = rb.cfg.gcs_remote_port
+        assert run_inject(_inject_args(port, effectiveness=0.5, bias=-0.2, at=3.0)) == 0
+        fs = rb.bridge.plant.faults
+        eff, bias, _ = fs.rotor_effects(5.0)
+        assert eff[1] == pytest.approx(0.5) and bias[1] == pytest.approx(-0.2)
+        assert fs.rotor_effects(2.0)[0][1] == 1.0  # not before --at
+        assert run_inject(_inject_args(port, effectiveness=1.5)) == 2  # out of range: refused locally
+        assert run_inject(_inject_args(port, standard=True, off=True)) == 2  # SYS_FAILURE_EN = 0: denied
+        assert "denied" in capsys.readouterr().err
+        assert run_inject(_inject_args(port, clear=True)) == 0
+        assert rb.bridge.plant.faults.rotor_effects(5.0)[0][1] == 1.0
+    nobody = free_udp_ports(1)[0]
+    assert run_inject(_inject_args(nobody, effectiveness=0.5, timeout=0.5)) == 1
+    assert "no vehicle heartbeat" in capsys.readouterr().err

@@ -170,6 +170,12 @@ class Mixer:
         mix[np.abs(mix) < 1e-3] = 0.0
         self.mix = mix.tolist()
         self.n = n
+        self._cols = [[self.mix[i][j] for i in range(n)] for j in range(4)]
+        self._neg_t = [-c for c in self._cols[3]]
+        self._hi = [1.0] * n
+        self._hi_yaw = [1.15] * n
+        # normalized effectiveness: control (roll, pitch, yaw, thrust) realized by motor outputs u
+        self._Bn = np.linalg.pinv(mix).tolist()
         self.thr_fac = rs.thr_mdl_fac
         # physical torque [N*m] of a unit normalized torque command, for logs and the companion
         self.B = B
@@ -200,28 +206,32 @@ class Mixer:
 
     def allocate(self, torque: Sequence[float], thrust: float) -> tuple[list[float], list[bool], list[bool]]:
         """Relative motor thrusts in [0, 1] for normalized torque (FLU) and collective thrust,
-        plus the per-axis saturation flags the rate controller's anti-windup needs."""
-        mix = self.mix
+        plus the per-axis saturation flags the rate controller's anti-windup needs
+        (the sign of control_setpoint - allocated_control, as PX4's control_allocator_status)."""
         n = self.n
-        col = [[mix[i][j] for i in range(n)] for j in range(4)]
-        u = [col[0][i] * torque[0] + col[1][i] * torque[1] + col[3][i] * thrust for i in range(n)]
-        hi = [1.0] * n
-        self._desaturate(u, [-c for c in col[3]], hi, increase_only=True)  # only lower thrust
-        self._desaturate(u, col[0], hi, increase_only=False)
-        self._desaturate(u, col[1], hi, increase_only=False)
+        c_r, c_p, c_y, c_t = self._cols
+        tr, tp, ty = torque[0], torque[1], torque[2]
+        u = [c_r[i] * tr + c_p[i] * tp + c_t[i] * thrust for i in range(n)]
+        hi = self._hi
+        if min(u) < 0.0 or max(u) > 1.0:
+            self._desaturate(u, self._neg_t, hi, increase_only=True)  # only lower thrust
+            self._desaturate(u, c_r, hi, increase_only=False)
+            self._desaturate(u, c_p, hi, increase_only=False)
         # yaw, with 15 % headroom at the top, then thrust reduce-only again (mixYaw)
         for i in range(n):
-            u[i] += col[2][i] * torque[2]
-        hi_yaw = [1.15] * n
-        self._desaturate(u, col[2], hi_yaw, increase_only=False)
-        self._desaturate(u, [-c for c in col[3]], hi, increase_only=True)
-        out = [min(max(x, 0.0), 1.0) for x in u]
-        # achieved torque -> saturation flags (sign of the unallocated part)
-        achieved = [sum(self.B[r][i] * out[i] for i in range(n)) for r in range(3)]
-        wanted = [sum(self.B[r][i] * (col[0][i] * torque[0] + col[1][i] * torque[1] + col[2][i] * torque[2]
-                                      + col[3][i] * thrust) for i in range(n)) for r in range(3)]
-        sat_pos = [wanted[r] - achieved[r] > 1e-6 for r in range(3)]
-        sat_neg = [wanted[r] - achieved[r] < -1e-6 for r in range(3)]
+            u[i] += c_y[i] * ty
+        if min(u) < 0.0 or max(u) > 1.0:
+            self._desaturate(u, c_y, self._hi_yaw, increase_only=False)
+            self._desaturate(u, self._neg_t, hi, increase_only=True)
+        out = [0.0 if x < 0.0 else (1.0 if x > 1.0 else x) for x in u]
+        Bn = self._Bn
+        sat_pos = [False, False, False]
+        sat_neg = [False, False, False]
+        for r, want in enumerate((tr, tp, ty)):
+            row = Bn[r]
+            un = want - (row[0] * out[0] + row[1] * out[1] + row[2] * out[2] + row[3] * out[3])
+            sat_pos[r] = un > 1e-6
+            sat_neg[r] = un < -1e-6
         return out, sat_pos, sat_neg
 
     def signal(self, rel_thrust: float) -> float:
@@ -243,21 +253,29 @@ class LandDetector:
         self.ground_contact = True
         self._t_gc = self._t_ml = self._t_l = 0.0
 
-    def update(self, armed: bool, vz: float, vxy: float, rate_xy: float, thrust: float, climb_ctrl: bool,
-               params: object, dt: float) -> None:
+    def set_params(self, params: object) -> None:
         get = params.get  # type: ignore[attr-defined]
+        self.hover, self.tmin = get("MPC_THR_HOVER"), get("MPC_THR_MIN")
+        self.zmax, self.xymax = get("LNDMC_Z_VEL_MAX"), get("LNDMC_XY_VEL_MAX")
+        self.rot_max = math.radians(get("LNDMC_ROT_MAX"))
+        self.stage = get("LNDMC_TRIG_TIME") / 3.0
+
+    def update(self, armed: bool, vz: float, vxy: float, rate_xy: float, thrust: float, climb_ctrl: bool,
+               dt: float) -> None:
         if not armed:
             self.landed = self.maybe_landed = self.ground_contact = True
             self._t_gc = self._t_ml = self._t_l = 0.0
             return
-        hover, tmin = get("MPC_THR_HOVER"), get("MPC_THR_MIN")
-        zmax = get("LNDMC_Z_VEL_MAX") * (2.5 if self.maybe_landed else 1.0)
-        rot_max = math.radians(get("LNDMC_ROT_MAX")) * (2.5 if self.maybe_landed else 1.0)
+        hover, tmin = self.hover, self.tmin
+        widen = 2.5 if self.maybe_landed else 1.0
         low_thr = thrust <= tmin + (hover - tmin) * 0.3
-        gc = low_thr and abs(vz) <= zmax and vxy <= get("LNDMC_XY_VEL_MAX")
+        gc = low_thr and abs(vz) <= self.zmax * widen and vxy <= self.xymax
+        if not gc and not self.ground_contact and not self.maybe_landed and not self.landed:
+            self._t_gc = self._t_ml = self._t_l = 0.0  # what the full update would do here
+            return  # flying: nothing else to update (the common case)
         ml_thr = thrust <= (tmin + (hover - tmin) * 0.1 if climb_ctrl else 0.08 + 0.01)
-        ml = gc and ml_thr and rate_xy <= rot_max
-        stage = get("LNDMC_TRIG_TIME") / 3.0
+        ml = gc and ml_thr and rate_xy <= self.rot_max * widen
+        stage = self.stage
         self.ground_contact, self._t_gc = _hyst(gc, self.ground_contact, self._t_gc, stage, dt)
         self.maybe_landed, self._t_ml = _hyst(ml, self.maybe_landed, self._t_ml, stage, dt)
         self.landed, self._t_l = _hyst(self.maybe_landed, self.landed, self._t_l, stage, dt)

@@ -109,6 +109,7 @@ class AutopilotCore:
         self.landed_since: float | None = None
         self.hold_pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self.home: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.hold_idle = True
         self.hold_yaw = 0.0
         self.rates_sp = (0.0, 0.0, 0.0)
         self.thrust_sp = 0.0
@@ -125,6 +126,13 @@ class AutopilotCore:
 
     def apply_params(self) -> None:
         self.rate.set_gains(self.params)
+        self.land.set_params(self.params)
+        p0 = self.params
+        self.of_loss_t = p0.get("COM_OF_LOSS_T")
+        self.obl_action = OBL_ACTIONS.get(int(p0.get("COM_OBL_RC_ACT")), "POSCTL")
+        self.disarm_land = p0.get("COM_DISARM_LAND")
+        self.disarm_prflt = p0.get("COM_DISARM_PRFLT")
+        self.yaw_weight = p0.get("MC_YAW_WEIGHT")
         self.mixer.thr_fac = self.params.get("THR_MDL_FAC")
         p = self.params
         self.att_gains = (p.get("MC_ROLL_P"), p.get("MC_PITCH_P"), p.get("MC_YAW_P"))
@@ -146,7 +154,7 @@ class AutopilotCore:
         self.setpoint = sp
 
     def offboard_signal(self, t: float) -> bool:
-        return t - self.offboard_t < self.params.get("COM_OF_LOSS_T")
+        return t - self.offboard_t < self.of_loss_t
 
     def arm(self, t: float, arm: bool, force: bool) -> tuple[bool, str]:
         """MAV_CMD_COMPONENT_ARM_DISARM. Returns (accepted, reason)."""
@@ -213,6 +221,8 @@ class AutopilotCore:
         self._event("mode", f"{old} -> {nav} ({why})")
 
     def _capture_hold(self) -> None:
+        # PX4 loiter.cpp: activated while landed -> idle setpoint, not a hover on the ground
+        self.hold_idle = self.land.landed
         s = self._state
         if s is not None:
             self.hold_pos = s.position_m
@@ -224,11 +234,10 @@ class AutopilotCore:
     # -- the loop ------------------------------------------------------------------------------
 
     def _commander(self, t: float) -> None:
-        p = self.params
         # offboard loss is a mode fallback, no Hold delay; re-evaluated each cycle (PX4_CORE 7.3)
         if self.armed and self.user_mode == "OFFBOARD":
             if not self.offboard_signal(t):
-                action = OBL_ACTIONS.get(int(p.get("COM_OBL_RC_ACT")), "POSCTL")
+                action = self.obl_action
                 if self.nav_state == "OFFBOARD":
                     self._event("failsafe", f"offboard signal lost: {action}")
                     self._say(MAV_SEVERITY_WARNING, f"Failsafe activated: offboard signal lost, {action}")
@@ -250,11 +259,11 @@ class AutopilotCore:
             elif self.taken_off:
                 if self.landed_since is None:
                     self.landed_since = t
-                lim = p.get("COM_DISARM_LAND")
+                lim = self.disarm_land
                 if lim > 0 and t - self.landed_since >= lim:
                     self._disarm("auto-disarm after landing")
             else:
-                lim = p.get("COM_DISARM_PRFLT")
+                lim = self.disarm_prflt
                 if lim > 0 and t - self.armed_t >= lim:
                     self._disarm("auto-disarm: no take-off")
 
@@ -262,7 +271,8 @@ class AutopilotCore:
         """One control period at sim time t with the (true) vehicle state; returns motor signals."""
         self.t = t
         self._state = state
-        for _ in self.params.drain_changes():
+        if self.params.changed:
+            self.params.drain_changes()
             self.apply_params()
         w = state.body_rates_rad_s
         a = 0.1  # 1st-order low-pass on the rate derivative (D term input; ~20 Hz at 1 kHz)
@@ -274,7 +284,7 @@ class AutopilotCore:
         vz = state.velocity_m_s[2]
         vxy = math.hypot(state.velocity_m_s[0], state.velocity_m_s[1])
         self.land.update(self.armed, vz, vxy, math.hypot(w[0], w[1]), self.thrust_sp,
-                         self.nav_state not in ("OFFBOARD", "STAB", "TERMINATION"), self.params, dt)
+                         self.nav_state not in ("OFFBOARD", "STAB", "TERMINATION"), dt)
         if not self.armed or self.nav_state == "TERMINATION":
             self.rate.reset()
             self.thrust_sp = 0.0
@@ -290,13 +300,13 @@ class AutopilotCore:
             elif sp.kind == "attitude":
                 self.q_sp = sp.q
                 self.rates_sp = attitude_rates(state.attitude_q, sp.q, self.att_gains,
-                                               self.params.get("MC_YAW_WEIGHT"), self.rate_max, sp.yaw_rate)
+                                               self.yaw_weight, self.rate_max, sp.yaw_rate)
             else:
                 torque_direct = sp.torque
         else:
             self._position_mode(state)
             self.rates_sp = attitude_rates(state.attitude_q, self.q_sp, self.att_gains,
-                                           self.params.get("MC_YAW_WEIGHT"), self.rate_max)
+                                           self.yaw_weight, self.rate_max)
         landed = self.land.maybe_landed or self.land.landed
         if torque_direct is None:
             tau = self.rate.update(w, self.rates_sp, self._accel, dt, landed)
@@ -342,7 +352,7 @@ class AutopilotCore:
             vz_sp = None
         if vz_sp is not None:
             az = 4.0 * (vz_sp - vel[2])
-        if self.land.maybe_landed and nav == "AUTO_LAND":  # touchdown: idle
+        if (self.land.maybe_landed and nav == "AUTO_LAND") or (self.hold_idle and nav in ("AUTO_LOITER", "POSCTL")):
             self.thrust_sp = 0.0
             self.q_sp = euler_to_quat(0.0, 0.0, self.hold_yaw)
             return

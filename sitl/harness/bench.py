@@ -111,3 +111,96 @@ def control_benchmarks(vehicle: VehicleModel) -> dict[str, object]:
 
 
 __all__ = ["Plant", "median_us", "plant_benchmarks", "plant_step_us"]
+
+
+def lockstep_benchmarks(sim_seconds: float = 6.0, setpoint_hz: float = 250.0) -> dict[str, float]:
+    """``sitl run --lockstep`` as its own process, with a minimal scripted responder (this process)
+    answering every frame at 250 Hz over real UDP on 127.0.0.1, 1 kHz physics, the vehicle taking
+    off and hovering with the arm swinging. Real-time factor from the bridge's summary, and the
+    bridge's own cost per control period: wall time per frame minus the physics and autopilot
+    steps it ran (measured in-process, in the air, on the rates path)."""
+    import json
+    import select
+    import socket
+    import subprocess
+    import sys
+    import tempfile
+    import time as _time
+    from pathlib import Path
+
+    from companion.vehicle import load_vehicle
+    from sitl.autopilot.core import AutopilotCore, Setpoint
+    from sitl.autopilot.params import ParamStore
+    from sitl.mavlink_io import UdpLink, mavlink
+
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(4)]
+    for sk in socks:
+        sk.bind(("127.0.0.1", 0))
+    ports = [sk.getsockname()[1] for sk in socks]
+    for sk in socks:
+        sk.close()
+    client = UdpLink("bench", ("127.0.0.1", ports[1]), ("127.0.0.1", ports[0]), 1, 191)
+    tmp = Path(tempfile.mkdtemp(prefix="am_bench_"))
+    summary_path = tmp / "summary.json"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sitl.cli", "run", "--lockstep", "--duration", str(sim_seconds),
+         "--frame-hz", str(setpoint_hz), "--offboard-port", str(ports[0]), "--offboard-remote-port", str(ports[1]),
+         "--gcs-port", str(ports[2]), "--gcs-remote-port", str(ports[3]), "--summary-json", str(summary_path)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    sent = {"interval": False, "mode": False, "arm": False}
+
+    def answer(m: object) -> None:
+        # fly: stream, OFFBOARD at 0.3 s, arm at 0.4 s, climb, then hover (arm swinging, in the air)
+        if m.get_type() == "HEARTBEAT" and not sent["interval"]:  # type: ignore[attr-defined]
+            client.mav.command_long_send(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                         mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 1e6 / setpoint_hz, 0, 0, 0, 0, 0)
+            sent["interval"] = True
+        if m.get_type() != "ATTITUDE_QUATERNION":  # type: ignore[attr-defined]
+            return
+        t = m.time_boot_ms / 1000.0  # type: ignore[attr-defined]
+        if t > 0.3 and not sent["mode"]:
+            client.mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 29, 6, 0, 0, 0, 0, 0)
+            sent["mode"] = True
+        if t > 0.4 and not sent["arm"]:
+            client.mav.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+            sent["arm"] = True
+        thrust = 0.0 if t < 0.4 else (0.6 if t < 1.5 else 0.49)
+        client.mav.set_attitude_target_send(m.time_boot_ms, 1, 1, 128, [1, 0, 0, 0],  # type: ignore[attr-defined]
+                                            0.0, 0.0, 0.0, thrust)
+
+    deadline = _time.monotonic() + 60.0 + 2.0 * sim_seconds
+    try:
+        while proc.poll() is None and _time.monotonic() < deadline:
+            select.select([client.sock], [], [], 0.05)
+            client.poll(answer)
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+        proc.wait(timeout=10)
+        client.close()
+    out = json.loads(summary_path.read_text())
+    final_z = float(out["final"]["position_m"][2])
+    v = load_vehicle()
+    core = AutopilotCore(v, ParamStore())
+    core.armed = True
+    core.nav_state = core.user_mode = "OFFBOARD"
+    plant = Plant(v, ground_z_m=None)
+    st = [plant.initial_state(position_m=(0.0, 0.0, 5.0))]
+
+    def steps(n: int) -> None:
+        s = st[0]
+        for _ in range(n):
+            t = s.t_s
+            core.offboard_setpoint(Setpoint(t, "rates", 0.49, rates=(0.0, 0.0, 0.0)))
+            u = core.step(t, s, 1e-3)
+            s = plant.step_rotor(s, u, 1e-3)
+        st[0] = s
+
+    phys_us = median_us(steps, 1000, 5)
+    frames = out["sim_time_s"] * setpoint_hz
+    wall_per_frame_us = float(out["wall_time_s"]) / frames * 1e6
+    per_frame_physics = phys_us * 1000.0 / setpoint_hz
+    return {"lockstep_realtime_factor": round(float(out["realtime_factor"]), 1),
+            "lockstep_frame_us": round(wall_per_frame_us, 1),
+            "bridge_overhead_us": round(wall_per_frame_us - per_frame_physics, 1),
+            "physics_and_autopilot_step_us": round(phys_us, 2), "lockstep_bench_final_altitude_m": round(final_z, 2)}

@@ -1,0 +1,143 @@
+"""The PX4-like autopilot core without sockets (issue #4)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from companion.vehicle import VehicleModel
+from sitl.autopilot.core import AutopilotCore, Setpoint, decode_custom_mode, encode_custom_mode
+from sitl.autopilot.params import ParamError, ParamStore, load_qgc_params
+from sitl.plant import Plant
+
+DT = 1e-3
+
+
+def make(vehicle: VehicleModel, **params: float) -> tuple[AutopilotCore, Plant, object]:
+    ps = ParamStore()
+    ps.set("THR_MDL_FAC", vehicle.rotors.thr_mdl_fac)
+    ps.set("MPC_THR_HOVER", vehicle.total_mass_kg * vehicle.gravity_m_s2 / (4 * vehicle.rotors.max_thrust_n))
+    for k, v in params.items():
+        ps.set(k, v)
+    core = AutopilotCore(vehicle, ps)
+    plant = Plant(vehicle, arm_motion_enabled=False)
+    state = plant.initial_state(motor_signal=(0.0,) * 4)
+    return core, plant, state
+
+
+def fly(core, plant, state, t0, seconds, sp_fn=None, every=4):
+    n = round(seconds / DT)
+    t = t0
+    for k in range(n):
+        t = t0 + k * DT
+        if sp_fn is not None and k % every == 0:
+            core.offboard_setpoint(sp_fn(t))
+        u = core.step(t, state, DT)
+        state = plant.step_rotor(state, u, DT)
+    return state, t + DT
+
+
+def offboard_armed(vehicle, thrust=0.62, **params):
+    core, plant, s = make(vehicle, **params)
+    sp = lambda t: Setpoint(t, "rates", thrust, rates=(0.0, 0.0, 0.0))  # noqa: E731
+    s, t = fly(core, plant, s, 0.0, 0.2, sp)
+    assert core.set_mode(t, 6, 0)[0]
+    assert core.arm(t, True, False)[0]
+    s, t = fly(core, plant, s, t, 1.5, sp)
+    return core, plant, s, t
+
+
+def test_custom_mode_layout() -> None:
+    assert encode_custom_mode(6, 0) == 393216
+    assert encode_custom_mode(4, 3) == 50593792
+    assert encode_custom_mode(4, 6) == 100925440
+    assert decode_custom_mode(100925440) == (4, 6)
+
+
+def test_rate_controller_tracks_a_rate_step(vehicle: VehicleModel) -> None:
+    core, plant, s, t = offboard_armed(vehicle)
+    hover = core.params.get("MPC_THR_HOVER")
+    step = lambda tt: Setpoint(tt, "rates", hover, rates=(1.0, 0.0, 0.0))  # noqa: E731
+    s, t = fly(core, plant, s, t, 0.3, step)
+    p = s.body_rates_rad_s[0]
+    assert p == pytest.approx(1.0, abs=0.1)  # PX4 default gains reach the 1 rad/s step in < 0.3 s
+    assert abs(s.body_rates_rad_s[1]) < 0.1 and abs(s.body_rates_rad_s[2]) < 0.1
+
+
+def test_hover_at_the_thrust_the_curve_predicts(vehicle: VehicleModel) -> None:
+    core, plant, s, t = offboard_armed(vehicle)
+    hover = vehicle.total_mass_kg * vehicle.gravity_m_s2 / (4 * vehicle.rotors.max_thrust_n)  # linear: 0.49
+    assert hover == pytest.approx(0.4905)
+    sp = lambda tt: Setpoint(tt, "rates", hover, rates=(0.0, 0.0, 0.0))  # noqa: E731
+    s, t = fly(core, plant, s, t, 0.5, sp)  # motors settle
+    vz0 = s.velocity_m_s[2]
+    s, t = fly(core, plant, s, t, 1.0, sp)
+    assert abs(s.velocity_m_s[2] - vz0) < 0.02  # no vertical acceleration at that thrust
+
+
+def test_thrust_curve_is_inverted_in_the_output_driver(vehicle: VehicleModel) -> None:
+    import dataclasses
+
+    v = dataclasses.replace(vehicle, rotors=dataclasses.replace(vehicle.rotors, thr_mdl_fac=0.5))
+    core, plant, s = make(v)
+    for rel in (0.1, 0.5, 0.9):
+        u = core.mixer.signal(rel)
+        assert v.rotors.thrust_from_signal(u) / v.rotors.max_thrust_n == pytest.approx(rel, abs=1e-9)
+
+
+def test_auto_disarm_without_take_off(vehicle: VehicleModel) -> None:
+    core, plant, s = make(vehicle, COM_DISARM_PRFLT=2.0)
+    s, t = fly(core, plant, s, 0.0, 0.1)
+    assert core.arm(t, True, False)[0]  # Hold, on the ground: allowed
+    s, t = fly(core, plant, s, t, 1.9)
+    assert core.armed
+    s, t = fly(core, plant, s, t, 0.2)
+    assert not core.armed
+    assert any("no take-off" in e.text for e in core.events)
+
+
+def test_offboard_setpoints_act_only_in_offboard(vehicle: VehicleModel) -> None:
+    core, plant, s = make(vehicle)
+    sp = lambda t: Setpoint(t, "rates", 0.9, rates=(2.0, 0.0, 0.0))  # noqa: E731
+    s, t = fly(core, plant, s, 0.0, 0.2, sp)
+    assert core.arm(t, True, False)[0]  # armed in Hold, setpoints streaming
+    s, t = fly(core, plant, s, t, 0.5, sp)
+    assert s.position_m[2] < 0.05 and abs(s.body_rates_rad_s[0]) < 0.05  # Hold idles on the ground
+
+
+def test_failsafe_disarm_and_return_of_the_signal(vehicle: VehicleModel) -> None:
+    core, plant, s, t = offboard_armed(vehicle, COM_OBL_RC_ACT=5)
+    s, t = fly(core, plant, s, t, 1.05)  # no setpoints for > COM_OF_LOSS_T
+    assert core.nav_state == "AUTO_LOITER" and core.user_mode == "OFFBOARD"
+    sp = lambda tt: Setpoint(tt, "rates", 0.49, rates=(0.0, 0.0, 0.0))  # noqa: E731
+    s, t = fly(core, plant, s, t, 0.1, sp)
+    assert core.nav_state == "OFFBOARD"  # the fallback ends when the signal returns
+
+
+def test_params_load_from_a_qgc_file(tmp_path: Path) -> None:
+    f = tmp_path / "x.params"
+    f.write_text("# Onboard parameters for Vehicle 1\n#\n# Vehicle-Id Component-Id Name Value Type\n"
+                 "1\t1\tCOM_OF_LOSS_T\t0.5\t9\n1\t1\tCOM_OBL_RC_ACT\t4\t6\n")
+    ps = ParamStore()
+    assert load_qgc_params(ps, f) == ["COM_OF_LOSS_T", "COM_OBL_RC_ACT"]
+    assert ps["COM_OF_LOSS_T"] == 0.5 and ps["COM_OBL_RC_ACT"] == 4
+    f.write_text("1\t1\tCOM_OF_LOSS_T\t99\t9\n")
+    with pytest.raises(ParamError, match=r"x.params:1: COM_OF_LOSS_T: 99 is outside"):
+        load_qgc_params(ps, f)
+    f.write_text("1\t1\tCOM_OBL_RC_ACT\t4\t9\n")
+    with pytest.raises(ParamError, match="type 9 but the parameter is type 6"):
+        load_qgc_params(ps, f)
+    assert ps["COM_OF_LOSS_T"] == 0.5  # a refused value leaves the old one
+
+
+def test_param_store_rules() -> None:
+    ps = ParamStore()
+    with pytest.raises(ParamError, match="unknown"):
+        ps.set("NOPE", 1)
+    with pytest.raises(ParamError, match="whole numbers"):
+        ps.set("COM_OBL_RC_ACT", 1.5)
+    with pytest.raises(ParamError, match="finite"):
+        ps.set("COM_OF_LOSS_T", math.nan)
+    assert ps.set("MC_ROLLRATE_P", 0.1) == pytest.approx(0.1, abs=1e-7)  # stored as float32
