@@ -596,6 +596,7 @@ class Bridge:
             "malformed_dropped": sum(lk.malformed for lk in self.links),
             "rejected_signing": sum(lk.rejected_signing for lk in self.links),
             "setpoints": self.setpoints,
+            "last_setpoint_s": self.core.offboard_t if math.isfinite(self.core.offboard_t) else None,
             "invalid_setpoints": self.invalid_setpoints,
             "ignored_other_system": self.ignored_other_system,
             "mode_changes": [dataclasses.asdict(e) for e in ev if e.kind == "mode"],

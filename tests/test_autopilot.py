@@ -81,7 +81,7 @@ def test_thrust_curve_is_inverted_in_the_output_driver(vehicle: VehicleModel) ->
     import dataclasses
 
     v = dataclasses.replace(vehicle, rotors=dataclasses.replace(vehicle.rotors, thr_mdl_fac=0.5))
-    core, plant, s = make(v)
+    core, _, _ = make(v)
     for rel in (0.1, 0.5, 0.9):
         u = core.mixer.signal(rel)
         assert v.rotors.thrust_from_signal(u) / v.rotors.max_thrust_n == pytest.approx(rel, abs=1e-9)

@@ -130,18 +130,16 @@ def test_lockstep_offboard_loss_fails_safe_within_the_timeout() -> None:
         stream(c, 0.5, 0.0)
         assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 29, 6, 0).result == mavlink.MAV_RESULT_ACCEPTED
         assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0).result == mavlink.MAV_RESULT_ACCEPTED
-        stream(c, 2.0, 0.6)  # climb
-        last = c.wait_type("ATTITUDE_QUATERNION")
-        t_stop = last.time_boot_ms / 1000.0  # the last setpoint answers this frame
-        c.rates(last.time_boot_ms, 0.0, 0.0, 0.0, 0.6)
+        stream(c, 2.0, 0.6)  # climb, then silence
         hb = c.wait(lambda m: m.get_type() == "HEARTBEAT" and decode_custom_mode(m.custom_mode) == (4, 6), 20.0)
         assert hb is not None
         summary = rb.stop()
     fs = [e for e in summary["mode_changes"] if "offboard signal lost" in e["text"]]
     assert fs and "AUTO_LAND" in fs[0]["text"]
-    # the bridge stamps a setpoint with the sim time of its arrival: at most one frame after t_stop
-    delay = fs[0]["t"] - t_stop
-    assert 1.0 - 1e-6 <= delay <= 1.0 + 0.004 + 0.004 + 1e-6  # COM_OF_LOSS_T + a frame + a control period
+    # a setpoint is stamped with the sim time it arrived at (as PX4 does); the failsafe must fire
+    # COM_OF_LOSS_T after the last one, within one control period (1 ms)
+    delay = fs[0]["t"] - summary["last_setpoint_s"]
+    assert 1.0 - 1e-6 <= delay <= 1.0 + 0.001 + 1e-6
 
 
 def test_failure_injection_denied_then_effective() -> None:
@@ -289,6 +287,7 @@ def _inject_args(port: int, **kw):
 
 def test_sitl_inject_confirms_denies_and_times_out(capsys) -> None:
     from mavclient import free_udp_ports
+
     from sitl.inject import run_inject
 
     with RunningBridge(lockstep=False) as rb:
