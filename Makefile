@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench crosscheck clean
+.PHONY: demo test test-peers lint bench crosscheck clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -19,6 +19,11 @@ demo: $(STAMP)
 
 test: $(STAMP) lint
 	$(BIN)/python -m pytest -q -m "not slow and not peer"
+
+# real third-party peers (MAVProxy) against `sitl run`; not part of the default run
+test-peers: $(STAMP)
+	$(BIN)/python -m pip install --quiet mavproxy
+	$(BIN)/python -m pytest -q -m peer
 
 lint: $(STAMP)
 	$(BIN)/ruff check companion sitl tests
