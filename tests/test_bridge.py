@@ -305,3 +305,38 @@ def test_sitl_inject_confirms_denies_and_times_out(capsys) -> None:
     nobody = free_udp_ports(1)[0]
     assert run_inject(_inject_args(nobody, effectiveness=0.5, timeout=0.5)) == 1
     assert "no vehicle heartbeat" in capsys.readouterr().err
+
+
+def test_attitude_setpoint_type_mask_7_reaches_the_commanded_attitude() -> None:
+    from companion.link import frames
+    from companion.rotation import euler_to_quat
+
+    roll_ned = 0.2  # FRD/NED roll, right wing down
+    q_ned = euler_to_quat(*frames.euler_internal_to_ned(roll_ned, 0.0, 0.0))
+    with RunningBridge(lockstep=False) as rb, rb.client() as c:
+        stream(c, 0.3, 0.0)
+        assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 29, 6, 0).result == mavlink.MAV_RESULT_ACCEPTED
+        assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0).result == mavlink.MAV_RESULT_ACCEPTED
+        stream(c, 1.0, 0.6)
+
+        att = []
+
+        def hold(m) -> bool:
+            if m.get_type() == "ATTITUDE_QUATERNION":
+                c.mav.set_attitude_target_send(m.time_boot_ms, 1, 1, 7, list(q_ned), 0, 0, 0, 0.55)
+            if m.get_type() == "ATTITUDE":
+                att.append(m)
+            return len(att) > 120  # ~1.2 s at 100 Hz
+
+        assert c.wait(hold, timeout=15.0) is not None
+        assert att[-1].roll == pytest.approx(roll_ned, abs=0.03)  # MC_ROLL_P = 6.5 settles in < 1 s
+        assert abs(att[-1].pitch) < 0.03
+
+
+def test_commands_for_another_system_are_ignored() -> None:
+    with RunningBridge(lockstep=False) as rb, rb.client() as c:
+        c.wait_type("HEARTBEAT")
+        c.mav.command_long_send(42, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 21196, 0, 0, 0, 0, 0)
+        assert c.wait(lambda m: m.get_type() == "COMMAND_ACK", timeout=1.0) is None
+        summary = rb.stop()
+    assert summary["ignored_other_system"] >= 1 and not summary["final"]["armed"]
