@@ -92,9 +92,20 @@ class BacksteppingNtsmController:
     # ------------------------------------------------------------------------------------------
 
     def step(self, meas: Measurement, ref: Reference, dt: float) -> ControlOutput:
+        U1, phi_d, theta_d, x1d, x1d_dot, x1d_ddot = self.position_stage(meas, ref, dt)
+        ua = self.attitude_stage(meas, x1d, x1d_dot, x1d_ddot, dt)
+        out = ControlOutput(U1, (ua[0], ua[1], ua[2]), (phi_d, theta_d, ref.yaw_rad))
+        self.applied = [U1, ua[0], ua[1], ua[2]]  # until the shell says otherwise (note_applied)
+        return out
+
+    def position_stage(
+        self, meas: Measurement, ref: Reference, dt: float
+    ) -> tuple[float, float, float, tuple[float, float, float], tuple[float, float, float],
+               tuple[float, float, float]]:
+        """Steps 1-3 of spec 2.5: position ESO, NTSM and adaptation -> U1 [N] and the filtered
+        desired attitude (x1d, x1d_dot, x1d_ddot). Also the position stage of the rates cascade."""
         m, g = self.m, self.g
         gp = self.gains.position
-        ga = self.gains.attitude
         bz = meas.body_z
         pos, vel = meas.position_m, meas.velocity_m_s
         eta, x2 = meas.euler_rad, meas.euler_rates_rad_s
@@ -115,6 +126,7 @@ class BacksteppingNtsmController:
             applied = prod
         else:
             applied = self.applied
+        self._applied_now = applied
         varA = self.variant == "A"
 
         # 1. position ESO (previous applied thrust, current R b3)
@@ -180,7 +192,17 @@ class BacksteppingNtsmController:
         xi[1] += dt * xid[1]
         xid[0] += dt * acc0
         xid[1] += dt * acc1
+        return U1, phi_d, theta_d, x1d, x1d_dot, x1d_ddot
 
+    def attitude_stage(self, meas: Measurement, x1d: tuple[float, float, float],
+                       x1d_dot: tuple[float, float, float], x1d_ddot: tuple[float, float, float],
+                       dt: float) -> list[float]:
+        """Step 4 of spec 2.5: attitude ESO, NTSM (Eq. 32) and adaptation -> body torques [N*m]."""
+        ga = self.gains.attitude
+        eta, x2 = meas.euler_rad, meas.euler_rates_rad_s
+        rho, bh = self.rho_hat, self.b_hat
+        use_eso, adaptive = self.use_eso, self.adaptive
+        applied = self._applied_now
         # 4. attitude ESO (previous applied torques), NTSM, adaptation
         J = self.J
         c = self._f1c
@@ -221,9 +243,7 @@ class BacksteppingNtsmController:
             ua[i] = u
         if adaptive:
             self._adapt_attitude(ua, sa, Na, dt)
-        out = ControlOutput(U1, (ua[0], ua[1], ua[2]), (phi_d, theta_d, ref.yaw_rad))
-        self.applied = [U1, ua[0], ua[1], ua[2]]  # until the shell says otherwise (note_applied)
-        return out
+        return ua
 
     # -- adaptive laws with projection ---------------------------------------------------------
 

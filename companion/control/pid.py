@@ -41,6 +41,25 @@ class PidController:
         """PID has no model-based estimator to feed."""
 
     def step(self, meas: Measurement, ref: Reference, dt: float) -> ControlOutput:
+        U1, phi_d, theta_d, x1d, x1d_dot, _ = self.position_stage(meas, ref, dt)
+        gn = self.gains
+        eta, x2 = meas.euler_rad, meas.euler_rates_rad_s
+        ia = self.int_attitude
+        ua = [0.0, 0.0, 0.0]
+        for i in range(3):
+            e = x1d[i] - eta[i]
+            if i == 2:
+                e = wrap_pi(e)
+            ua[i] = gn.kp_attitude[i] * e + gn.kd_attitude[i] * (x1d_dot[i] - x2[i]) \
+                + gn.ki_attitude[i] * ia[i]
+            ia[i] += dt * e
+        return ControlOutput(U1, (ua[0], ua[1], ua[2]), (phi_d, theta_d, ref.yaw_rad))
+
+    def position_stage(
+        self, meas: Measurement, ref: Reference, dt: float
+    ) -> tuple[float, float, float, tuple[float, float, float], tuple[float, float, float],
+               tuple[float, float, float]]:
+        """Position PID -> U1 [N] and the filtered desired attitude (x1d, x1d_dot, x1d_ddot)."""
         gn = self.gains
         m, g = self.m, self.g
         pos, vel = meas.position_m, meas.velocity_m_s
@@ -67,14 +86,4 @@ class PidController:
         xi[1] += dt * xid[1]
         xid[0] += dt * acc0
         xid[1] += dt * acc1
-        eta, x2 = meas.euler_rad, meas.euler_rates_rad_s
-        ia = self.int_attitude
-        ua = [0.0, 0.0, 0.0]
-        for i in range(3):
-            e = x1d[i] - eta[i]
-            if i == 2:
-                e = wrap_pi(e)
-            ua[i] = gn.kp_attitude[i] * e + gn.kd_attitude[i] * (x1d_dot[i] - x2[i]) \
-                + gn.ki_attitude[i] * ia[i]
-            ia[i] += dt * e
-        return ControlOutput(U1, (ua[0], ua[1], ua[2]), (phi_d, theta_d, ref.yaw_rad))
+        return U1, phi_d, theta_d, x1d, x1d_dot, (acc0, acc1, 0.0)

@@ -1,0 +1,73 @@
+"""``companion``: the companion-computer command line (a shell)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from companion.config import ConfigError
+from companion.control.gains import CONTROLLERS_DIR
+from companion.mission import MISSIONS_DIR, load_mission
+from companion.vehicle import DEFAULT_VEHICLE, load_vehicle
+
+CONTROLLERS = {"ftc": CONTROLLERS_DIR / "ftc_rates.toml", "pid": CONTROLLERS_DIR / "pid.toml"}
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from companion.service import CompanionService, ServiceConfig
+
+    vehicle = load_vehicle(args.vehicle)
+    mission = load_mission(args.mission)
+    gains = args.gains or CONTROLLERS[args.controller]
+    cfg = ServiceConfig(connect=args.connect, sysid=args.sysid, control_hz=args.rate, arm=args.arm,
+                        stale_s=args.stale_ms / 1000.0, timeout_s=args.timeout, summary_json=args.summary_json)
+    res = CompanionService(cfg, vehicle, gains, mission).run()
+    if args.json:
+        print(json.dumps(res.summary))
+    return res.exit_code
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    v = load_vehicle(args.vehicle)
+    print(f"{v.name}: {v.total_mass_kg:.3f} kg, inertia {v.inertia_diag_kg_m2}, "
+          f"hover thrust {v.hover_thrust_per_rotor_n:.2f} N per rotor")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="companion", description="fault-tolerant companion controller")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("run", help="fly a mission over MAVLink (PX4 OFFBOARD, body rates + thrust)")
+    p.add_argument("--connect", default="udpin:0.0.0.0:14540", help="pymavlink connection string")
+    p.add_argument("--sysid", type=int, default=1, help="the vehicle's system id")
+    p.add_argument("--controller", choices=sorted(CONTROLLERS), default="ftc")
+    p.add_argument("--gains", type=Path, default=None, help="gain file (overrides --controller's)")
+    p.add_argument("--mission", type=Path, default=MISSIONS_DIR / "helix.toml")
+    p.add_argument("--vehicle", type=Path, default=DEFAULT_VEHICLE)
+    p.add_argument("--rate", type=float, default=250.0, help="control and telemetry rate [Hz]")
+    p.add_argument("--arm", action="store_true", help="allow the companion to arm the vehicle")
+    p.add_argument("--stale-ms", type=float, default=100.0, help="telemetry watchdog [ms]")
+    p.add_argument("--timeout", type=float, default=120.0, help="wall-time bound [s]")
+    p.add_argument("--summary-json", type=Path, default=None)
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=cmd_run)
+    p = sub.add_parser("check-vehicle", help="load and validate a vehicle file")
+    p.add_argument("--vehicle", type=Path, default=DEFAULT_VEHICLE)
+    p.set_defaults(func=cmd_check)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ConfigError as exc:
+        print(f"companion: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

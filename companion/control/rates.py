@@ -1,0 +1,128 @@
+"""Rates-mode output: the FTC (or PID) cascade on top of an autopilot's rate loop
+(CONTROL_SPEC 2.6; what PX4 >= 1.14 accepts from a companion: SET_ATTITUDE_TARGET type_mask 128).
+
+Design (ours, after spec 2.6):
+
+* **Position stage**: the controller's own (the FTC's back-stepping NTSM with rho_hat1 / b_hat1 and
+  the position ESO, or the PID's), unchanged: U1 [N] and the filtered desired attitude. U1 becomes
+  the autopilot's normalized collective thrust through the vehicle model: PX4 inverts THR_MDL_FAC in
+  its output driver and adds no hover compensation, so T_norm = U1 / (n_rotors * T_max).
+* **Attitude stage, kinematic level**: with e1 = eta - eta_d (yaw wrapped),
+  eta_dot_cmd = eta_d_dot - c1 e1 - k1 sig^lambda(e1) - z2, where z2 is the extended state of a
+  second-order linear ESO on eta_dot = W(eta) omega whose known input is W(eta) omega_sp (the previous
+  setpoint). z2 estimates how far the achieved Euler rates fall short of the commanded ones: that
+  is where a rotor fault and the arm's reaction moment show up at this level (the autopilot's rate
+  integrator removes the steady part; the ESO only sees the residual, so the two do not fight).
+  Then omega_sp = W(eta)^-1 eta_dot_cmd, clipped to MC_*RATE_MAX. c1 is bounded by the rate loop's
+  bandwidth (PX4 defaults ~20-30 rad/s); the terminal term k1 sig^lambda gives finite-time
+  convergence near zero error.
+* **PID in rates mode**: the same stage with k1 = 0 and no ESO (a proportional attitude loop, as
+  PX4's own MC_*_P), so that the comparison isolates the fault-tolerant parts.
+
+Every output is finite and within its limits; a non-finite measurement gives no output (None).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from companion.control.common import Measurement, wrap_pi
+from companion.control.factory import Controller
+from companion.rotation import body_rates_from_euler
+from companion.trajectory import Reference
+from companion.vehicle import VehicleModel
+
+
+@dataclass(frozen=True)
+class RatesStageGains:
+    c1: tuple[float, float, float] = (6.0, 6.0, 2.8)  # 1/s, as PX4's MC_ROLL_P/MC_PITCH_P/MC_YAW_P
+    k1: tuple[float, float, float] = (0.5, 0.5, 0.2)  # terminal attractor gain
+    lam: float = 0.7  # 0 < lambda < 1
+    eso_bandwidth_rad_s: float = 15.0  # 0 disables the ESO
+    rate_max_rad_s: tuple[float, float, float] = (math.radians(220.0), math.radians(220.0), math.radians(200.0))
+
+
+FTC_RATES = RatesStageGains(c1=(16.0, 16.0, 2.8), eso_bandwidth_rad_s=0.0)
+PID_RATES = RatesStageGains(c1=(16.0, 16.0, 2.8), k1=(0.0, 0.0, 0.0), eso_bandwidth_rad_s=0.0)
+
+
+class RatesSetpoint(NamedTuple):
+    thrust_norm: float  # 0..1, PX4 collective thrust
+    body_rates_rad_s: tuple[float, float, float]  # FLU
+    thrust_n: float  # U1 the position stage asked for
+    attitude_sp_rad: tuple[float, float, float]
+
+
+class RatesCascade:
+    def __init__(self, controller: Controller, vehicle: VehicleModel, gains: RatesStageGains) -> None:
+        self.ctrl = controller
+        self.name = controller.name
+        self.gains = gains
+        self.max_total_thrust_n = len(vehicle.rotors.rotors) * vehicle.rotors.max_thrust_n
+        self.reset()
+
+    def reset(self) -> None:
+        self.ctrl.reset()
+        self.z = [[0.0, 0.0] for _ in range(3)]  # ESO: [eta estimate, rate shortfall] per axis
+        self.omega_sp = (0.0, 0.0, 0.0)
+        self._started = False
+
+    @property
+    def rho_hat(self) -> list[float]:
+        return self.ctrl.rho_hat
+
+    @property
+    def b_hat(self) -> list[float]:
+        return self.ctrl.b_hat
+
+    def note_thrust(self, thrust_n: float) -> None:
+        """The thrust the autopilot was asked for (the position ESO's applied input)."""
+        self.ctrl.note_applied((thrust_n, 0.0, 0.0, 0.0))
+
+    def step(self, meas: Measurement, ref: Reference, dt: float) -> RatesSetpoint | None:
+        vals = (*meas.position_m, *meas.velocity_m_s, *meas.euler_rad, *meas.euler_rates_rad_s)
+        if not all(math.isfinite(v) for v in vals) or not dt > 0.0:
+            return None
+        U1, phi_d, theta_d, x1d, x1d_dot, _ = self.ctrl.position_stage(meas, ref, dt)
+        g = self.gains
+        eta = meas.euler_rad
+        if not self._started:
+            for i in range(3):
+                self.z[i] = [eta[i], 0.0]
+            self._started = True
+        # ESO on eta_dot = u + d with u = W(eta) omega_sp(previous)
+        wo = g.eso_bandwidth_rad_s
+        u_prev = _euler_rates(eta, self.omega_sp)
+        cmd = [0.0, 0.0, 0.0]
+        for i in range(3):
+            e1 = eta[i] - x1d[i]
+            if i == 2:
+                e1 = wrap_pi(e1)
+            c = x1d_dot[i] - g.c1[i] * e1
+            if g.k1[i] > 0.0 and e1 != 0.0:
+                c -= g.k1[i] * math.copysign(abs(e1) ** g.lam, e1)
+            if wo > 0.0:
+                z = self.z[i]
+                err = z[0] - eta[i]
+                if i == 2:
+                    err = wrap_pi(err)
+                z0, z1 = z[0], z[1]
+                z[0] = z0 + dt * (z1 + u_prev[i] - 2.0 * wo * err)
+                z[1] = z1 - dt * wo * wo * err
+                c -= z[1]
+            cmd[i] = c
+        w = body_rates_from_euler(eta[0], eta[1], cmd[0], cmd[1], cmd[2])
+        rm = g.rate_max_rad_s
+        omega = (max(-rm[0], min(rm[0], w[0])), max(-rm[1], min(rm[1], w[1])), max(-rm[2], min(rm[2], w[2])))
+        self.omega_sp = omega
+        thrust_norm = min(1.0, max(0.0, U1 / self.max_total_thrust_n))
+        self.note_thrust(thrust_norm * self.max_total_thrust_n)
+        return RatesSetpoint(thrust_norm, omega, U1, (phi_d, theta_d, ref.yaw_rad))
+
+
+def _euler_rates(eta: tuple[float, float, float], w: tuple[float, float, float]) -> tuple[float, float, float]:
+    from companion.rotation import euler_rates_from_body
+
+    return euler_rates_from_body(eta[0], eta[1], w[0], w[1], w[2])

@@ -1,0 +1,112 @@
+"""The companion's MAVLink link to the autopilot (pymavlink; a shell module).
+
+Connection strings are pymavlink's (``udpin:0.0.0.0:14540`` default, ``udpout:``, ``tcp:``, a serial
+device with ``--baud``). We speak as component 191 (MAV_COMP_ID_ONBOARD_COMPUTER) of the vehicle's
+system id, with HEARTBEAT type MAV_TYPE_ONBOARD_CONTROLLER. Telemetry is decoded through
+``companion.link.frames`` only; setpoints are SET_ATTITUDE_TARGET with type_mask 128 (body rates +
+normalized thrust; never THROTTLE_IGNORE).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Any, NamedTuple
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil
+
+from companion.link import frames
+
+MAV_COMP_ID_ONBOARD_COMPUTER = 191
+PX4_MAIN_OFFBOARD = 6
+
+
+class VehicleState(NamedTuple):
+    t_s: float  # autopilot time
+    position_m: tuple[float, float, float]  # internal world (z up)
+    velocity_m_s: tuple[float, float, float]
+    attitude_q: tuple[float, float, float, float]  # body FLU -> world
+    body_rates_rad_s: tuple[float, float, float]  # FLU
+
+
+def decode_odometry(m: Any) -> VehicleState | None:
+    """ODOMETRY (pose in MAV_FRAME_LOCAL_NED, twist in MAV_FRAME_BODY_FRD, as PX4) -> internal frames.
+    None if any field is not finite or the quaternion is degenerate."""
+    vals = [m.x, m.y, m.z, m.vx, m.vy, m.vz, m.rollspeed, m.pitchspeed, m.yawspeed, *m.q]
+    if not all(math.isfinite(v) for v in vals):
+        return None
+    n = math.sqrt(sum(c * c for c in m.q))
+    if not 0.5 < n < 1.5:
+        return None
+    q = frames.quat_ned_to_internal([c / n for c in m.q])
+    pos = frames.ned_to_internal((m.x, m.y, m.z))
+    vb = frames.frd_to_flu((m.vx, m.vy, m.vz))
+    if m.child_frame_id == mavutil.mavlink.MAV_FRAME_BODY_FRD:
+        w, x, y, z = q
+        R = ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+             (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+             (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
+        vel = tuple(R[i][0] * vb[0] + R[i][1] * vb[1] + R[i][2] * vb[2] for i in range(3))
+    else:  # twist already in the local frame
+        vel = frames.ned_to_internal((m.vx, m.vy, m.vz))
+    rates = frames.frd_to_flu((m.rollspeed, m.pitchspeed, m.yawspeed))
+    return VehicleState(m.time_usec * 1e-6, pos, (vel[0], vel[1], vel[2]), q, rates)
+
+
+class AutopilotLink:
+    def __init__(self, url: str, sysid: int = 1, baud: int = 921600) -> None:
+        self.conn = mavutil.mavlink_connection(url, baud=baud, source_system=sysid,
+                                               source_component=MAV_COMP_ID_ONBOARD_COMPUTER, autoreconnect=True)
+        self.sysid = sysid
+        self.target_component = 1
+        self.profile: str | None = None
+        self.sent = 0
+
+    def close(self) -> None:
+        self.conn.close()
+
+    def heartbeat(self) -> None:
+        self.conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavutil.mavlink.MAV_AUTOPILOT_INVALID,
+                                     0, 0, mavutil.mavlink.MAV_STATE_ACTIVE)
+
+    def recv(self, timeout: float) -> Any:
+        m = self.conn.recv_match(blocking=True, timeout=timeout)
+        if m is None or m.get_type() == "BAD_DATA":
+            return None
+        return m
+
+    @staticmethod
+    def detect_profile(hb: Any) -> str | None:
+        if hb.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4:
+            return "px4"
+        if hb.autopilot == mavutil.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA:
+            return "ardupilot"
+        return None
+
+    def request_interval(self, msg_id: int, hz: float) -> None:
+        self.conn.mav.command_long_send(self.sysid, self.target_component, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                        0, msg_id, 1e6 / hz if hz > 0 else -1, 0, 0, 0, 0, 0)
+
+    def set_mode_offboard(self) -> None:
+        self.conn.mav.command_long_send(self.sysid, self.target_component, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0,
+                                        mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN_OFFBOARD, 0,
+                                        0, 0, 0, 0)
+
+    def set_mode_px4(self, main: int, sub: int) -> None:
+        self.conn.mav.command_long_send(self.sysid, self.target_component, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0,
+                                        mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub, 0, 0, 0, 0)
+
+    def arm(self) -> None:
+        self.conn.mav.command_long_send(self.sysid, self.target_component,
+                                        mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+
+    def send_rates(self, t_s: float, body_rates_flu: tuple[float, float, float], thrust: float) -> None:
+        """SET_ATTITUDE_TARGET type_mask 128. Refuses (raises) anything non-finite or out of range:
+        the caller must never get here with such a value."""
+        r = frames.flu_to_frd(body_rates_flu)
+        if not (all(math.isfinite(x) for x in r) and math.isfinite(thrust) and 0.0 <= thrust <= 1.0):
+            raise ValueError(f"refusing a non-finite or out-of-range setpoint: rates {r}, thrust {thrust}")
+        self.conn.mav.set_attitude_target_send(int(t_s * 1000) & 0xFFFFFFFF, self.sysid, self.target_component, 128,
+                                               [1.0, 0.0, 0.0, 0.0], r[0], r[1], r[2], thrust)
+        self.sent += 1

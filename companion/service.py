@@ -1,0 +1,266 @@
+"""``companion run``: the loop on the companion computer (a shell: sockets, wall clock, files).
+
+telemetry (ODOMETRY, requested at the control rate) -> controller (rates cascade) -> setpoint
+(SET_ATTITUDE_TARGET type_mask 128). The control step runs on each ODOMETRY, so in a lockstep
+SITL every frame gets exactly one answer; time inside the controller is the autopilot's.
+
+Offboard state machine (MAVLINK_REFERENCE 10.3):
+  wait_telemetry -> prestream (>= 1 s of setpoints at zero thrust) -> offboard (DO_SET_MODE,
+  confirmed by HEARTBEAT custom_mode, retried) -> arm (only with --arm; refused otherwise) ->
+  takeoff -> hover -> helix -> hover_end -> land (AUTO.LAND) or hand back (Hold) -> done.
+A mode change by anyone else is a hand-back: commanding stops at once, the controller's
+integrators and estimates are reset, the event is logged. Watchdog: telemetry older than
+``stale_s`` (wall time, default 100 ms) stops the setpoint stream (so the autopilot's
+offboard-loss failsafe fires); a stale setpoint is never resent; the service then ends.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import statistics
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from companion.control.common import measure
+from companion.control.factory import make_controller
+from companion.control.gains import load_gains
+from companion.control.rates import FTC_RATES, PID_RATES, RatesCascade
+from companion.link.autopilot import PX4_MAIN_OFFBOARD, AutopilotLink, decode_odometry
+from companion.mission import Mission, MissionPlan
+from companion.vehicle import VehicleModel
+
+ODOMETRY_ID = 331
+
+
+@dataclass
+class ServiceConfig:
+    connect: str = "udpin:0.0.0.0:14540"
+    sysid: int = 1
+    control_hz: float = 250.0
+    arm: bool = False
+    stale_s: float = 0.1
+    prestream_s: float = 1.0
+    timeout_s: float = 120.0  # wall-time bound on the whole run
+    summary_json: Path | None = None
+
+
+@dataclass
+class ServiceResult:
+    exit_code: int
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+class CompanionService:
+    def __init__(self, cfg: ServiceConfig, vehicle: VehicleModel, gains_path: Path, mission: Mission) -> None:
+        self.cfg = cfg
+        self.vehicle = vehicle
+        gains = load_gains(gains_path)
+        ctrl = make_controller(gains, vehicle)
+        self.controller_name = gains.name
+        self.cascade = RatesCascade(ctrl, vehicle, PID_RATES if gains.kind == "pid" else FTC_RATES)
+        self.mission = mission
+        self.plan: MissionPlan | None = None
+        self.phase = "wait_telemetry"
+        self.events: list[dict[str, Any]] = []
+        self.latency_ms: list[float] = []
+        self.telemetry = 0
+        self.sq = [0.0, 0.0, 0.0]
+        self.mx = [0.0, 0.0, 0.0]
+        self.n_track = 0
+        self.mode_main: int | None = None
+        # collective thrust [0..1] that holds the vehicle's weight (PX4: no hover compensation)
+        self.hover_norm = vehicle.total_mass_kg * vehicle.gravity_m_s2 / (
+            len(vehicle.rotors.rotors) * vehicle.rotors.max_thrust_n)
+        self.armed = False
+        self.t_last: float | None = None
+
+    def log(self, t: float | None, text: str) -> None:
+        self.events.append({"t_s": None if t is None else round(t, 4), "event": text})
+        print(f"companion: [{'' if t is None else f'{t:8.3f} s'}] {text}", file=sys.stderr, flush=True)
+
+    def run(self) -> ServiceResult:
+        cfg = self.cfg
+        link = AutopilotLink(cfg.connect, cfg.sysid)
+        wall0 = time.monotonic()
+        code = 1
+        try:
+            code = self._loop(link, wall0)
+        finally:
+            link.close()
+        summary = self.summary(link)
+        summary["exit_code"] = code
+        if cfg.summary_json:
+            Path(cfg.summary_json).write_text(json.dumps(summary, indent=2))
+        return ServiceResult(code, summary)
+
+    def _loop(self, link: AutopilotLink, wall0: float) -> int:
+        cfg = self.cfg
+        next_hb = 0.0
+        last_tel_wall = None
+        mode_sent_t = -1e9
+        prestream_from: float | None = None
+        liftoff: tuple[float, tuple[float, float, float]] = (0.0, (0.0, 0.0, 0.0))
+        requested_streams = False
+        watchdog_armed = False  # once the autopilot confirmed our telemetry rate
+        while True:
+            now = time.monotonic()
+            if now - wall0 > cfg.timeout_s:
+                self.log(self.t_last, f"timeout after {cfg.timeout_s:g} s: stopping")
+                return 1
+            if now >= next_hb:
+                link.heartbeat()
+                next_hb = now + 1.0
+            if (watchdog_armed and last_tel_wall is not None and now - last_tel_wall > cfg.stale_s
+                    and self.phase not in ("done",)):
+                self.log(self.t_last, f"watchdog: telemetry older than {cfg.stale_s * 1000:.0f} ms: setpoints stopped")
+                return 3
+            m = link.recv(0.02)
+            if m is None:
+                continue
+            typ = m.get_type()
+            if not requested_streams and m.get_srcComponent() == 1:
+                link.request_interval(ODOMETRY_ID, cfg.control_hz)
+                requested_streams = True
+            if typ == "COMMAND_ACK" and m.command == 511:
+                if m.result != 0:
+                    self.log(self.t_last, f"autopilot refused ODOMETRY at {cfg.control_hz:g} Hz (result {m.result})")
+                    return 1
+                watchdog_armed = True
+                continue
+            if typ == "HEARTBEAT" and m.get_srcComponent() == 1:
+                if link.profile is None:
+                    link.profile = link.detect_profile(m)
+                    if link.profile != "px4":
+                        self.log(None, f"autopilot {m.autopilot} is not PX4: only the PX4 profile is implemented")
+                        return 1
+                    self.log(None, "PX4 autopilot detected")
+                main = (m.custom_mode >> 16) & 0xFF
+                was_offboard = self.mode_main == PX4_MAIN_OFFBOARD
+                self.mode_main = main
+                self.armed = bool(m.base_mode & 128)
+                if was_offboard and main != PX4_MAIN_OFFBOARD and self.phase not in ("landing", "done"):
+                    self.log(self.t_last, f"mode changed to {main} by someone else: handing back, controller reset")
+                    self.cascade.reset()
+                    self.phase = "handed_back"
+                    return 4
+                continue
+            if typ == "STATUSTEXT":
+                self.log(self.t_last, f"autopilot: {m.text}")
+                continue
+            if typ != "ODOMETRY":
+                continue
+            t_recv = time.monotonic()
+            st = decode_odometry(m)
+            if st is None:
+                continue  # malformed telemetry never produces a setpoint
+            last_tel_wall = t_recv
+            self.telemetry += 1
+            t = st.t_s
+            dt = 1.0 / cfg.control_hz if self.t_last is None else t - self.t_last
+            if dt <= 0.0:
+                continue  # not newer than the last: not a new measurement
+            self.t_last = t
+            if self.phase == "wait_telemetry":
+                self.phase = "prestream"
+                prestream_from = t
+                self.log(t, "telemetry up: streaming setpoints")
+            if self.phase == "prestream":
+                link.send_rates(t, (0.0, 0.0, 0.0), 0.0)
+                assert prestream_from is not None
+                if t - prestream_from >= cfg.prestream_s:
+                    if self.mode_main == PX4_MAIN_OFFBOARD:
+                        self.log(t, "OFFBOARD confirmed")
+                        if not self.armed:
+                            if not cfg.arm:
+                                self.log(t, "not arming: the vehicle is disarmed and --arm was not given")
+                                return 2
+                            link.arm()
+                            self.log(t, "arm requested")
+                        self.phase = "arming"
+                    elif t - mode_sent_t > 0.5:
+                        link.set_mode_offboard()
+                        mode_sent_t = t
+                continue
+            if self.phase == "arming":
+                link.send_rates(t, (0.0, 0.0, 0.0), 0.0)
+                if self.armed:
+                    self.phase = "liftoff"
+                    liftoff = (t, st.position_m)
+                    self.log(t, "armed: lift-off")
+                continue
+            if self.phase == "liftoff":
+                # open-loop thrust ramp, level, until airborne: the controller must not integrate
+                # (ESO, adaptation) against the ground's reaction
+                t0, p0 = liftoff
+                thrust = min(self.hover_norm * 1.15, self.hover_norm * (0.6 + 0.6 * (t - t0)))
+                link.send_rates(t, (0.0, 0.0, 0.0), thrust)
+                if st.position_m[2] - p0[2] > 0.1:
+                    start = (p0[0], p0[1], st.position_m[2])
+                    self.plan = MissionPlan(self.mission, start, t)
+                    self.cascade.reset()
+                    self.phase = "mission"
+                    self.log(t, f"airborne: take-off; helix from t = {self.plan.t_helix:.3f} s to "
+                                f"{self.plan.t_helix_end:.3f} s")
+                elif t - t0 > 5.0:
+                    self.log(t, "no lift-off within 5 s: stopping")
+                    return 1
+                continue
+            if self.phase == "mission":
+                plan = self.plan
+                assert plan is not None
+                ph = plan.phase(t)
+                if ph == "done":
+                    if self.mission.end == "land":
+                        link.set_mode_px4(4, 6)
+                        self.phase = "landing"
+                        self.log(t, "mission done: landing (AUTO.LAND)")
+                    else:
+                        link.set_mode_px4(4, 3)
+                        self.phase = "landing"
+                        self.log(t, "mission done: handing back (Hold)")
+                    continue
+                ref = plan.reference(t)
+                meas = measure(t, st.position_m, st.velocity_m_s, st.attitude_q, st.body_rates_rad_s)
+                out = self.cascade.step(meas, ref, dt)
+                if out is None:
+                    continue
+                link.send_rates(t, out.body_rates_rad_s, out.thrust_norm)
+                self.latency_ms.append((time.monotonic() - t_recv) * 1000.0)
+                if ph == "helix":
+                    for i in range(3):
+                        e = ref.position_m[i] - st.position_m[i]
+                        self.sq[i] += e * e
+                        self.mx[i] = max(self.mx[i], abs(e))
+                    self.n_track += 1
+                continue
+            handed = not self.armed or (self.mode_main is not None and self.mode_main != PX4_MAIN_OFFBOARD)
+            if self.phase == "landing" and handed:
+                self.phase = "done"
+                self.log(t, "handed to the autopilot: done")
+                return 0
+
+    def summary(self, link: AutopilotLink) -> dict[str, Any]:
+        lat = sorted(self.latency_ms)
+        n = self.n_track
+        return {
+            "controller": self.controller_name,
+            "output": "rates",
+            "profile": link.profile,
+            "mission": self.mission.name,
+            "phase": self.phase,
+            "rmse_m": [math.sqrt(s / n) if n else None for s in self.sq],
+            "mae_m": self.mx if n else [None, None, None],
+            "tracking_samples": n,
+            "setpoints_sent": link.sent,
+            "telemetry_received": self.telemetry,
+            "rho_hat": list(self.cascade.rho_hat),
+            "alarms": [],
+            "latency_ms": {"median": statistics.median(lat) if lat else None,
+                           "p99": lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else None},
+            "helix_start_s": self.plan.t_helix if self.plan else None,
+            "events": self.events,
+        }
