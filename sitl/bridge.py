@@ -350,7 +350,8 @@ class Bridge:
             if self._for_us(m):
                 self._on_param_set(link, m)
         elif mid == mavlink.MAVLINK_MSG_ID_TIMESYNC and m.tc1 == 0:  # a request: answer with sim time
-            link.send(mavlink.MAVLink_timesync_message(int(self.t * 1e9), m.ts1))
+            # tc1 = 0 would make the reply look like a request: at boot (t = 0) say 1 ns
+            link.send(mavlink.MAVLink_timesync_message(max(1, int(self.t * 1e9)), m.ts1))
 
     def _for_us(self, m: Any) -> bool:
         ok = m.target_system in (0, self.sysid) and getattr(m, "target_component", 0) in (0, self.compid)

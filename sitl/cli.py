@@ -85,20 +85,10 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    """The main job. Until the MAVLink companion flight lands (issues #4, #5), the in-process
-    reproduction: the paper's helix with the arm swinging and faults from 1 s, all four controllers."""
-    print("make demo: in-process simulation (no MAVLink yet; the SITL bridge and companion service are")
-    print("still to come): PID, NTSM, the paper-gain FTC and our tuned FTC on the paper's helix with")
-    print("the arm swinging and the faults of CONTROL_SPEC 4.5 from t = 1 s.\n")
-    from companion.control.gains import CONTROLLERS_DIR
+    """The main job: the SITL flying the companion over MAVLink with a rotor fault (demo.py)."""
+    from sitl.harness.demo import run_demo
 
-    for case in (1, 2, 3):
-        ns = argparse.Namespace(vehicle=args.vehicle, case=case, scenario=None, gains=None,
-                                ftc_gains=CONTROLLERS_DIR / "ftc_tuned.toml", compare_paper_ftc=True,
-                                fault_model="paper", engine="native", json=False, csv=None, plot=None)
-        cmd_experiment(ns)
-        print()
-    return 0
+    return run_demo()
 
 
 def cmd_run(args: argparse.Namespace) -> int:

@@ -1,0 +1,115 @@
+"""The main job (``make demo``): the SITL flying the companion over MAVLink, with a rotor fault.
+
+For each controller (FTC, then PID): ``sitl run --lockstep`` and ``companion run --arm`` as two
+processes on free 127.0.0.1 ports; when the companion announces its helix (it logs the start time
+once airborne), ``sitl inject`` schedules a loss of effectiveness on one rotor for 1 s into the
+helix, over the ground-station link, as a user would. Every wait is bounded and every process is
+stopped. Prints the comparison (RMSE and MAE over the helix, from telemetry), then the paper
+reproduction's Case 1 table (in-process).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from companion.vehicle import FIRMWARE_PARAMS
+
+
+def _free_ports(n: int) -> list[int]:
+    socks = []
+    for _ in range(n):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        socks.append(s)
+    ports = [s.getsockname()[1] for s in socks]
+    for s in socks:
+        s.close()
+    return ports
+
+
+def fly(controller: str, motor: int = 1, effectiveness: float = 0.7, fault_after_helix_s: float = 1.0,
+        workdir: Path | None = None, timeout_s: float = 90.0) -> dict[str, Any]:
+    """One MAVLink flight; returns the companion's summary plus what the SITL applied."""
+    work = workdir or Path(tempfile.mkdtemp(prefix="am_demo_"))
+    ob, ob_remote, gcs, gcs_remote = _free_ports(4)
+    py = sys.executable
+    sitl = subprocess.Popen(
+        [py, "-m", "sitl.cli", "run", "--lockstep", "--duration", "60",
+         "--params", str(FIRMWARE_PARAMS / "px4" / "companion_offboard.params"),
+         "--offboard-port", str(ob), "--offboard-remote-port", str(ob_remote), "--gcs-port", str(gcs),
+         "--gcs-remote-port", str(gcs_remote), "--summary-json", str(work / f"sitl_{controller}.json")],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    comp = None
+    injected: dict[str, Any] = {}
+    try:
+        time.sleep(0.3)
+        comp = subprocess.Popen(
+            # --stale-ms 1000: the watchdog's 100 ms default is for a real link; a lockstep SITL on a
+            # shared 2-core machine can pause longer while another process (the injection) starts
+            [py, "-m", "companion.cli", "run", "--controller", controller, "--connect", f"udpin:127.0.0.1:{ob_remote}",
+             "--arm", "--stale-ms", "1000", "--timeout", str(timeout_s),
+             "--summary-json", str(work / f"companion_{controller}.json")],
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        assert comp.stderr is not None
+        for line in comp.stderr:
+            m = re.search(r"helix from t = ([0-9.]+) s", line)
+            if m and not injected:
+                at = float(m.group(1)) + fault_after_helix_s
+                r = subprocess.run(
+                    [py, "-m", "sitl.cli", "inject", "--connect", f"udpin:127.0.0.1:{gcs_remote}", "--motor",
+                     str(motor), "--effectiveness", str(effectiveness), "--at", f"{at:.4f}", "--timeout", "5"],
+                    capture_output=True, text=True, timeout=30)
+                injected = {"t_s": at, "motor": motor, "effectiveness": effectiveness, "confirmed": r.returncode == 0}
+        comp.wait(timeout=timeout_s)
+    finally:
+        if comp is not None and comp.poll() is None:
+            comp.kill()
+            comp.wait(timeout=10)
+        if sitl.poll() is None:
+            sitl.terminate()
+        sitl.wait(timeout=10)
+    out = json.loads((work / f"companion_{controller}.json").read_text())
+    out["fault"] = injected
+    return out
+
+
+def _mm(v: list[float | None]) -> str:
+    return "/".join("  -  " if x is None else f"{x * 1000:5.1f}" for x in v)
+
+
+def run_demo() -> int:
+    print("make demo: sitl run --lockstep flying companion run over MAVLink (127.0.0.1), the paper's helix")
+    print("with the arm swinging; 30 % loss of effectiveness on rotor 1 from 1 s into the helix.\n")
+    results = {}
+    for ctrl in ("ftc", "pid"):
+        t0 = time.monotonic()
+        res = fly(ctrl)
+        res["wall_s"] = time.monotonic() - t0
+        results[ctrl] = res
+    print(f"{'controller':<11} {'RMSE x/y/z [mm]':<19} {'MAE x/y/z [mm]':<19} {'rho_hat1':<9} "
+          f"{'setpoints':<9} {'latency med/p99 [ms]':<21} result")
+    for r in results.values():
+        lat = r["latency_ms"]
+        lat_s = "-" if lat["median"] is None else f"{lat['median']:.2f}/{lat['p99']:.2f}"
+        ok = "ok" if r["exit_code"] == 0 and r["fault"].get("confirmed") else f"exit {r['exit_code']}"
+        print(f"{r['controller']:<11} {_mm(r['rmse_m']):<19} {_mm(r['mae_m']):<19} {r['rho_hat'][0]:<9.3f} "
+              f"{r['setpoints_sent']:<9} {lat_s:<21} {ok} ({r['wall_s']:.1f} s wall)")
+    f, p = results["ftc"], results["pid"]
+    if all(x is not None for x in f["rmse_m"] + p["rmse_m"]):
+        red = [100.0 * (1.0 - a / b) for a, b in zip(f["rmse_m"], p["rmse_m"], strict=True)]
+        print("FTC RMSE reduction vs PID [%]: " + "/".join(f"{x:.1f}" for x in red))
+    print("rho_hat1 is the thrust-channel effectiveness estimate (truth: 1 - 0.3/4 = 0.925 of the collective")
+    print("thrust); the per-rotor ESO estimator and its alarms (RHO1..RHO4) are not built yet (issue #5).\n")
+    from sitl.cli import main as sitl_main
+
+    print("In-process reproduction of the paper (no MAVLink), Case 1:")
+    return sitl_main(["experiment", "paper", "--case", "1", "--ftc-gains",
+                      str(FIRMWARE_PARAMS / "controllers" / "ftc_tuned.toml"), "--compare-paper-ftc"])

@@ -1,0 +1,122 @@
+"""The companion flying the SITL over real UDP (issue #5). Bounded waits; processes always stopped."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from types import SimpleNamespace
+
+import pytest
+from mavclient import RunningBridge, mavlink
+
+from companion.control.common import measure
+from companion.control.factory import make_controller
+from companion.control.gains import CONTROLLERS_DIR
+from companion.control.rates import FTC_RATES, RatesCascade
+from companion.link.autopilot import AutopilotLink, decode_odometry
+from companion.mission import MISSIONS_DIR, load_mission
+from companion.service import CompanionService, ServiceConfig
+from companion.trajectory import Hover
+from companion.vehicle import FIRMWARE_PARAMS, VehicleModel
+from sitl.harness.demo import fly
+
+
+def test_lockstep_flight_completes_and_ftc_beats_pid(tmp_path) -> None:
+    ftc = fly("ftc", workdir=tmp_path)
+    pid = fly("pid", workdir=tmp_path)
+    for r in (ftc, pid):
+        assert r["exit_code"] == 0 and r["phase"] == "done"
+        assert r["fault"]["confirmed"]
+        assert r["tracking_samples"] > 1500  # 8 s of helix at 250 Hz, every frame answered
+        assert r["latency_ms"]["p99"] < 5.0
+    # a 30 % loss on one rotor: the FTC holds altitude (PID sags ~0.1 m); x/y are comparable
+    assert ftc["rmse_m"][2] < 0.5 * pid["rmse_m"][2]
+    assert math.hypot(*ftc["rmse_m"]) < math.hypot(*pid["rmse_m"])
+    assert ftc["rho_hat"][0] < 0.97  # the thrust-channel estimate saw the loss (truth 0.925)
+
+
+def _service(rb: RunningBridge, **kw) -> CompanionService:
+    cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}", timeout_s=30.0, **kw)
+    from companion.vehicle import load_vehicle
+
+    return CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates.toml",
+                            load_mission(MISSIONS_DIR / "helix.toml"))
+
+
+def test_refuses_to_arm_without_the_arm_flag() -> None:
+    with RunningBridge(lockstep=True, params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
+        res = _service(rb, arm=False).run()
+        summary = rb.stop()
+    assert res.exit_code == 2
+    assert any("--arm was not given" in e["event"] for e in res.summary["events"])
+    assert not summary["final"]["armed"]
+
+
+def test_hand_back_on_a_mode_change_by_someone_else() -> None:
+    with RunningBridge(lockstep=True, params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
+        svc = _service(rb, arm=True)
+        out: dict = {}
+        th = threading.Thread(target=lambda: out.update(res=svc.run()), daemon=True)
+        th.start()
+        deadline = time.monotonic() + 20
+        while svc.phase != "mission" and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert svc.phase == "mission"
+        with rb.client("gcs") as gcs:  # a ground station switches to Hold
+            ack = gcs.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 3)
+            assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+        th.join(timeout=20)
+        assert not th.is_alive()
+        rb.stop()
+    res = out["res"]
+    assert res.exit_code == 4 and svc.phase == "handed_back"
+    assert any("handing back" in e["event"] for e in res.summary["events"])
+    assert svc.cascade.rho_hat == [1.0, 1.0, 1.0, 1.0]  # estimates reset
+
+
+def test_watchdog_stops_the_stream_and_the_sitl_fails_safe() -> None:
+    with RunningBridge(lockstep=True, params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
+        svc = _service(rb, arm=True)
+        out: dict = {}
+        th = threading.Thread(target=lambda: out.update(res=svc.run()), daemon=True)
+        th.start()
+        deadline = time.monotonic() + 20
+        while svc.phase != "mission" and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert svc.phase == "mission"
+        # telemetry stops: the autopilot stops streaming ODOMETRY
+        rb.bridge.streams["offboard"]["ODOMETRY"] = 0.0
+        th.join(timeout=10)
+        assert not th.is_alive()
+        res = out["res"]
+        assert res.exit_code == 3
+        sent = res.summary["setpoints_sent"]
+        time.sleep(2.0)  # the SITL (free-running without answers) reaches its offboard-loss failsafe
+        summary = rb.stop()
+    assert any("offboard signal lost" in e["text"] for e in summary["failsafes"])
+    assert summary["setpoints"] <= sent  # nothing was sent after the watchdog fired
+
+
+def test_non_finite_telemetry_never_produces_a_setpoint(vehicle: VehicleModel) -> None:
+    m = SimpleNamespace(x=0.0, y=0.0, z=-1.0, vx=math.nan, vy=0.0, vz=0.0, rollspeed=0.0, pitchspeed=0.0, yawspeed=0.0,
+                        q=[1.0, 0.0, 0.0, 0.0], child_frame_id=12, time_usec=1000)
+    assert decode_odometry(m) is None
+    m.vx, m.q = 0.0, [0.0, 0.0, 0.0, 0.0]
+    assert decode_odometry(m) is None  # degenerate quaternion
+    casc = RatesCascade(make_controller(CONTROLLERS_DIR / "ftc_rates.toml", vehicle), vehicle, FTC_RATES)
+    bad = measure(0.0, (0.0, 0.0, math.inf), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    assert casc.step(bad, Hover()(0.0), 4e-3) is None
+    good = measure(0.0, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    out = casc.step(good, Hover((0.0, 0.0, 1.2))(0.0), 4e-3)
+    assert out is not None and 0.0 <= out.thrust_norm <= 1.0
+    assert all(abs(w) <= math.radians(220) for w in out.body_rates_rad_s)
+    link = AutopilotLink("udpout:127.0.0.1:9")
+    try:
+        with pytest.raises(ValueError, match="non-finite"):
+            link.send_rates(0.0, (math.nan, 0.0, 0.0), 0.5)
+        with pytest.raises(ValueError):
+            link.send_rates(0.0, (0.0, 0.0, 0.0), 1.5)
+        assert link.sent == 0
+    finally:
+        link.close()
