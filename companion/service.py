@@ -29,11 +29,15 @@ from companion.control.common import measure
 from companion.control.factory import make_controller
 from companion.control.gains import load_gains
 from companion.control.rates import FTC_RATES, PID_RATES, RatesCascade
+from companion.estimation.rotor_fault import RotorFaultEstimator
 from companion.link.autopilot import PX4_MAIN_OFFBOARD, AutopilotLink, decode_odometry
 from companion.mission import Mission, MissionPlan
 from companion.vehicle import VehicleModel
 
 ODOMETRY_ID = 331
+HIGHRES_IMU_ID = 105
+ACTUATOR_OUTPUT_STATUS_ID = 375
+MAV_SEVERITY_WARNING = 4
 
 
 @dataclass
@@ -62,6 +66,11 @@ class CompanionService:
         ctrl = make_controller(gains, vehicle)
         self.controller_name = gains.name
         self.cascade = RatesCascade(ctrl, vehicle, PID_RATES if gains.kind == "pid" else FTC_RATES)
+        self.estimator = RotorFaultEstimator(vehicle)
+        # the per-rotor estimate scales the FTC's collective thrust (PID: the baseline, without it)
+        self.use_estimate = gains.kind != "pid"
+        self.motor_signals: list[float] | None = None
+        self.next_rho_pub = 0.0
         self.mission = mission
         self.plan: MissionPlan | None = None
         self.phase = "wait_telemetry"
@@ -124,6 +133,8 @@ class CompanionService:
             typ = m.get_type()
             if not requested_streams and m.get_srcComponent() == 1:
                 link.request_interval(ODOMETRY_ID, cfg.control_hz)
+                link.request_interval(HIGHRES_IMU_ID, cfg.control_hz)
+                link.request_interval(ACTUATOR_OUTPUT_STATUS_ID, cfg.control_hz)
                 requested_streams = True
             if typ == "COMMAND_ACK" and m.command == 511:
                 if m.result != 0:
@@ -151,6 +162,12 @@ class CompanionService:
             if typ == "STATUSTEXT":
                 self.log(self.t_last, f"autopilot: {m.text}")
                 continue
+            if typ == "ACTUATOR_OUTPUT_STATUS":
+                self.motor_signals = list(m.actuator[:4])
+                continue
+            if typ == "HIGHRES_IMU":
+                self._estimate(link, m)
+                continue
             if typ != "ODOMETRY":
                 continue
             t_recv = time.monotonic()
@@ -168,8 +185,9 @@ class CompanionService:
                 self.phase = "prestream"
                 prestream_from = t
                 self.log(t, "telemetry up: streaming setpoints")
+            # commands go out before the setpoint of the same sample: in a lockstep SITL the setpoint
+            # releases the frame, and a command sent after it would land a frame later, or not
             if self.phase == "prestream":
-                link.send_rates(t, (0.0, 0.0, 0.0), 0.0)
                 assert prestream_from is not None
                 if t - prestream_from >= cfg.prestream_s:
                     if self.mode_main == PX4_MAIN_OFFBOARD:
@@ -184,6 +202,7 @@ class CompanionService:
                     elif t - mode_sent_t > 0.5:
                         link.set_mode_offboard()
                         mode_sent_t = t
+                link.send_rates(t, (0.0, 0.0, 0.0), 0.0)
                 continue
             if self.phase == "arming":
                 link.send_rates(t, (0.0, 0.0, 0.0), 0.0)
@@ -209,11 +228,19 @@ class CompanionService:
                     self.log(t, "no lift-off within 5 s: stopping")
                     return 1
                 continue
-            if self.phase == "mission":
+            handed = not self.armed or (self.mode_main is not None and self.mode_main != PX4_MAIN_OFFBOARD)
+            if self.phase == "landing" and handed:  # checked on each telemetry sample
+                self.phase = "done"
+                self.log(t, "handed to the autopilot: done")
+                return 0
+            if self.phase in ("mission", "landing"):
+                # while landing: keep holding the final point until the autopilot shows the new mode
+                # (offboard setpoints do nothing outside OFFBOARD; stopping first would stall a
+                # lockstep SITL on every frame until its wait bound)
                 plan = self.plan
                 assert plan is not None
                 ph = plan.phase(t)
-                if ph == "done":
+                if ph == "done" and self.phase == "mission":
                     if self.mission.end == "land":
                         link.set_mode_px4(4, 6)
                         self.phase = "landing"
@@ -222,9 +249,15 @@ class CompanionService:
                         link.set_mode_px4(4, 3)
                         self.phase = "landing"
                         self.log(t, "mission done: handing back (Hold)")
-                    continue
                 ref = plan.reference(t)
                 meas = measure(t, st.position_m, st.velocity_m_s, st.attitude_q, st.body_rates_rad_s)
+                if self.use_estimate and self.estimator.alarms:
+                    # once the estimator has confirmed a fault, its collective effectiveness is the
+                    # FTC's thrust-channel rho_hat1: the control law and its ESO's model both use it,
+                    # so the ESO only carries the rest. Before that the ESO alone carries the fault:
+                    # right after an onset the estimate is still settling, and feeding it in then
+                    # cost 2-3x on z (dividing the thrust by it on top of the ESO compensated twice).
+                    self.cascade.ctrl.rho_hat[0] = max(0.5, sum(self.estimator.rho_hat) / 4.0)
                 out = self.cascade.step(meas, ref, dt)
                 if out is None:
                     continue
@@ -237,11 +270,25 @@ class CompanionService:
                         self.mx[i] = max(self.mx[i], abs(e))
                     self.n_track += 1
                 continue
-            handed = not self.armed or (self.mode_main is not None and self.mode_main != PX4_MAIN_OFFBOARD)
-            if self.phase == "landing" and handed:
-                self.phase = "done"
-                self.log(t, "handed to the autopilot: done")
-                return 0
+
+    def _estimate(self, link: AutopilotLink, m: Any) -> None:
+        """The per-rotor effectiveness estimator on HIGHRES_IMU + ACTUATOR_OUTPUT_STATUS; RHO1..RHO4
+        at 10 Hz, a STATUSTEXT naming the rotor when its estimate stays low."""
+        from companion.link import frames
+
+        if self.motor_signals is None:
+            return
+        t = m.time_usec * 1e-6
+        f = frames.frd_to_flu((m.xacc, m.yacc, m.zacc))
+        w = frames.frd_to_flu((m.xgyro, m.ygyro, m.zgyro))
+        for rotor, ta, rho in self.estimator.update(t, self.motor_signals, f, w):
+            text = f"rotor {rotor} effectiveness {rho:.2f}: fault suspected"
+            link.statustext(MAV_SEVERITY_WARNING, text)
+            self.log(ta, text)
+        if t >= self.next_rho_pub:
+            for i, rho in enumerate(self.estimator.rho_hat):
+                link.named_value(t, f"RHO{i + 1}", rho)
+            self.next_rho_pub = t + 0.1
 
     def summary(self, link: AutopilotLink) -> dict[str, Any]:
         lat = sorted(self.latency_ms)
@@ -257,8 +304,9 @@ class CompanionService:
             "tracking_samples": n,
             "setpoints_sent": link.sent,
             "telemetry_received": self.telemetry,
-            "rho_hat": list(self.cascade.rho_hat),
-            "alarms": [],
+            "rho_hat": [round(x, 4) for x in self.estimator.rho_hat],
+            "rho_hat_thrust_channel": self.cascade.rho_hat[0],
+            "alarms": [{"rotor": r, "t_s": round(t, 3), "rho_hat": round(v, 3)} for r, t, v in self.estimator.alarms],
             "latency_ms": {"median": statistics.median(lat) if lat else None,
                            "p99": lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else None},
             "helix_start_s": self.plan.t_helix if self.plan else None,

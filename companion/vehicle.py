@@ -125,6 +125,29 @@ class VehicleModel:
         J = self.inertia_kg_m2
         return (J[0][0], J[1][1], J[2][2])
 
+    def composite_inertia_diag_kg_m2(self, q1: float = 0.0, q2: float = 0.0) -> Vec3:
+        """Body + links about the system CoM at joint angles q1, q2 (links as slender rods), the
+        inertia the vehicle shows when the joints are not known (default: arm hanging)."""
+        if not self.arm.enabled:
+            return self.inertia_diag_kg_m2
+        x0, y0, z0 = self.arm.mount_point_m
+        l1, l2 = self.arm.links
+        a2 = q1 + q2
+        pts = [(l1.mass_kg, x0 + l1.com_m * math.sin(q1), z0 - l1.com_m * math.cos(q1), l1.inertia_kg_m2, q1),
+               (l2.mass_kg, x0 + l1.length_m * math.sin(q1) + l2.com_m * math.sin(a2),
+                z0 - l1.length_m * math.cos(q1) - l2.com_m * math.cos(a2), l2.inertia_kg_m2, a2)]
+        J = self.inertia_diag_kg_m2
+        Jxx, Jyy, Jzz = J
+        Sx = Sz = 0.0
+        for m, x, z, Ic, a in pts:
+            Jxx += m * (y0 * y0 + z * z) + Ic * math.cos(a) ** 2
+            Jyy += m * (x * x + z * z) + Ic
+            Jzz += m * (x * x + y0 * y0) + Ic * math.sin(a) ** 2
+            Sx += m * x
+            Sz += m * z
+        M = self.total_mass_kg
+        return (Jxx - Sz * Sz / M, Jyy - (Sx * Sx + Sz * Sz) / M, Jzz - Sx * Sx / M)
+
     @property
     def hover_thrust_per_rotor_n(self) -> float:
         return self.total_mass_kg * self.gravity_m_s2 / len(self.rotors.rotors)

@@ -6,7 +6,9 @@ the plant at the physics rate (1 kHz), sends the telemetry that is due, and then
 the companion's next setpoint (``lockstep``: deterministic and faster than real time; the wait is
 bounded in wall time, and after ``LOCKSTEP_GIVE_UP_FRAMES`` frames without an answer the bridge
 stops waiting, so an offboard-loss failsafe still fires quickly) or sleeps to the wall clock
-(``realtime``, optionally ``speed`` x).
+(``realtime``, optionally ``speed`` x). In lockstep, sim time starts with the companion's first
+packet (before it, heartbeat and state go out at 10 Hz of wall time): a run is then reproducible
+whatever the start-up order.
 
 MAVLink facts (MAVLINK_REFERENCE.md): HEARTBEAT MAV_TYPE_QUADROTOR / MAV_AUTOPILOT_PX4 with PX4's
 custom_mode (1.2); COMMAND_ACK for every COMMAND_LONG, UNSUPPORTED for what we do not do;
@@ -154,15 +156,16 @@ class Bridge:
         wall0 = time.monotonic()
         try:
             while not self.stop_requested and (self.cfg.duration_s is None or self.t < self.cfg.duration_s - 1e-9):
+                if self.cfg.lockstep and self.offboard.packets_in == 0:
+                    # lockstep: sim time starts with the companion's first packet, so a run does not
+                    # depend on when the companion was started. Until then, heartbeat and state at
+                    # 10 Hz (wall) so that it can find us; the sim stays at t = 0.
+                    self._announce()
+                    self._select(0.1)
+                    continue
                 got = self.setpoints
                 self.frame()
-                if self.cfg.lockstep and self.offboard.packets_in == 0:
-                    # nobody on the offboard link yet: keep to the wall clock, so that a companion
-                    # started after us finds the vehicle where real time would have it
-                    target = wall0 + self.t
-                    while (rest := target - time.monotonic()) > 0:
-                        self._select(rest)
-                elif self.cfg.lockstep:
+                if self.cfg.lockstep:
                     if self.setpoints > got:
                         self.frames_without_setpoint = 0
                     else:
@@ -179,6 +182,14 @@ class Bridge:
                 Path(self.cfg.summary_json).write_text(json.dumps(summary, indent=2))
             self.close()
         return summary
+
+    def _announce(self) -> None:
+        for link in self.links:
+            link.send(self._heartbeat())
+            for name, hz in self.streams[link.name].items():
+                if hz > 0:
+                    link.send(self.build(name))
+        self._send_params()
 
     def _select(self, timeout: float) -> None:
         r, _, _ = select.select([lk.sock for lk in self.links], [], [], max(0.0, timeout))

@@ -101,6 +101,12 @@ class AutopilotLink:
         self.conn.mav.command_long_send(self.sysid, self.target_component,
                                         mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
 
+    def named_value(self, t_s: float, name: str, value: float) -> None:
+        self.conn.mav.named_value_float_send(int(t_s * 1000) & 0xFFFFFFFF, name.encode(), value)
+
+    def statustext(self, severity: int, text: str) -> None:
+        self.conn.mav.statustext_send(severity, text[:50].encode())
+
     def send_rates(self, t_s: float, body_rates_flu: tuple[float, float, float], thrust: float) -> None:
         """SET_ATTITUDE_TARGET type_mask 128. Refuses (raises) anything non-finite or out of range:
         the caller must never get here with such a value."""

@@ -42,15 +42,23 @@ def fly(controller: str, motor: int = 1, effectiveness: float = 0.7, fault_after
     ob, ob_remote, gcs, gcs_remote = _free_ports(4)
     py = sys.executable
     sitl = subprocess.Popen(
-        [py, "-m", "sitl.cli", "run", "--lockstep", "--duration", "60",
+        # a 0.5 s wall bound per lockstep wait: on a loaded 2-core machine a 50 ms bound is sometimes
+        # exceeded, a frame then runs on the previous setpoint and runs stop being reproducible
+        [py, "-m", "sitl.cli", "run", "--lockstep", "--duration", "60", "--lockstep-timeout", "0.5",
          "--params", str(FIRMWARE_PARAMS / "px4" / "companion_offboard.params"),
          "--offboard-port", str(ob), "--offboard-remote-port", str(ob_remote), "--gcs-port", str(gcs),
          "--gcs-remote-port", str(gcs_remote), "--summary-json", str(work / f"sitl_{controller}.json")],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     comp = None
     injected: dict[str, Any] = {}
+    from sitl.inject import _connect, _set_param
+
+    # the ground-station connection is opened before the flight, so that scheduling the fault is
+    # one PARAM_SET away when the helix is announced (spawning `sitl inject` then raced the
+    # lockstep sim on a loaded machine and moved the onset from run to run)
+    gcs_conn = None
     try:
-        time.sleep(0.3)
+        gcs_conn = _connect(f"udpin:127.0.0.1:{gcs_remote}", 10.0)
         comp = subprocess.Popen(
             # --stale-ms 1000: the watchdog's 100 ms default is for a real link; a lockstep SITL on a
             # shared 2-core machine can pause longer while another process (the injection) starts
@@ -63,13 +71,17 @@ def fly(controller: str, motor: int = 1, effectiveness: float = 0.7, fault_after
             m = re.search(r"helix from t = ([0-9.]+) s", line)
             if m and not injected:
                 at = float(m.group(1)) + fault_after_helix_s
-                r = subprocess.run(
-                    [py, "-m", "sitl.cli", "inject", "--connect", f"udpin:127.0.0.1:{gcs_remote}", "--motor",
-                     str(motor), "--effectiveness", str(effectiveness), "--at", f"{at:.4f}", "--timeout", "5"],
-                    capture_output=True, text=True, timeout=30)
-                injected = {"t_s": at, "motor": motor, "effectiveness": effectiveness, "confirmed": r.returncode == 0}
+                confirmed = True
+                try:  # what `sitl inject --motor M --effectiveness E --at T` sends, confirmed by echo
+                    _set_param(gcs_conn, "SIM_FAULT_T", at, 5.0)
+                    _set_param(gcs_conn, f"SIM_MOT{motor}_EFF", effectiveness, 5.0)
+                except Exception:
+                    confirmed = False
+                injected = {"t_s": at, "motor": motor, "effectiveness": effectiveness, "confirmed": confirmed}
         comp.wait(timeout=timeout_s)
     finally:
+        if gcs_conn is not None:
+            gcs_conn.close()
         if comp is not None and comp.poll() is None:
             comp.kill()
             comp.wait(timeout=10)
@@ -94,20 +106,24 @@ def run_demo() -> int:
         res = fly(ctrl)
         res["wall_s"] = time.monotonic() - t0
         results[ctrl] = res
-    print(f"{'controller':<11} {'RMSE x/y/z [mm]':<19} {'MAE x/y/z [mm]':<19} {'rho_hat1':<9} "
-          f"{'setpoints':<9} {'latency med/p99 [ms]':<21} result")
+    print(f"{'controller':<11} {'RMSE x/y/z [mm]':<19} {'MAE x/y/z [mm]':<19} {'rho_hat rotors 1-4':<24} "
+          f"{'alarm':<18} {'latency med/p99 [ms]':<21} result")
     for r in results.values():
         lat = r["latency_ms"]
         lat_s = "-" if lat["median"] is None else f"{lat['median']:.2f}/{lat['p99']:.2f}"
         ok = "ok" if r["exit_code"] == 0 and r["fault"].get("confirmed") else f"exit {r['exit_code']}"
-        print(f"{r['controller']:<11} {_mm(r['rmse_m']):<19} {_mm(r['mae_m']):<19} {r['rho_hat'][0]:<9.3f} "
-              f"{r['setpoints_sent']:<9} {lat_s:<21} {ok} ({r['wall_s']:.1f} s wall)")
+        rho = "/".join(f"{x:.2f}" for x in r["rho_hat"])
+        al = r["alarms"][0] if r["alarms"] else None
+        fault_t = r["fault"].get("t_s")
+        al_s = "none" if al is None else f"rotor {al['rotor']} +{al['t_s'] - fault_t:.2f} s" if fault_t else "-"
+        print(f"{r['controller']:<11} {_mm(r['rmse_m']):<19} {_mm(r['mae_m']):<19} {rho:<24} {al_s:<18} "
+              f"{lat_s:<21} {ok} ({r['wall_s']:.1f} s wall)")
     f, p = results["ftc"], results["pid"]
     if all(x is not None for x in f["rmse_m"] + p["rmse_m"]):
         red = [100.0 * (1.0 - a / b) for a, b in zip(f["rmse_m"], p["rmse_m"], strict=True)]
         print("FTC RMSE reduction vs PID [%]: " + "/".join(f"{x:.1f}" for x in red))
-    print("rho_hat1 is the thrust-channel effectiveness estimate (truth: 1 - 0.3/4 = 0.925 of the collective")
-    print("thrust); the per-rotor ESO estimator and its alarms (RHO1..RHO4) are not built yet (issue #5).\n")
+    print("rho_hat: the companion's per-rotor effectiveness estimate from telemetry alone (truth 0.70/1/1/1);")
+    print("alarm: the first rotor it flagged (estimate < 0.8 for 0.5 s) and how long after the onset.\n")
     from sitl.cli import main as sitl_main
 
     print("In-process reproduction of the paper (no MAVLink), Case 1:")

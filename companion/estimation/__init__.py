@@ -1,0 +1,1 @@
+"""Actuator-fault estimation from telemetry alone (pure math, no I/O)."""
