@@ -30,6 +30,18 @@ def cmd_run(args: argparse.Namespace) -> int:
     return res.exit_code
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    from companion.bench import run_bench
+
+    out = run_bench(load_vehicle(args.vehicle))
+    if args.json:
+        print(json.dumps(out))
+    else:
+        for k, v in out.items():
+            print(f"{k:28s} {v}")
+    return 0
+
+
 def cmd_check(args: argparse.Namespace) -> int:
     v = load_vehicle(args.vehicle)
     print(f"{v.name}: {v.total_mass_kg:.3f} kg, inertia {v.inertia_diag_kg_m2}, "
@@ -54,6 +66,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--summary-json", type=Path, default=None)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_run)
+    p = sub.add_parser("bench", help="benchmarks (needs the sitl package for the flights)")
+    p.add_argument("--vehicle", type=Path, default=DEFAULT_VEHICLE)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_bench)
     p = sub.add_parser("check-vehicle", help="load and validate a vehicle file")
     p.add_argument("--vehicle", type=Path, default=DEFAULT_VEHICLE)
     p.set_defaults(func=cmd_check)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import math
+import resource
 import statistics
 import sys
 import time
@@ -71,6 +72,7 @@ class CompanionService:
         self.use_estimate = gains.kind != "pid"
         self.motor_signals: list[float] | None = None
         self.next_rho_pub = 0.0
+        self.first_setpoint_unix_s: float | None = None
         self.mission = mission
         self.plan: MissionPlan | None = None
         self.phase = "wait_telemetry"
@@ -203,6 +205,7 @@ class CompanionService:
                         link.set_mode_offboard()
                         mode_sent_t = t
                 link.send_rates(t, (0.0, 0.0, 0.0), 0.0)
+                self._sent(t_recv)
                 continue
             if self.phase == "arming":
                 link.send_rates(t, (0.0, 0.0, 0.0), 0.0)
@@ -257,12 +260,17 @@ class CompanionService:
                     # so the ESO only carries the rest. Before that the ESO alone carries the fault:
                     # right after an onset the estimate is still settling, and feeding it in then
                     # cost 2-3x on z (dividing the thrust by it on top of the ESO compensated twice).
-                    self.cascade.ctrl.rho_hat[0] = max(0.5, sum(self.estimator.rho_hat) / 4.0)
+                    # Only rotors with an alarm contribute their estimate; the others count as healthy
+                    # (their estimates scatter 0.85-1 and biased the mean low).
+                    flagged = {a[0] for a in self.estimator.alarms}
+                    rho = self.estimator.rho_hat
+                    eff = sum(rho[i] if (i + 1) in flagged else 1.0 for i in range(4)) / 4.0
+                    self.cascade.ctrl.rho_hat[0] = max(0.5, eff)
                 out = self.cascade.step(meas, ref, dt)
                 if out is None:
                     continue
                 link.send_rates(t, out.body_rates_rad_s, out.thrust_norm)
-                self.latency_ms.append((time.monotonic() - t_recv) * 1000.0)
+                self._sent(t_recv)
                 if ph == "helix":
                     for i in range(3):
                         e = ref.position_m[i] - st.position_m[i]
@@ -270,6 +278,12 @@ class CompanionService:
                         self.mx[i] = max(self.mx[i], abs(e))
                     self.n_track += 1
                 continue
+
+    def _sent(self, t_recv: float) -> None:
+        """Latency bookkeeping: telemetry received -> setpoint sent (wall clock)."""
+        self.latency_ms.append((time.monotonic() - t_recv) * 1000.0)
+        if self.first_setpoint_unix_s is None:
+            self.first_setpoint_unix_s = time.time()
 
     def _estimate(self, link: AutopilotLink, m: Any) -> None:
         """The per-rotor effectiveness estimator on HIGHRES_IMU + ACTUATOR_OUTPUT_STATUS; RHO1..RHO4
@@ -310,5 +324,7 @@ class CompanionService:
             "latency_ms": {"median": statistics.median(lat) if lat else None,
                            "p99": lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else None},
             "helix_start_s": self.plan.t_helix if self.plan else None,
+            "first_setpoint_unix_s": self.first_setpoint_unix_s,
+            "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
             "events": self.events,
         }

@@ -162,6 +162,7 @@ class Bridge:
                     # 10 Hz (wall) so that it can find us; the sim stays at t = 0.
                     self._announce()
                     self._select(0.1)
+                    wall0 = time.monotonic()  # the run's clock starts with the companion
                     continue
                 got = self.setpoints
                 self.frame()

@@ -1,0 +1,94 @@
+"""``companion bench``: the companion's own benchmarks (a shell: it starts ``sitl run`` as a process).
+
+* ``controller_step_us``: one rates-cascade step (FTC position stage + attitude stage), median;
+* ``latency_ms``: telemetry received -> setpoint sent, against ``sitl run --realtime``;
+* ``lockstep_realtime_factor``: the full mission against ``sitl run --lockstep`` at 250 Hz;
+* ``peak_rss_mib``: the running ``companion run``'s peak resident memory (its own getrusage);
+* ``startup_s``: process start -> first setpoint sent, against an autopilot already running.
+Medians and one run each: the machines are shared and noisy.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from companion.control.common import measure
+from companion.control.factory import make_controller
+from companion.control.gains import CONTROLLERS_DIR
+from companion.control.rates import FTC_RATES, RatesCascade
+from companion.rotation import euler_to_quat
+from companion.trajectory import Helix
+from companion.vehicle import FIRMWARE_PARAMS, VehicleModel
+
+
+def controller_step_us(vehicle: VehicleModel, steps: int = 1000, blocks: int = 15) -> float:
+    casc = RatesCascade(make_controller(CONTROLLERS_DIR / "ftc_rates.toml", vehicle), vehicle, FTC_RATES)
+    traj = Helix()
+    q = euler_to_quat(0.02, -0.01, 0.005)
+    ms = [measure(k * 4e-3, (0.01, -0.02, 0.03), (1.2, 0.1, 0.25), q, (0.1, -0.05, 0.02)) for k in range(steps)]
+    refs = [traj(k * 4e-3) for k in range(steps)]
+    samples = []
+    for _ in range(blocks):
+        t0 = time.perf_counter()
+        for k in range(steps):
+            casc.step(ms[k], refs[k], 4e-3)
+        samples.append((time.perf_counter() - t0) / steps * 1e6)
+    return statistics.median(samples)
+
+
+def _ports(n: int) -> list[int]:
+    socks = []
+    for _ in range(n):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        socks.append(s)
+    out = [s.getsockname()[1] for s in socks]
+    for s in socks:
+        s.close()
+    return out
+
+
+def _flight(clock: str, work: Path, companion_timeout: float) -> tuple[dict[str, Any], dict[str, Any], float]:
+    ob, ob_remote, gcs, gcs_remote = _ports(4)
+    py = sys.executable
+    sitl = subprocess.Popen(
+        [py, "-m", "sitl.cli", "run", clock, "--duration", "60", "--lockstep-timeout", "0.5",
+         "--params", str(FIRMWARE_PARAMS / "px4" / "companion_offboard.params"), "--offboard-port", str(ob),
+         "--offboard-remote-port", str(ob_remote), "--gcs-port", str(gcs), "--gcs-remote-port", str(gcs_remote),
+         "--summary-json", str(work / f"sitl{clock}.json")],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(1.5)  # "against a ready autopilot"
+        t_start = time.time()
+        subprocess.run([py, "-m", "companion.cli", "run", "--connect", f"udpin:127.0.0.1:{ob_remote}", "--arm",
+                        "--timeout", str(companion_timeout), "--summary-json", str(work / f"comp{clock}.json")],
+                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=companion_timeout + 30)
+    finally:
+        if sitl.poll() is None:
+            sitl.terminate()
+        sitl.wait(timeout=10)
+    comp = json.loads((work / f"comp{clock}.json").read_text())
+    sim = json.loads((work / f"sitl{clock}.json").read_text())
+    return comp, sim, t_start
+
+
+def run_bench(vehicle: VehicleModel) -> dict[str, Any]:
+    work = Path(tempfile.mkdtemp(prefix="am_cbench_"))
+    out: dict[str, Any] = {"controller_step_us": round(controller_step_us(vehicle), 2)}
+    comp, _, t_start = _flight("--realtime", work, companion_timeout=8.0)
+    out["latency_ms"] = {k: round(v, 3) if v is not None else None for k, v in comp["latency_ms"].items()}
+    first = comp.get("first_setpoint_unix_s")
+    out["startup_s"] = round(first - t_start, 3) if first else None
+    out["peak_rss_mib"] = comp["peak_rss_mib"]
+    comp, sim, _ = _flight("--lockstep", work, companion_timeout=60.0)
+    out["lockstep_realtime_factor"] = sim.get("realtime_factor")
+    out["lockstep_mission_done"] = comp["exit_code"] == 0
+    return out
