@@ -23,7 +23,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
     gains = args.gains or CONTROLLERS[args.controller]
     cfg = ServiceConfig(connect=args.connect, sysid=args.sysid, control_hz=args.rate, arm=args.arm,
-                        stale_s=args.stale_ms / 1000.0, timeout_s=args.timeout, summary_json=args.summary_json)
+                        stale_s=args.stale_ms / 1000.0, timeout_s=args.timeout, summary_json=args.summary_json,
+                        signing_key=args.signing_key, tlog=args.tlog)
     res = CompanionService(cfg, vehicle, gains, mission).run()
     if args.json:
         print(json.dumps(res.summary))
@@ -64,6 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stale-ms", type=float, default=100.0, help="telemetry watchdog [ms]")
     p.add_argument("--timeout", type=float, default=120.0, help="wall-time bound [s]")
     p.add_argument("--summary-json", type=Path, default=None)
+    p.add_argument("--signing-key", type=Path, default=None, help="32-byte MAVLink 2 signing key file")
+    p.add_argument("--tlog", type=Path, default=None, help="record every packet both ways")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("bench", help="benchmarks (needs the sitl package for the flights)")

@@ -51,6 +51,8 @@ class ServiceConfig:
     prestream_s: float = 1.0
     timeout_s: float = 120.0  # wall-time bound on the whole run
     summary_json: Path | None = None
+    signing_key: Path | None = None
+    tlog: Path | None = None
 
 
 @dataclass
@@ -95,7 +97,7 @@ class CompanionService:
 
     def run(self) -> ServiceResult:
         cfg = self.cfg
-        link = AutopilotLink(cfg.connect, cfg.sysid)
+        link = AutopilotLink(cfg.connect, cfg.sysid, signing_key=cfg.signing_key, tlog=cfg.tlog)
         wall0 = time.monotonic()
         code = 1
         try:

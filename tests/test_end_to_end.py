@@ -125,3 +125,33 @@ def test_non_finite_telemetry_never_produces_a_setpoint(vehicle: VehicleModel) -
         assert link.sent == 0
     finally:
         link.close()
+
+
+def test_signing_on_both_ends_and_the_companion_tlog(tmp_path) -> None:
+    import os
+
+    from pymavlink import mavutil
+
+    key = tmp_path / "key.bin"
+    key.write_bytes(os.urandom(32))
+    tlog = tmp_path / "companion.tlog"
+    with RunningBridge(lockstep=True, signing_key=key,
+                       params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
+        svc = _service(rb, arm=True, signing_key=key, tlog=tlog)
+        out: dict = {}
+        th = threading.Thread(target=lambda: out.update(res=svc.run()), daemon=True)
+        th.start()
+        deadline = time.monotonic() + 20
+        while svc.phase != "mission" and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert svc.phase == "mission"  # OFFBOARD and arming went through signed
+        svc.cfg.timeout_s = 0.0  # enough: stop the service
+        th.join(timeout=10)
+        summary = rb.stop()
+    assert summary["setpoints"] > 250 and summary["rejected_signing"] == 0
+    assert key.with_name("key.bin.timestamp").exists()  # persisted for the next start
+    log = mavutil.mavlink_connection(str(tlog))
+    seen = set()
+    while (m := log.recv_match()) is not None:
+        seen.add(m.get_type())
+    assert {"SET_ATTITUDE_TARGET", "ODOMETRY", "COMMAND_LONG", "HEARTBEAT"} <= seen  # both directions

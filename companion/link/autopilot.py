@@ -11,6 +11,9 @@ from __future__ import annotations
 
 import math
 import os
+import struct
+import time
+from pathlib import Path
 from typing import Any, NamedTuple
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -54,16 +57,72 @@ def decode_odometry(m: Any) -> VehicleState | None:
     return VehicleState(m.time_usec * 1e-6, pos, (vel[0], vel[1], vel[2]), q, rates)
 
 
+SIGNING_EPOCH_S = 1420070400
+
+
+def load_key(path: str | Path) -> bytes:
+    """A 32-byte signing key: raw bytes or 64 hex characters."""
+    data = Path(path).read_bytes()
+    if len(data) == 32:
+        return data
+    try:
+        key = bytes.fromhex(data.strip().decode())
+    except (UnicodeDecodeError, ValueError):
+        raise ValueError(f"{path}: a signing key is 32 raw bytes or 64 hex characters") from None
+    if len(key) != 32:
+        raise ValueError(f"{path}: a signing key is 32 bytes, this one has {len(key)}")
+    return key
+
+
 class AutopilotLink:
-    def __init__(self, url: str, sysid: int = 1, baud: int = 921600) -> None:
+    def __init__(self, url: str, sysid: int = 1, baud: int = 921600, signing_key: Path | None = None,
+                 tlog: Path | None = None) -> None:
         self.conn = mavutil.mavlink_connection(url, baud=baud, source_system=sysid,
                                                source_component=MAV_COMP_ID_ONBOARD_COMPUTER, autoreconnect=True)
         self.sysid = sysid
         self.target_component = 1
         self.profile: str | None = None
         self.sent = 0
+        self._ts_file: Path | None = None
+        if signing_key is not None:
+            # MAVLink 2 signing; the timestamp must never go backwards for our stream, so it is
+            # persisted beside the key (PX4 keeps it with the key too) and resumed after a restart
+            key = load_key(signing_key)
+            self._ts_file = Path(str(signing_key) + ".timestamp")
+            now = int((time.time() - SIGNING_EPOCH_S) * 100_000)
+            saved = int(self._ts_file.read_text()) if self._ts_file.exists() else 0
+            self.conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=self._allow_unsigned,
+                                    initial_timestamp=max(now, saved + 1), link_id=0)
+        self._tlog: Any = None
+        if tlog is not None:
+            # both directions, 8-byte big-endian microseconds + frame (mavlogdump, MAVExplorer).
+            # Not mavutil's setup_logfile: its UDP class overrides recv_msg without logging, so
+            # received messages never reached the file; post_message sees every link's.
+            self._tlog = Path(tlog).open("wb")  # noqa: SIM115 (closed in close())
+            write, post = self.conn.write, self.conn.post_message
+
+            def write_and_log(buf: bytes) -> None:
+                self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(buf))
+                write(buf)
+
+            def post_and_log(msg: Any) -> None:
+                if msg.get_type() != "BAD_DATA":
+                    self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + msg.get_msgbuf())
+                post(msg)
+
+            self.conn.write = write_and_log
+            self.conn.post_message = post_and_log
+
+    @staticmethod
+    def _allow_unsigned(mav: Any, msg_id: int) -> bool:
+        return msg_id == mavutil.mavlink.MAVLINK_MSG_ID_RADIO_STATUS
 
     def close(self) -> None:
+        if self._ts_file is not None and self.conn.mav.signing.timestamp:
+            self._ts_file.write_text(str(self.conn.mav.signing.timestamp))
+        if self._tlog is not None:
+            self._tlog.close()
+            self._tlog = None
         self.conn.close()
 
     def heartbeat(self) -> None:
