@@ -53,6 +53,7 @@ class ServiceConfig:
     summary_json: Path | None = None
     signing_key: Path | None = None
     tlog: Path | None = None
+    output: str = "rates"  # "rates" (SET_ATTITUDE_TARGET) or "torque" (SET_ACTUATOR_CONTROL_TARGET)
 
 
 @dataclass
@@ -70,6 +71,13 @@ class CompanionService:
         self.controller_name = gains.name
         self.cascade = RatesCascade(ctrl, vehicle, PID_RATES if gains.kind == "pid" else FTC_RATES)
         self.estimator = RotorFaultEstimator(vehicle)
+        self.torque_ctrl = make_controller(gains, vehicle) if cfg.output == "torque" else None
+        if self.torque_ctrl is not None and hasattr(self.torque_ctrl, "set_actuator_model"):
+            self.torque_ctrl.set_actuator_model(vehicle.rotors.motor_time_constant_s)
+        from companion.control.allocation import normalized_torque_scale_nm
+
+        self.torque_scale = normalized_torque_scale_nm(vehicle)
+        self.max_total_thrust_n = len(vehicle.rotors.rotors) * vehicle.rotors.max_thrust_n
         # the per-rotor estimate scales the FTC's collective thrust (PID: the baseline, without it)
         self.use_estimate = gains.kind != "pid"
         self.motor_signals: list[float] | None = None
@@ -98,6 +106,9 @@ class CompanionService:
     def run(self) -> ServiceResult:
         cfg = self.cfg
         link = AutopilotLink(cfg.connect, cfg.sysid, signing_key=cfg.signing_key, tlog=cfg.tlog)
+        if cfg.output == "torque":
+            self.log(None, "torque output: SET_ACTUATOR_CONTROL_TARGET group 0. PX4 >= 1.14 removed this input "
+                           "(actuator_controls); the bundled SITL takes it with SIM_TORQUE_EN = 1")
         wall0 = time.monotonic()
         code = 1
         try:
@@ -227,6 +238,10 @@ class CompanionService:
                     self.plan = MissionPlan(self.mission, start, t)
                     self.cascade.reset()
                     self.phase = "mission"
+                    if self.torque_ctrl is not None:
+                        self.torque_ctrl.reset()
+                        if hasattr(self.torque_ctrl, "set_actuator_model"):
+                            self.torque_ctrl.set_actuator_model(self.vehicle.rotors.motor_time_constant_s)
                     self.log(t, f"airborne: take-off; helix from t = {self.plan.t_helix:.3f} s to "
                                 f"{self.plan.t_helix_end:.3f} s")
                 elif t - t0 > 5.0:
@@ -268,10 +283,14 @@ class CompanionService:
                     rho = self.estimator.rho_hat
                     eff = sum(rho[i] if (i + 1) in flagged else 1.0 for i in range(4)) / 4.0
                     self.cascade.ctrl.rho_hat[0] = max(0.5, eff)
-                out = self.cascade.step(meas, ref, dt)
-                if out is None:
-                    continue
-                link.send_rates(t, out.body_rates_rad_s, out.thrust_norm)
+                if self.torque_ctrl is not None:
+                    if not self._send_torque(link, t, meas, ref, dt):
+                        continue
+                else:
+                    out = self.cascade.step(meas, ref, dt)
+                    if out is None:
+                        continue
+                    link.send_rates(t, out.body_rates_rad_s, out.thrust_norm)
                 self._sent(t_recv)
                 if ph == "helix":
                     for i in range(3):
@@ -280,6 +299,23 @@ class CompanionService:
                         self.mx[i] = max(self.mx[i], abs(e))
                     self.n_track += 1
                 continue
+
+    def _send_torque(self, link: AutopilotLink, t: float, meas: Any, ref: Any, dt: float) -> bool:
+        """The full paper scheme: U1 [N] and body torques [N*m], normalized through PX4's mix."""
+        ctrl = self.torque_ctrl
+        assert ctrl is not None
+        vals = (*meas.position_m, *meas.velocity_m_s, *meas.euler_rad, *meas.euler_rates_rad_s)
+        if not all(math.isfinite(v) for v in vals):
+            return False
+        out = ctrl.step(meas, ref, dt)
+        if not all(math.isfinite(x) for x in out.u):
+            return False
+        sc = self.torque_scale
+        tn = tuple(max(-1.0, min(1.0, out.torque_nm[i] / sc[i])) for i in range(3))
+        thrust = max(0.0, min(1.0, out.thrust_n / self.max_total_thrust_n))
+        ctrl.note_applied((thrust * self.max_total_thrust_n, tn[0] * sc[0], tn[1] * sc[1], tn[2] * sc[2]))
+        link.send_torque(t, (tn[0], tn[1], tn[2]), thrust)
+        return True
 
     def _sent(self, t_recv: float) -> None:
         """Latency bookkeeping: telemetry received -> setpoint sent (wall clock)."""

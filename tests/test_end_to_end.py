@@ -155,3 +155,26 @@ def test_signing_on_both_ends_and_the_companion_tlog(tmp_path) -> None:
     while (m := log.recv_match()) is not None:
         seen.add(m.get_type())
     assert {"SET_ATTITUDE_TARGET", "ODOMETRY", "COMMAND_LONG", "HEARTBEAT"} <= seen  # both directions
+
+
+def test_torque_output_path_flies_the_mission_through_the_sitls_torque_input() -> None:
+    import struct
+
+    from companion.vehicle import load_vehicle
+
+    with RunningBridge(lockstep=True, params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
+        with rb.client("gcs") as gcs:
+            gcs.mav.param_set_send(1, 1, b"SIM_TORQUE_EN", struct.unpack("<f", struct.pack("<i", 1))[0], 6)
+            assert gcs.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "SIM_TORQUE_EN") is not None
+        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}", timeout_s=60.0, arm=True,
+                            output="torque")
+        svc = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_tuned.toml",
+                               load_mission(MISSIONS_DIR / "helix.toml"))
+        res = svc.run()
+        summary = rb.stop()
+    assert res.exit_code == 0 and svc.phase == "done"
+    assert summary["setpoints"] > 3000 and summary["invalid_setpoints"] == 0
+    assert any("PX4 >= 1.14 removed" in e["event"] for e in res.summary["events"])
+    # it flew the mission through torques (tracking with real 30 ms motors is poor: issue #3/#5)
+    assert res.summary["tracking_samples"] > 1500
+    assert any("AUTO_LAND" in e["text"] for e in summary["mode_changes"])  # handed over to land

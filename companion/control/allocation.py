@@ -73,3 +73,45 @@ def _inv4(M: list[list[float]]) -> list[list[float]]:
                 f = A[r][c]
                 A[r] = [a - f * b for a, b in zip(A[r], A[c], strict=True)]
     return [row[n:] for row in A]
+
+
+def px4_normalized_mix(vehicle: VehicleModel) -> list[list[float]]:
+    """PX4's normalized mixing matrix for this rotor geometry (PX4_CORE.md 4.2-4.3, from
+    ``ControlAllocationPseudoInverse.cpp``): mix = pinv(B) with B the FLU effectiveness per unit
+    thrust, roll/pitch columns scaled by max(roll_scale, pitch_scale) with
+    scale = sqrt(|column|^2 / (n / 2)), the yaw column by its largest entry, the thrust column by
+    its mean magnitude; entries below 1e-3 set to 0. Rows: motors; columns: roll, pitch, yaw, thrust.
+    One source of truth: the SITL's mixer and the companion's torque output both use it."""
+    import numpy as np
+
+    rs = vehicle.rotors
+    n = len(rs.rotors)
+    B = np.zeros((4, n))
+    for i, r in enumerate(rs.rotors):
+        B[0, i] = r.position_m[1]
+        B[1, i] = -r.position_m[0]
+        B[2, i] = r.yaw_sign * rs.yaw_moment_per_thrust_m
+        B[3, i] = 1.0
+    mix = np.linalg.pinv(B)
+    s_rp = max(np.sqrt(np.sum(mix[:, 0] ** 2) / (n / 2.0)), np.sqrt(np.sum(mix[:, 1] ** 2) / (n / 2.0)))
+    mix[:, 0] /= s_rp
+    mix[:, 1] /= s_rp
+    mix[:, 2] /= float(np.max(mix[:, 2]))
+    mix[:, 3] /= float(np.mean(np.abs(mix[:, 3])))
+    mix[np.abs(mix) < 1e-3] = 0.0
+    return [[float(x) for x in row] for row in mix]
+
+
+def normalized_torque_scale_nm(vehicle: VehicleModel) -> tuple[float, float, float]:
+    """Body torque [N*m] (FLU) of a unit normalized roll, pitch, yaw command through PX4's mix at
+    full rotor thrust: what SET_ACTUATOR_CONTROL_TARGET controls[0..2] = 1 means physically."""
+    mix = px4_normalized_mix(vehicle)
+    rs = vehicle.rotors
+    out = []
+    for axis in range(3):
+        tau = 0.0
+        for i, r in enumerate(rs.rotors):
+            lever = (r.position_m[1], -r.position_m[0], r.yaw_sign * rs.yaw_moment_per_thrust_m)[axis]
+            tau += lever * mix[i][axis] * rs.max_thrust_n
+        out.append(tau)
+    return (out[0], out[1], out[2])

@@ -166,6 +166,17 @@ class AutopilotLink:
     def statustext(self, severity: int, text: str) -> None:
         self.conn.mav.statustext_send(severity, text[:50].encode())
 
+    def send_torque(self, t_s: float, torque_norm_flu: tuple[float, float, float], thrust: float) -> None:
+        """SET_ACTUATOR_CONTROL_TARGET group 0: normalized roll/pitch/yaw torque (FRD) and thrust.
+        PX4 >= 1.14 removed this input; the bundled SITL takes it while SIM_TORQUE_EN = 1."""
+        c = frames.flu_to_frd(torque_norm_flu)
+        if not (all(math.isfinite(x) and -1.0 <= x <= 1.0 for x in c) and math.isfinite(thrust)
+                and 0.0 <= thrust <= 1.0):
+            raise ValueError(f"refusing a non-finite or out-of-range torque setpoint: {c}, thrust {thrust}")
+        self.conn.mav.set_actuator_control_target_send(int(t_s * 1e6), 0, self.sysid, self.target_component,
+                                                       [c[0], c[1], c[2], thrust, 0.0, 0.0, 0.0, 0.0])
+        self.sent += 1
+
     def send_rates(self, t_s: float, body_rates_flu: tuple[float, float, float], thrust: float) -> None:
         """SET_ATTITUDE_TARGET type_mask 128. Refuses (raises) anything non-finite or out of range:
         the caller must never get here with such a value."""

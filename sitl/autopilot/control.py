@@ -149,25 +149,17 @@ class Mixer:
     """Normalized quad-X allocation with PX4's sequential desaturation (airmode 0)."""
 
     def __init__(self, vehicle: VehicleModel) -> None:
+        from companion.control.allocation import px4_normalized_mix
+
         rs = vehicle.rotors
         n = len(rs.rotors)
-        # effectiveness per unit "ct" in FLU: moment = r x (0, 0, 1) + yaw reaction; force z = 1
-        B = np.zeros((4, n))
+        B = np.zeros((4, n))  # effectiveness per unit thrust in FLU (for the saturation flags)
         for i, r in enumerate(rs.rotors):
-            x, y, _ = r.position_m
-            B[0, i] = y
-            B[1, i] = -x
+            B[0, i] = r.position_m[1]
+            B[1, i] = -r.position_m[0]
             B[2, i] = r.yaw_sign * rs.yaw_moment_per_thrust_m
             B[3, i] = 1.0
-        mix = np.linalg.pinv(B)  # n x 4: columns roll, pitch, yaw, thrust
-        roll_scale = math.sqrt(float(np.sum(mix[:, 0] ** 2)) / (n / 2.0))
-        pitch_scale = math.sqrt(float(np.sum(mix[:, 1] ** 2)) / (n / 2.0))
-        s_rp = max(roll_scale, pitch_scale)
-        mix[:, 0] /= s_rp
-        mix[:, 1] /= s_rp
-        mix[:, 2] /= float(np.max(mix[:, 2]))
-        mix[:, 3] /= float(np.mean(np.abs(mix[:, 3])))
-        mix[np.abs(mix) < 1e-3] = 0.0
+        mix = np.array(px4_normalized_mix(vehicle))
         self.mix = mix.tolist()
         self.n = n
         self._cols = [[self.mix[i][j] for i in range(n)] for j in range(4)]
