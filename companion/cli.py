@@ -43,6 +43,27 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_params(args: argparse.Namespace) -> int:
+    from companion.params import ParamFileError, diff, push
+
+    try:
+        if args.action == "push":
+            ok, bad = push(args.file, args.connect)
+            print(f"{len(ok)} parameters confirmed")
+            for line in bad:
+                print(f"mismatch: {line}", file=sys.stderr)
+            return 0 if not bad else 3
+        lines = diff(args.file, args.connect)
+        for line in lines:
+            print(line)
+        if not lines:
+            print("no differences")
+        return 0 if not lines else 3
+    except ParamFileError as exc:
+        print(f"companion params: {exc}", file=sys.stderr)
+        return 2
+
+
 def cmd_check(args: argparse.Namespace) -> int:
     v = load_vehicle(args.vehicle)
     print(f"{v.name}: {v.total_mass_kg:.3f} kg, inertia {v.inertia_diag_kg_m2}, "
@@ -75,6 +96,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vehicle", type=Path, default=DEFAULT_VEHICLE)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)
+    p = sub.add_parser("params", help="push a .params/.parm file to the autopilot, or diff it")
+    p.add_argument("action", choices=("push", "diff"))
+    p.add_argument("file", type=Path)
+    p.add_argument("--connect", default="udpin:0.0.0.0:14550", help="pymavlink connection string")
+    p.set_defaults(func=cmd_params)
     p = sub.add_parser("check-vehicle", help="load and validate a vehicle file")
     p.add_argument("--vehicle", type=Path, default=DEFAULT_VEHICLE)
     p.set_defaults(func=cmd_check)

@@ -178,3 +178,26 @@ def test_torque_output_path_flies_the_mission_through_the_sitls_torque_input() -
     # it flew the mission through torques (tracking with real 30 ms motors is poor: issue #3/#5)
     assert res.summary["tracking_samples"] > 1500
     assert any("AUTO_LAND" in e["text"] for e in summary["mode_changes"])  # handed over to land
+
+
+def test_params_push_verifies_echoes_and_diff_reports(tmp_path) -> None:
+    from companion.params import ParamFileError, diff, push, read_param_file
+
+    with RunningBridge(lockstep=False) as rb:
+        url = f"udpin:127.0.0.1:{rb.cfg.gcs_remote_port}"
+        assert diff(FIRMWARE_PARAMS / "px4" / "companion_offboard.params", url)  # defaults differ
+        ok, bad = push(FIRMWARE_PARAMS / "px4" / "companion_offboard.params", url)
+        assert len(ok) == len(read_param_file(FIRMWARE_PARAMS / "px4" / "companion_offboard.params")) and not bad
+        assert rb.bridge.params.get("MC_ROLLRATE_P") == pytest.approx(0.4)
+        assert rb.bridge.params.get("COM_OBL_RC_ACT") == 4  # INT32 byte-wise, as PX4
+        assert diff(FIRMWARE_PARAMS / "px4" / "companion_offboard.params", url) == []
+        parm = tmp_path / "x.parm"
+        parm.write_text("# MAVProxy style\nCOM_OF_LOSS_T    2.0\nNOT_A_PARAM 1\nMC_ROLLRATE_P,0.9\n")
+        ok, bad = push(parm, url, timeout=1.0)
+        assert ok == ["COM_OF_LOSS_T"]
+        assert any("NOT_A_PARAM" in b and "no echo" in b for b in bad)
+        assert any("MC_ROLLRATE_P" in b and "kept 0.4" in b for b in bad)  # out of range: refused
+    bad_file = tmp_path / "bad.params"
+    bad_file.write_text("1\t1\tCOM_OF_LOSS_T\tfast\t9\n")
+    with pytest.raises(ParamFileError, match=r"bad\.params:1: COM_OF_LOSS_T"):
+        read_param_file(bad_file)

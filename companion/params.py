@@ -1,0 +1,145 @@
+"""``companion params push|diff``: parameter files against a live autopilot (a shell).
+
+Files: QGroundControl ``.params`` (TAB separated: vehicle, component, name, value, MAV_PARAM_TYPE)
+or ArduPilot / MAVProxy ``.parm`` (``NAME VALUE`` or ``NAME,VALUE``, ``#`` comments). ``push`` sets
+each parameter with PARAM_SET and verifies the PARAM_VALUE echo; ``diff`` downloads the whole set
+(PARAM_REQUEST_LIST) and prints what differs. INT32 values travel byte-wise for PX4 (the int's
+bytes in the float field, as PX4 sends them) and as plain floats for ArduPilot (C-cast).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import struct
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")
+
+INT_TYPES = {1, 2, 3, 4, 5, 6}  # MAV_PARAM_TYPE_*INT8..INT32
+
+
+@dataclass(frozen=True)
+class ParamEntry:
+    name: str
+    value: float
+    ptype: int | None  # None: not given by the file (.parm)
+
+
+class ParamFileError(ValueError):
+    pass
+
+
+def read_param_file(path: str | Path) -> list[ParamEntry]:
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ParamFileError(f"{p}: cannot read ({exc.strerror})") from None
+    out = []
+    for lineno, raw in enumerate(text.splitlines(), 1):
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        if "\t" in line and len(line.split("\t")) == 5:
+            _, _, name, value, ptype = line.split("\t")
+            try:
+                out.append(ParamEntry(name, float(value), int(ptype)))
+            except ValueError:
+                raise ParamFileError(f"{p}:{lineno}: {name}: value and type must be numbers") from None
+            continue
+        cols = line.replace(",", " ").split()
+        if len(cols) != 2:
+            raise ParamFileError(f"{p}:{lineno}: expected 'NAME VALUE' (.parm) or 5 TAB-separated columns (.params)")
+        try:
+            number = float(int(cols[1], 16)) if cols[1].lower().startswith("0x") else float(cols[1])
+        except ValueError:
+            raise ParamFileError(f"{p}:{lineno}: {cols[0]}: value must be a number") from None
+        out.append(ParamEntry(cols[0], number, None))
+    return out
+
+
+def _encode(value: float, ptype: int, bytewise: bool) -> float:
+    if ptype in INT_TYPES and bytewise:
+        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+    return value
+
+
+def _decode(wire: float, ptype: int, bytewise: bool) -> float:
+    if ptype in INT_TYPES and bytewise:
+        return float(struct.unpack("<i", struct.pack("<f", wire))[0])
+    return wire
+
+
+def _same(a: float, b: float) -> bool:
+    return math.isclose(a, b, rel_tol=1e-6, abs_tol=1e-6)
+
+
+def _connect(url: str, timeout: float) -> tuple[Any, bool]:
+    from pymavlink import mavutil
+
+    conn = mavutil.mavlink_connection(url, source_system=255, source_component=190)
+    hb = conn.wait_heartbeat(timeout=timeout)
+    if hb is None:
+        conn.close()
+        raise ParamFileError(f"no autopilot heartbeat on {url} within {timeout:g} s")
+    return conn, hb.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4
+
+
+def push(path: str | Path, url: str, timeout: float = 3.0) -> tuple[list[str], list[str]]:
+    """Set every parameter of the file; returns (confirmed, problems)."""
+    entries = read_param_file(path)
+    conn, bytewise = _connect(url, 10.0)
+    ok, bad = [], []
+    try:
+        for e in entries:
+            ptype = e.ptype if e.ptype is not None else 9
+            conn.mav.param_set_send(conn.target_system, conn.target_component, e.name.encode(),
+                                    _encode(e.value, ptype, bytewise), ptype)
+            deadline = time.monotonic() + timeout
+            got = None
+            while (rest := deadline - time.monotonic()) > 0:
+                m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=rest)
+                if m is not None and m.param_id == e.name:
+                    got = m
+                    break
+            if got is None:
+                bad.append(f"{e.name}: no echo within {timeout:g} s (unknown to the autopilot?)")
+                continue
+            value = _decode(got.param_value, got.param_type, bytewise)
+            if _same(value, e.value):
+                ok.append(e.name)
+            else:
+                bad.append(f"{e.name}: asked {e.value:g}, the autopilot kept {value:g}")
+    finally:
+        conn.close()
+    return ok, bad
+
+
+def diff(path: str | Path, url: str, timeout: float = 20.0) -> list[str]:
+    """Download all parameters and list the file's entries that differ (or are missing)."""
+    entries = read_param_file(path)
+    conn, bytewise = _connect(url, 10.0)
+    values: dict[str, float] = {}
+    try:
+        conn.mav.param_request_list_send(conn.target_system, conn.target_component)
+        deadline = time.monotonic() + timeout
+        count = None
+        while (rest := deadline - time.monotonic()) > 0 and (count is None or len(values) < count):
+            m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=min(rest, 2.0))
+            if m is None:
+                break
+            count = m.param_count
+            values[m.param_id] = _decode(m.param_value, m.param_type, bytewise)
+    finally:
+        conn.close()
+    out = []
+    for e in entries:
+        if e.name not in values:
+            out.append(f"{e.name}: not on the autopilot (file {e.value:g})")
+        elif not _same(values[e.name], e.value):
+            out.append(f"{e.name}: autopilot {values[e.name]:g}, file {e.value:g}")
+    return out
