@@ -201,3 +201,17 @@ def test_params_push_verifies_echoes_and_diff_reports(tmp_path) -> None:
     bad_file.write_text("1\t1\tCOM_OF_LOSS_T\tfast\t9\n")
     with pytest.raises(ParamFileError, match=r"bad\.params:1: COM_OF_LOSS_T"):
         read_param_file(bad_file)
+
+
+def test_the_same_flight_runs_in_real_time() -> None:
+    # sitl run --realtime (here x4): the companion runs on the autopilot's clock either way
+    with RunningBridge(lockstep=False, speed=4.0,
+                       params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
+        t0 = time.monotonic()
+        res = _service(rb, arm=True).run()
+        wall = time.monotonic() - t0
+        rb.stop()
+    assert res.exit_code == 0 and res.summary["phase"] == "done"
+    assert res.summary["tracking_samples"] > 1500
+    assert max(res.summary["rmse_m"]) < 0.05  # no fault: centimetre tracking in real time too
+    assert 3.0 < wall < 15.0  # ~19 s of mission at 4x, not lockstep speed

@@ -123,7 +123,7 @@ def run_demo() -> int:
         red = [100.0 * (1.0 - a / b) for a, b in zip(f["rmse_m"], p["rmse_m"], strict=True)]
         print("FTC RMSE reduction vs PID [%]: " + "/".join(f"{x:.1f}" for x in red))
     print("rho_hat: the companion's per-rotor effectiveness estimate from telemetry alone (truth 0.70/1/1/1);")
-    print("alarm: the first rotor it flagged (estimate < 0.8 for 0.5 s) and how long after the onset.\n")
+    print("alarm: the first rotor it flagged (lowest estimate, < 0.8 for 1 s) and how long after the onset.\n")
     from sitl.cli import main as sitl_main
 
     print("In-process reproduction of the paper (no MAVLink), Case 1:")
