@@ -215,3 +215,15 @@ def test_the_same_flight_runs_in_real_time() -> None:
     assert res.summary["tracking_samples"] > 1500
     assert max(res.summary["rmse_m"]) < 0.05  # no fault: centimetre tracking in real time too
     assert 3.0 < wall < 15.0  # ~19 s of mission at 4x, not lockstep speed
+
+
+def test_a_waypoint_mission_flies_end_to_end() -> None:
+    from companion.vehicle import load_vehicle
+
+    with RunningBridge(lockstep=True, params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
+        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}", timeout_s=60.0, arm=True)
+        res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates.toml",
+                               load_mission(MISSIONS_DIR / "square.toml")).run()
+        rb.stop()
+    assert res.exit_code == 0 and res.summary["mission"] == "square"
+    assert max(res.summary["rmse_m"]) < 0.05 and res.summary["tracking_samples"] > 3000
