@@ -4,6 +4,12 @@ telemetry (ODOMETRY, requested at the control rate) -> controller (rates cascade
 (SET_ATTITUDE_TARGET type_mask 128). The control step runs on each ODOMETRY, so in a lockstep
 SITL every frame gets exactly one answer; time inside the controller is the autopilot's.
 
+Profiles: PX4 (OFFBOARD via DO_SET_MODE main mode 6; thrust normalized by the vehicle model, no
+hover compensation) and ArduPilot Copter (GUIDED_NOGPS = 20; refuses to fly unless GUID_OPTIONS
+bit 3 makes the thrust field a thrust; all three rates sent; ArduPilot's angle boost pre-divided
+out of the thrust; LAND = 9 at the end). The ArduPilot profile is tested against a scripted peer
+only (no ArduPilot SITL on this machine).
+
 Offboard state machine (MAVLINK_REFERENCE 10.3):
   wait_telemetry -> prestream (>= 1 s of setpoints at zero thrust) -> offboard (DO_SET_MODE,
   confirmed by HEARTBEAT custom_mode, retried) -> arm (only with --arm; refused otherwise) ->
@@ -36,6 +42,7 @@ from companion.mission import Mission, MissionPlan
 from companion.vehicle import VehicleModel
 
 ODOMETRY_ID = 331
+ARDUPILOT_GUIDED_NOGPS = 20
 HIGHRES_IMU_ID = 105
 ACTUATOR_OUTPUT_STATUS_ID = 375
 MAV_SEVERITY_WARNING = 4
@@ -83,6 +90,7 @@ class CompanionService:
         self.motor_signals: list[float] | None = None
         self.next_rho_pub = 0.0
         self.first_setpoint_unix_s: float | None = None
+        self.guid_options_ok = False
         self.mission = mission
         self.plan: MissionPlan | None = None
         self.phase = "wait_telemetry"
@@ -160,11 +168,15 @@ class CompanionService:
             if typ == "HEARTBEAT" and m.get_srcComponent() == 1:
                 if link.profile is None:
                     link.profile = link.detect_profile(m)
-                    if link.profile != "px4":
-                        self.log(None, f"autopilot {m.autopilot} is not PX4: only the PX4 profile is implemented")
+                    if link.profile is None:
+                        self.log(None, f"autopilot type {m.autopilot} is neither PX4 nor ArduPilot: stopping")
                         return 1
-                    self.log(None, "PX4 autopilot detected")
-                main = (m.custom_mode >> 16) & 0xFF
+                    self.log(None, f"{'PX4' if link.profile == 'px4' else 'ArduPilot'} autopilot detected")
+                    if link.profile == "ardupilot":
+                        link.conn.mav.param_request_read_send(cfg.sysid, 1, b"GUID_OPTIONS", -1)
+                # the offboard mode, in the profile's terms: PX4 main mode 6, ArduPilot GUIDED_NOGPS 20
+                main = ((m.custom_mode >> 16) & 0xFF if link.profile == "px4"
+                        else (PX4_MAIN_OFFBOARD if m.custom_mode == ARDUPILOT_GUIDED_NOGPS else -1))
                 was_offboard = self.mode_main == PX4_MAIN_OFFBOARD
                 self.mode_main = main
                 self.armed = bool(m.base_mode & 128)
@@ -176,6 +188,14 @@ class CompanionService:
                 continue
             if typ == "STATUSTEXT":
                 self.log(self.t_last, f"autopilot: {m.text}")
+                continue
+            if typ == "PARAM_VALUE" and m.param_id == "GUID_OPTIONS":
+                if not int(m.param_value) & 8:
+                    self.log(self.t_last, "ArduPilot: GUID_OPTIONS bit 3 (8) is not set, so the thrust of "
+                                          "SET_ATTITUDE_TARGET would be read as a climb rate: refusing to fly. "
+                                          "Set GUID_OPTIONS = 8 (firmware_params/ardupilot/companion_guided.parm)")
+                    return 2
+                self.guid_options_ok = True
                 continue
             if typ == "ACTUATOR_OUTPUT_STATUS":
                 self.motor_signals = list(m.actuator[:4])
@@ -215,8 +235,13 @@ class CompanionService:
                             self.log(t, "arm requested")
                         self.phase = "arming"
                     elif t - mode_sent_t > 0.5:
-                        link.set_mode_offboard()
-                        mode_sent_t = t
+                        if link.profile == "ardupilot":
+                            if self.guid_options_ok:
+                                link.set_mode_apm(ARDUPILOT_GUIDED_NOGPS)
+                                mode_sent_t = t
+                        else:
+                            link.set_mode_offboard()
+                            mode_sent_t = t
                 link.send_rates(t, (0.0, 0.0, 0.0), 0.0)
                 self._sent(t_recv)
                 continue
@@ -261,7 +286,11 @@ class CompanionService:
                 assert plan is not None
                 ph = plan.phase(t)
                 if ph == "done" and self.phase == "mission":
-                    if self.mission.end == "land":
+                    if link.profile == "ardupilot":
+                        link.set_mode_apm(9 if self.mission.end == "land" else 5)  # LAND / LOITER
+                        self.phase = "landing"
+                        self.log(t, "mission done: handing over (ArduPilot LAND/LOITER)")
+                    elif self.mission.end == "land":
                         link.set_mode_px4(4, 6)
                         self.phase = "landing"
                         self.log(t, "mission done: landing (AUTO.LAND)")
@@ -290,7 +319,11 @@ class CompanionService:
                     out = self.cascade.step(meas, ref, dt)
                     if out is None:
                         continue
-                    link.send_rates(t, out.body_rates_rad_s, out.thrust_norm)
+                    thrust = out.thrust_norm
+                    if link.profile == "ardupilot":
+                        # ArduPilot boosts the throttle by 1 / (cos(roll) cos(pitch)) (angle boost)
+                        thrust *= max(0.0, meas.body_z[2])
+                    link.send_rates(t, out.body_rates_rad_s, thrust)
                 self._sent(t_recv)
                 if ph == "helix":
                     for i in range(3):

@@ -227,3 +227,59 @@ def test_a_waypoint_mission_flies_end_to_end() -> None:
         rb.stop()
     assert res.exit_code == 0 and res.summary["mission"] == "square"
     assert max(res.summary["rmse_m"]) < 0.05 and res.summary["tracking_samples"] > 3000
+
+
+def _fake_ardupilot(port_companion: int, port_self: int, guid_options: float, stop: threading.Event,
+                    seen: list) -> None:
+    """A scripted ArduPilot peer: HEARTBEAT (autopilot 3, STABILIZE), answers GUID_OPTIONS, streams
+    ODOMETRY, records the commands it gets."""
+    from sitl.mavlink_io import UdpLink
+
+    link = UdpLink("fake_ap", ("127.0.0.1", port_self), ("127.0.0.1", port_companion), 1, 1)
+    t = 0.0
+
+    def handle(m) -> None:
+        seen.append(m)
+        if m.get_type() == "PARAM_REQUEST_READ":
+            link.mav.param_value_send(b"GUID_OPTIONS", guid_options, 9, 1, 0)
+
+    try:
+        while not stop.is_set():
+            link.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 1, 0, 3)
+            for _ in range(25):
+                link.mav.odometry_send(int(t * 1e6), 1, 12, 0.0, 0.0, 0.0, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0,
+                                       [math.nan] * 21, [math.nan] * 21)
+                t += 0.004
+                link.poll(handle)
+                time.sleep(0.004)
+    finally:
+        link.close()
+
+
+@pytest.mark.parametrize("guid_options, expect", [(0.0, "refuse"), (8.0, "guided_nogps")])
+def test_ardupilot_profile_checks_guid_options_and_asks_for_guided_nogps(guid_options: float, expect: str) -> None:
+    from mavclient import free_udp_ports
+
+    p_comp, p_ap = free_udp_ports(2)
+    stop = threading.Event()
+    seen: list = []
+    th = threading.Thread(target=_fake_ardupilot, args=(p_comp, p_ap, guid_options, stop, seen), daemon=True)
+    th.start()
+    try:
+        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{p_comp}", timeout_s=4.0, arm=False)
+        from companion.vehicle import load_vehicle
+
+        res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates.toml",
+                               load_mission(MISSIONS_DIR / "helix.toml")).run()
+    finally:
+        stop.set()
+        th.join(timeout=5)
+    events = " ".join(e["event"] for e in res.summary["events"])
+    assert "ArduPilot autopilot detected" in events
+    modes = [m for m in seen if m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_DO_SET_MODE]
+    if expect == "refuse":
+        assert res.exit_code == 2 and "GUID_OPTIONS bit 3" in events and not modes
+    else:
+        assert modes and int(modes[0].param2) == 20  # GUIDED_NOGPS
+        rates = [m for m in seen if m.get_type() == "SET_ATTITUDE_TARGET"]
+        assert rates and all(m.type_mask == 128 for m in rates)  # all three rates present

@@ -156,6 +156,11 @@ class AutopilotLink:
         self.conn.mav.command_long_send(self.sysid, self.target_component, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0,
                                         mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub, 0, 0, 0, 0)
 
+    def set_mode_apm(self, mode: int) -> None:
+        """ArduPilot: DO_SET_MODE with the Copter mode number as custom mode."""
+        self.conn.mav.command_long_send(self.sysid, self.target_component, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0,
+                                        mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode, 0, 0, 0, 0, 0)
+
     def arm(self) -> None:
         self.conn.mav.command_long_send(self.sysid, self.target_component,
                                         mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
