@@ -24,7 +24,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     gains = args.gains or CONTROLLERS[args.controller]
     cfg = ServiceConfig(connect=args.connect, sysid=args.sysid, control_hz=args.rate, arm=args.arm,
                         stale_s=args.stale_ms / 1000.0, timeout_s=args.timeout, summary_json=args.summary_json,
-                        signing_key=args.signing_key, tlog=args.tlog, output=args.output)
+                        signing_key=args.signing_key, tlog=args.tlog, output=args.output, baud=args.baud)
     res = CompanionService(cfg, vehicle, gains, mission).run()
     if args.json:
         print(json.dumps(res.summary))
@@ -77,6 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="fly a mission over MAVLink (PX4 OFFBOARD, body rates + thrust)")
     p.add_argument("--connect", default="udpin:0.0.0.0:14540", help="pymavlink connection string")
     p.add_argument("--sysid", type=int, default=1, help="the vehicle's system id")
+    p.add_argument("--baud", type=int, default=921600, help="serial baud rate (serial devices)")
     p.add_argument("--controller", choices=sorted(CONTROLLERS), default="ftc")
     p.add_argument("--output", choices=("rates", "torque"), default="rates",
                    help="rates: thrust + body rates (PX4 OFFBOARD); torque: the full paper scheme (bundled SITL only)")

@@ -22,10 +22,12 @@ offboard-loss failsafe fires); a stale setpoint is never resent; the service the
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import resource
 import statistics
+import struct
 import sys
 import time
 from dataclasses import dataclass, field
@@ -61,6 +63,7 @@ class ServiceConfig:
     signing_key: Path | None = None
     tlog: Path | None = None
     output: str = "rates"  # "rates" (SET_ATTITUDE_TARGET) or "torque" (SET_ACTUATOR_CONTROL_TARGET)
+    baud: int = 921600
 
 
 @dataclass
@@ -91,6 +94,9 @@ class CompanionService:
         self.next_rho_pub = 0.0
         self.first_setpoint_unix_s: float | None = None
         self.guid_options_ok = False
+        self._ts_sent = -1
+        self.timesync_rtt_ms: list[float] = []
+        self.timesync_offset_s: float | None = None
         self.mission = mission
         self.plan: MissionPlan | None = None
         self.phase = "wait_telemetry"
@@ -113,7 +119,7 @@ class CompanionService:
 
     def run(self) -> ServiceResult:
         cfg = self.cfg
-        link = AutopilotLink(cfg.connect, cfg.sysid, signing_key=cfg.signing_key, tlog=cfg.tlog)
+        link = AutopilotLink(cfg.connect, cfg.sysid, baud=cfg.baud, signing_key=cfg.signing_key, tlog=cfg.tlog)
         if cfg.output == "torque":
             self.log(None, "torque output: SET_ACTUATOR_CONTROL_TARGET group 0. PX4 >= 1.14 removed this input "
                            "(actuator_controls); the bundled SITL takes it with SIM_TORQUE_EN = 1")
@@ -145,6 +151,8 @@ class CompanionService:
                 return 1
             if now >= next_hb:
                 link.heartbeat()
+                self._ts_sent = time.monotonic_ns()
+                link.conn.mav.timesync_send(0, self._ts_sent)  # TIMESYNC request: round trip, offset
                 next_hb = now + 1.0
             if (watchdog_armed and last_tel_wall is not None and now - last_tel_wall > cfg.stale_s
                     and self.phase not in ("done",)):
@@ -174,6 +182,9 @@ class CompanionService:
                     self.log(None, f"{'PX4' if link.profile == 'px4' else 'ArduPilot'} autopilot detected")
                     if link.profile == "ardupilot":
                         link.conn.mav.param_request_read_send(cfg.sysid, 1, b"GUID_OPTIONS", -1)
+                    else:
+                        for name in (b"MAV_FWDEXTSP", b"MC_ROLLRATE_MAX", b"MC_PITCHRATE_MAX", b"MC_YAWRATE_MAX"):
+                            link.conn.mav.param_request_read_send(cfg.sysid, 1, name, -1)
                 # the offboard mode, in the profile's terms: PX4 main mode 6, ArduPilot GUIDED_NOGPS 20
                 main = ((m.custom_mode >> 16) & 0xFF if link.profile == "px4"
                         else (PX4_MAIN_OFFBOARD if m.custom_mode == ARDUPILOT_GUIDED_NOGPS else -1))
@@ -188,6 +199,29 @@ class CompanionService:
                 continue
             if typ == "STATUSTEXT":
                 self.log(self.t_last, f"autopilot: {m.text}")
+                continue
+            if typ == "PARAM_VALUE" and m.param_id == "MAV_FWDEXTSP":
+                if struct.unpack("<i", struct.pack("<f", m.param_value))[0] == 0 and m.param_value == 0.0:
+                    self.log(self.t_last, "PX4: MAV_FWDEXTSP = 0, so PX4 ignores SET_ATTITUDE_TARGET: refusing to fly. "
+                                          "Set MAV_FWDEXTSP = 1 (firmware_params/px4/companion_offboard.params)")
+                    return 2
+                continue
+            if typ == "PARAM_VALUE" and m.param_id.endswith("RATE_MAX") and m.param_id.startswith("MC_"):
+                # the rate setpoints stay inside the autopilot's own limits
+                axis = {"MC_ROLLRATE_MAX": 0, "MC_PITCHRATE_MAX": 1, "MC_YAWRATE_MAX": 2}.get(m.param_id)
+                if axis is not None and math.isfinite(m.param_value) and m.param_value > 0:
+                    g = self.cascade.gains
+                    rm = list(g.rate_max_rad_s)
+                    rm[axis] = math.radians(m.param_value)
+                    self.cascade.gains = dataclasses.replace(g, rate_max_rad_s=(rm[0], rm[1], rm[2]))
+                continue
+            if typ == "TIMESYNC":
+                if m.tc1 != 0 and m.ts1 == self._ts_sent:
+                    now = time.monotonic_ns()
+                    self.timesync_rtt_ms.append((now - m.ts1) / 1e6)
+                    self.timesync_offset_s = m.tc1 * 1e-9 - (m.ts1 + now) / 2e9
+                elif m.tc1 == 0:  # the autopilot asks: answer with our clock
+                    link.conn.mav.timesync_send(time.monotonic_ns(), m.ts1)
                 continue
             if typ == "PARAM_VALUE" and m.param_id == "GUID_OPTIONS":
                 if not int(m.param_value) & 8:
@@ -396,6 +430,8 @@ class CompanionService:
                            "p99": lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else None},
             "helix_start_s": self.plan.t_helix if self.plan else None,
             "first_setpoint_unix_s": self.first_setpoint_unix_s,
+            "timesync": {"rtt_ms_median": statistics.median(self.timesync_rtt_ms) if self.timesync_rtt_ms else None,
+                         "autopilot_minus_companion_s": self.timesync_offset_s},
             "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
             "events": self.events,
         }
