@@ -11,7 +11,6 @@ Medians and one run each: the machines are shared and noisy.
 from __future__ import annotations
 
 import json
-import socket
 import statistics
 import subprocess
 import sys
@@ -24,6 +23,7 @@ from companion.control.common import measure
 from companion.control.factory import make_controller
 from companion.control.gains import CONTROLLERS_DIR
 from companion.control.rates import FTC_RATES, RatesCascade
+from companion.link.ports import free_udp_ports
 from companion.rotation import euler_to_quat
 from companion.trajectory import Helix
 from companion.vehicle import FIRMWARE_PARAMS, VehicleModel
@@ -44,20 +44,8 @@ def controller_step_us(vehicle: VehicleModel, steps: int = 1000, blocks: int = 1
     return statistics.median(samples)
 
 
-def _ports(n: int) -> list[int]:
-    socks = []
-    for _ in range(n):
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        s.bind(("127.0.0.1", 0))
-        socks.append(s)
-    out = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return out
-
-
 def _flight(clock: str, work: Path, companion_timeout: float) -> tuple[dict[str, Any], dict[str, Any], float]:
-    ob, ob_remote, gcs, gcs_remote = _ports(4)
+    ob, ob_remote, gcs, gcs_remote = free_udp_ports(4)
     py = sys.executable
     sitl = subprocess.Popen(
         [py, "-m", "sitl.cli", "run", clock, "--duration", "60", "--lockstep-timeout", "0.5",

@@ -2,26 +2,14 @@
 
 from __future__ import annotations
 
-import socket
 import threading
 import time
 from collections.abc import Callable
 from typing import Any
 
+from companion.link.ports import free_udp_ports
 from sitl.bridge import Bridge, BridgeConfig
 from sitl.mavlink_io import UdpLink, mavlink
-
-
-def free_udp_ports(n: int) -> list[int]:
-    socks = []
-    for _ in range(n):
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        s.bind(("127.0.0.1", 0))
-        socks.append(s)
-    ports = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return ports
 
 
 class RunningBridge:

@@ -124,7 +124,7 @@ def test_params_load_from_a_qgc_file(tmp_path: Path) -> None:
     assert load_qgc_params(ps, f) == ["COM_OF_LOSS_T", "COM_OBL_RC_ACT"]
     assert ps["COM_OF_LOSS_T"] == 0.5 and ps["COM_OBL_RC_ACT"] == 4
     f.write_text("1\t1\tCOM_OF_LOSS_T\t99\t9\n")
-    with pytest.raises(ParamError, match=r"x.params:1: COM_OF_LOSS_T: 99 is outside"):
+    with pytest.raises(ParamError, match=r"x\.params: COM_OF_LOSS_T: 99 is outside"):
         load_qgc_params(ps, f)
     f.write_text("1\t1\tCOM_OBL_RC_ACT\t4\t9\n")
     with pytest.raises(ParamError, match="type 9 but the parameter is type 6"):

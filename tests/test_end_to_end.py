@@ -49,6 +49,18 @@ def _service(rb: RunningBridge, **kw) -> CompanionService:
                             load_mission(MISSIONS_DIR / "helix.toml"))
 
 
+def _start_until_mission(svc: CompanionService) -> tuple[threading.Thread, dict]:
+    """Run the service in a thread until it is flying the mission (bounded wait)."""
+    out: dict = {}
+    th = threading.Thread(target=lambda: out.update(res=svc.run()), daemon=True)
+    th.start()
+    deadline = time.monotonic() + 20
+    while svc.phase != "mission" and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert svc.phase == "mission"
+    return th, out
+
+
 def test_refuses_to_arm_without_the_arm_flag() -> None:
     with RunningBridge(lockstep=True, params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
         res = _service(rb, arm=False).run()
@@ -61,13 +73,7 @@ def test_refuses_to_arm_without_the_arm_flag() -> None:
 def test_hand_back_on_a_mode_change_by_someone_else() -> None:
     with RunningBridge(lockstep=True, params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
         svc = _service(rb, arm=True)
-        out: dict = {}
-        th = threading.Thread(target=lambda: out.update(res=svc.run()), daemon=True)
-        th.start()
-        deadline = time.monotonic() + 20
-        while svc.phase != "mission" and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert svc.phase == "mission"
+        th, out = _start_until_mission(svc)
         with rb.client("gcs") as gcs:  # a ground station switches to Hold
             ack = gcs.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 3)
             assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
@@ -83,13 +89,7 @@ def test_hand_back_on_a_mode_change_by_someone_else() -> None:
 def test_watchdog_stops_the_stream_and_the_sitl_fails_safe() -> None:
     with RunningBridge(lockstep=True, params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
         svc = _service(rb, arm=True)
-        out: dict = {}
-        th = threading.Thread(target=lambda: out.update(res=svc.run()), daemon=True)
-        th.start()
-        deadline = time.monotonic() + 20
-        while svc.phase != "mission" and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert svc.phase == "mission"
+        th, out = _start_until_mission(svc)
         # telemetry stops: the autopilot stops streaming ODOMETRY
         rb.bridge.streams["offboard"]["ODOMETRY"] = 0.0
         th.join(timeout=10)
@@ -138,13 +138,7 @@ def test_signing_on_both_ends_and_the_companion_tlog(tmp_path) -> None:
     with RunningBridge(lockstep=True, signing_key=key,
                        params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
         svc = _service(rb, arm=True, signing_key=key, tlog=tlog)
-        out: dict = {}
-        th = threading.Thread(target=lambda: out.update(res=svc.run()), daemon=True)
-        th.start()
-        deadline = time.monotonic() + 20
-        while svc.phase != "mission" and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert svc.phase == "mission"  # OFFBOARD and arming went through signed
+        th, _ = _start_until_mission(svc)  # OFFBOARD and arming went through signed
         svc.cfg.timeout_s = 0.0  # enough: stop the service
         th.join(timeout=10)
         summary = rb.stop()

@@ -174,33 +174,26 @@ class ParamStore:
 
 
 def load_qgc_params(store: ParamStore, path: str | Path) -> list[str]:
-    """Apply a QGC ``.params`` file. Returns the names set; raises ParamError naming the line."""
-    p = Path(path)
+    """Apply a QGC ``.params`` file (parsed by ``companion.params``, the one parser of the format).
+    Returns the names set; raises ParamError naming the file, the parameter and the rule."""
+    from companion.params import ParamFileError, read_param_file
+
     try:
-        text = p.read_text()
-    except OSError as exc:
-        raise ParamError(f"{p}: cannot read ({exc.strerror})") from None
+        entries = read_param_file(path)
+    except ParamFileError as exc:
+        raise ParamError(str(exc)) from None
     done = []
-    for lineno, raw in enumerate(text.splitlines(), 1):
-        line = raw.strip()
-        if not line or line.startswith("#"):
-            continue
-        cols = line.split("\t") if "\t" in line else line.split()
-        if len(cols) != 5:
-            raise ParamError(f"{p}:{lineno}: expected 5 columns (vehicle, component, name, value, type)")
-        name, value_text = cols[2], cols[3]
+    for e in entries:
+        where = f"{path}: {e.name}"
+        if e.name not in store.defs:
+            raise ParamError(f"{where}: unknown parameter")
+        if e.ptype is None:
+            raise ParamError(f"{where}: a .params line needs its MAV_PARAM_TYPE (5 TAB-separated columns)")
+        if e.ptype != store.type_of(e.name):
+            raise ParamError(f"{where}: type {e.ptype} but the parameter is type {store.type_of(e.name)}")
         try:
-            value = float(value_text)
-            ptype = int(cols[4])
-        except ValueError:
-            raise ParamError(f"{p}:{lineno}: {name}: value and type must be numbers") from None
-        if name not in store.defs:
-            raise ParamError(f"{p}:{lineno}: unknown parameter {name!r}")
-        if ptype != store.type_of(name):
-            raise ParamError(f"{p}:{lineno}: {name}: type {ptype} but the parameter is type {store.type_of(name)}")
-        try:
-            store.set(name, value)
+            store.set(e.name, e.value)
         except ParamError as exc:
-            raise ParamError(f"{p}:{lineno}: {exc}") from None
-        done.append(name)
+            raise ParamError(f"{path}: {exc}") from None
+        done.append(e.name)
     return done

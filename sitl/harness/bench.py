@@ -121,24 +121,19 @@ def lockstep_benchmarks(sim_seconds: float = 6.0, setpoint_hz: float = 250.0) ->
     steps it ran (measured in-process, in the air, on the rates path)."""
     import json
     import select
-    import socket
     import subprocess
     import sys
     import tempfile
     import time as _time
     from pathlib import Path
 
+    from companion.link.ports import free_udp_ports
     from companion.vehicle import load_vehicle
     from sitl.autopilot.core import AutopilotCore, Setpoint
     from sitl.autopilot.params import ParamStore
     from sitl.mavlink_io import UdpLink, mavlink
 
-    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(4)]
-    for sk in socks:
-        sk.bind(("127.0.0.1", 0))
-    ports = [sk.getsockname()[1] for sk in socks]
-    for sk in socks:
-        sk.close()
+    ports = free_udp_ports(4)
     client = UdpLink("bench", ("127.0.0.1", ports[1]), ("127.0.0.1", ports[0]), 1, 191)
     tmp = Path(tempfile.mkdtemp(prefix="am_bench_"))
     summary_path = tmp / "summary.json"

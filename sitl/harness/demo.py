@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import re
-import socket
 import subprocess
 import sys
 import tempfile
@@ -20,26 +19,15 @@ import time
 from pathlib import Path
 from typing import Any
 
+from companion.link.ports import free_udp_ports
 from companion.vehicle import FIRMWARE_PARAMS
-
-
-def _free_ports(n: int) -> list[int]:
-    socks = []
-    for _ in range(n):
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        s.bind(("127.0.0.1", 0))
-        socks.append(s)
-    ports = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return ports
 
 
 def fly(controller: str, motor: int = 1, effectiveness: float = 0.7, fault_after_helix_s: float = 1.0,
         workdir: Path | None = None, timeout_s: float = 90.0) -> dict[str, Any]:
     """One MAVLink flight; returns the companion's summary plus what the SITL applied."""
     work = workdir or Path(tempfile.mkdtemp(prefix="am_demo_"))
-    ob, ob_remote, gcs, gcs_remote = _free_ports(4)
+    ob, ob_remote, gcs, gcs_remote = free_udp_ports(4)
     py = sys.executable
     sitl = subprocess.Popen(
         # a 0.5 s wall bound per lockstep wait: on a loaded 2-core machine a 50 ms bound is sometimes
