@@ -14,6 +14,9 @@ from companion.mission import MISSIONS_DIR, load_mission
 from companion.vehicle import DEFAULT_VEHICLE, load_vehicle
 
 CONTROLLERS = {"ftc": CONTROLLERS_DIR / "ftc_rates.toml", "pid": CONTROLLERS_DIR / "pid.toml"}
+# the torque path is the full paper scheme on real rotors: ftc_rates.toml is a rates-cascade gain
+# set, and ftc_tuned.toml's 4x ESO diverges with a 30 ms motor (see ftc_rotor.toml's header)
+CONTROLLERS_TORQUE = {"ftc": CONTROLLERS_DIR / "ftc_rotor.toml", "pid": CONTROLLERS_DIR / "pid.toml"}
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -21,7 +24,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     vehicle = load_vehicle(args.vehicle)
     mission = load_mission(args.mission)
-    gains = args.gains or CONTROLLERS[args.controller]
+    gains = args.gains or (CONTROLLERS_TORQUE if args.output == "torque" else CONTROLLERS)[args.controller]
     cfg = ServiceConfig(connect=args.connect, sysid=args.sysid, control_hz=args.rate, arm=args.arm,
                         stale_s=args.stale_ms / 1000.0, timeout_s=args.timeout, summary_json=args.summary_json,
                         signing_key=args.signing_key, tlog=args.tlog, output=args.output, baud=args.baud)

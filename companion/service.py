@@ -414,7 +414,7 @@ class CompanionService:
         n = self.n_track
         return {
             "controller": self.controller_name,
-            "output": "rates",
+            "output": self.cfg.output,
             "profile": link.profile,
             "mission": self.mission.name,
             "phase": self.phase,

@@ -41,6 +41,20 @@ def test_lockstep_flight_completes_and_ftc_beats_pid(tmp_path) -> None:
         assert r["alarms"][0]["t_s"] > r["fault"]["t_s"]
 
 
+def test_torque_path_with_a_rotor_fault_ftc_beats_pid(tmp_path) -> None:
+    """The full paper scheme over SET_ACTUATOR_CONTROL_TARGET, 30 % loss on rotor 1 (as make demo)."""
+    ftc = fly("ftc", workdir=tmp_path, output="torque")
+    pid = fly("pid", workdir=tmp_path, output="torque")
+    for r in (ftc, pid):
+        assert r["exit_code"] == 0 and r["phase"] == "done" and r["fault"]["confirmed"]
+        assert r["output"] == "torque" and r["tracking_samples"] > 1500
+    # measured FTC 38/41/86 mm against PID 310/460/2431 mm: the paper-gain PID's torque loops are
+    # faster than the 30 ms motors (CONTROL_SPEC 5.2 item 8) and it only just stays airborne
+    assert max(ftc["rmse_m"]) < 0.15, ftc["rmse_m"]
+    assert all(f < 0.5 * p for f, p in zip(ftc["rmse_m"], pid["rmse_m"], strict=True))
+    assert ftc["alarms"] and ftc["alarms"][0]["rotor"] == 1
+
+
 def _service(rb: RunningBridge, **kw) -> CompanionService:
     cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}", timeout_s=30.0, **kw)
     from companion.vehicle import load_vehicle
@@ -162,15 +176,17 @@ def test_torque_output_path_flies_the_mission_through_the_sitls_torque_input() -
             assert gcs.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "SIM_TORQUE_EN") is not None
         cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}", timeout_s=60.0, arm=True,
                             output="torque")
-        svc = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_tuned.toml",
+        svc = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rotor.toml",
                                load_mission(MISSIONS_DIR / "helix.toml"))
         res = svc.run()
         summary = rb.stop()
     assert res.exit_code == 0 and svc.phase == "done"
     assert summary["setpoints"] > 3000 and summary["invalid_setpoints"] == 0
     assert any("PX4 >= 1.14 removed" in e["event"] for e in res.summary["events"])
-    # it flew the mission through torques (tracking with real 30 ms motors is poor: issue #3/#5)
+    # it flew the mission through torques: no fault, ftc_rotor.toml measured 17/21/16 mm
+    # (ftc_tuned.toml's 4x ESO diverged to 288/429/2383 mm with the 30 ms motors)
     assert res.summary["tracking_samples"] > 1500
+    assert max(res.summary["rmse_m"]) < 0.05, res.summary["rmse_m"]
     assert any("AUTO_LAND" in e["text"] for e in summary["mode_changes"])  # handed over to land
 
 

@@ -122,3 +122,20 @@ def test_experiment_cli_writes_csv(tmp_path) -> None:
     header = lines[0].split(",")
     assert {"t", "ex", "rho1_hat", "dist_az", "z3_pz", "arm_fx"} <= set(header)
     assert len(lines) == 5001
+
+
+@pytest.mark.parametrize("case", [0, 1, 2])
+def test_ftc_rotor_gains_fly_real_rotors_and_beat_ntsm(vehicle: VehicleModel, case: int) -> None:
+    """ftc_rotor.toml on the rotor fault model (10 N rotors, 30 ms lag, coupled arm): no divergence
+    in Cases 0-2, and better than NTSM overall (measured, mm: Case 0 12/5/9 vs 14/11/7; Case 1
+    19/22/19 vs 26/33/125; Case 2 17/15/12 vs 22/19/50). The paper-gain PID diverges (README)."""
+    import math
+
+    gains = load_controller_set(None, CONTROLLERS_DIR / "ftc_rotor.toml")
+    del gains["pid"]
+    res = compare(vehicle, load_scenario(paper_case_path(case)), gains, fault_model="rotor")
+    assert not res["ftc"].diverged and not res["ntsm"].diverged
+    assert max(res["ftc"].rmse_m) < 0.03, res["ftc"].rmse_m
+    assert math.hypot(*res["ftc"].rmse_m) < math.hypot(*res["ntsm"].rmse_m)
+    if case == 1:  # the loss of effectiveness: z 6x better than NTSM
+        assert res["ftc"].rmse_m[2] < 0.3 * res["ntsm"].rmse_m[2]

@@ -24,8 +24,9 @@ from companion.vehicle import FIRMWARE_PARAMS
 
 
 def fly(controller: str, motor: int = 1, effectiveness: float = 0.7, fault_after_helix_s: float = 1.0,
-        workdir: Path | None = None, timeout_s: float = 90.0) -> dict[str, Any]:
-    """One MAVLink flight; returns the companion's summary plus what the SITL applied."""
+        workdir: Path | None = None, timeout_s: float = 90.0, output: str = "rates") -> dict[str, Any]:
+    """One MAVLink flight; returns the companion's summary plus what the SITL applied.
+    ``output="torque"`` enables the SITL's torque input (SIM_TORQUE_EN) and flies `--output torque`."""
     work = workdir or Path(tempfile.mkdtemp(prefix="am_demo_"))
     ob, ob_remote, gcs, gcs_remote = free_udp_ports(4)
     py = sys.executable
@@ -47,11 +48,13 @@ def fly(controller: str, motor: int = 1, effectiveness: float = 0.7, fault_after
     gcs_conn = None
     try:
         gcs_conn = _connect(f"udpin:127.0.0.1:{gcs_remote}", 10.0)
+        if output == "torque":
+            _enable_torque_input(gcs_conn, 5.0)
         comp = subprocess.Popen(
             # --stale-ms 1000: the watchdog's 100 ms default is for a real link; a lockstep SITL on a
             # shared 2-core machine can pause longer while another process (the injection) starts
             [py, "-m", "companion.cli", "run", "--controller", controller, "--connect", f"udpin:127.0.0.1:{ob_remote}",
-             "--arm", "--stale-ms", "1000", "--timeout", str(timeout_s),
+             "--arm", "--stale-ms", "1000", "--timeout", str(timeout_s), "--output", output,
              "--summary-json", str(work / f"companion_{controller}.json")],
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         assert comp.stderr is not None
@@ -79,6 +82,23 @@ def fly(controller: str, motor: int = 1, effectiveness: float = 0.7, fault_after
     out = json.loads((work / f"companion_{controller}.json").read_text())
     out["fault"] = injected
     return out
+
+
+def _enable_torque_input(conn: Any, timeout_s: float) -> None:
+    """SIM_TORQUE_EN = 1 (an INT32 parameter, sent byte-wise as PX4 does), confirmed by its echo."""
+    import struct
+    import time
+
+    raw = struct.unpack("<f", struct.pack("<i", 1))[0]
+    conn.mav.param_set_send(conn.target_system, conn.target_component, b"SIM_TORQUE_EN", raw, 6)
+    deadline = time.monotonic() + timeout_s
+    while (rest := deadline - time.monotonic()) > 0:
+        m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=rest)
+        if m is not None and m.param_id == "SIM_TORQUE_EN":
+            if struct.unpack("<i", struct.pack("<f", m.param_value))[0] != 1:
+                raise RuntimeError("the SITL refused SIM_TORQUE_EN = 1")
+            return
+    raise RuntimeError(f"no PARAM_VALUE echo for SIM_TORQUE_EN within {timeout_s:g} s")
 
 
 def _mm(v: list[float | None]) -> str:
