@@ -68,6 +68,13 @@ def cmd_experiment(args: argparse.Namespace) -> int:
                  "ftc_tuned": gains["ftc"]}
     elif args.ftc_gains is not None:
         gains["ftc"] = gains.pop("ftc")
+    for extra in args.add or []:
+        from companion.control.gains import load_gains
+
+        g = load_gains(extra)
+        if g.name in gains:
+            raise SystemExit(f"--add {extra}: a controller named {g.name!r} is already in the comparison")
+        gains[g.name] = g
     record = bool(args.csv or args.plot)
     results = compare(vehicle, scenario, gains, args.fault_model, args.engine, record=record)
     prefix = scenario.name + ("" if args.fault_model == "paper" else f"_{args.fault_model}")
@@ -152,6 +159,9 @@ def build_parser() -> argparse.ArgumentParser:
     _vehicle_arg(p)
     p.add_argument("--gains", type=Path, default=None, help="directory with pid/ntsm/ftc.toml")
     p.add_argument("--ftc-gains", type=Path, default=None, help="gain file for the FTC (e.g. ftc_tuned.toml)")
+    p.add_argument("--add", type=Path, action="append", metavar="GAINS",
+                   help="an extra controller (any gain file, e.g. pid_rotor.toml), named by its "
+                        "[controller] name; repeatable")
     p.add_argument("--compare-paper-ftc", action="store_true",
                    help="with --ftc-gains: run the paper-gain FTC too, as a fourth controller")
     p.add_argument("--scenario", type=Path, default=None, help="scenario TOML (instead of --case)")

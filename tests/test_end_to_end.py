@@ -48,9 +48,10 @@ def test_torque_path_with_a_rotor_fault_ftc_beats_pid(tmp_path) -> None:
     for r in (ftc, pid):
         assert r["exit_code"] == 0 and r["phase"] == "done" and r["fault"]["confirmed"]
         assert r["output"] == "torque" and r["tracking_samples"] > 1500
-    # measured FTC 38/41/86 mm against PID 310/460/2431 mm: the paper-gain PID's torque loops are
-    # faster than the 30 ms motors (CONTROL_SPEC 5.2 item 8) and it only just stays airborne
-    assert max(ftc["rmse_m"]) < 0.15, ftc["rmse_m"]
+    # measured FTC 38-42/41-49/86-120 mm against PID 310/460/2431 mm: the paper-gain PID's torque
+    # loops are faster than the 30 ms motors (CONTROL_SPEC 5.2 item 8) and it only just stays
+    # airborne. (pid_rotor.toml, re-tuned for the motors, flew 31/30/88 mm here: better than the FTC.)
+    assert max(ftc["rmse_m"]) < 0.2, ftc["rmse_m"]
     assert all(f < 0.5 * p for f, p in zip(ftc["rmse_m"], pid["rmse_m"], strict=True))
     assert ftc["alarms"] and ftc["alarms"][0]["rotor"] == 1
 

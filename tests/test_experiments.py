@@ -128,14 +128,21 @@ def test_experiment_cli_writes_csv(tmp_path) -> None:
 def test_ftc_rotor_gains_fly_real_rotors_and_beat_ntsm(vehicle: VehicleModel, case: int) -> None:
     """ftc_rotor.toml on the rotor fault model (10 N rotors, 30 ms lag, coupled arm): no divergence
     in Cases 0-2, and better than NTSM overall (measured, mm: Case 0 12/5/9 vs 14/11/7; Case 1
-    19/22/19 vs 26/33/125; Case 2 17/15/12 vs 22/19/50). The paper-gain PID diverges (README)."""
+    19/22/19 vs 26/33/125; Case 2 17/15/12 vs 22/19/50). The paper-gain PID diverges (README);
+    pid_rotor.toml (attitude gains re-tuned for the motors) flies, and the FTC beats it on z under
+    faults (Case 1 19 vs 77 mm, Case 2 12 vs 32 mm) but not on x/y nor without a fault."""
     import math
 
+    from companion.control.gains import load_gains
+
     gains = load_controller_set(None, CONTROLLERS_DIR / "ftc_rotor.toml")
-    del gains["pid"]
+    gains["pid"] = load_gains(CONTROLLERS_DIR / "pid_rotor.toml")
     res = compare(vehicle, load_scenario(paper_case_path(case)), gains, fault_model="rotor")
-    assert not res["ftc"].diverged and not res["ntsm"].diverged
-    assert max(res["ftc"].rmse_m) < 0.03, res["ftc"].rmse_m
-    assert math.hypot(*res["ftc"].rmse_m) < math.hypot(*res["ntsm"].rmse_m)
+    assert not any(r.diverged for r in res.values()), {k: r.diverged_at_s for k, r in res.items()}
+    ftc, ntsm, pid = res["ftc"].rmse_m, res["ntsm"].rmse_m, res["pid"].rmse_m
+    assert max(ftc) < 0.03, ftc
+    assert math.hypot(*ftc) < math.hypot(*ntsm)
     if case == 1:  # the loss of effectiveness: z 6x better than NTSM
-        assert res["ftc"].rmse_m[2] < 0.3 * res["ntsm"].rmse_m[2]
+        assert ftc[2] < 0.3 * ntsm[2]
+    if case in (1, 2):
+        assert ftc[2] < 0.5 * pid[2]

@@ -156,8 +156,10 @@ def run_one(
         if hasattr(plant, "close"):
             plant.close()
     rmse = [math.sqrt(s / count) if count else math.nan for s in sq]
+    adaptive = bool(getattr(controller, "adaptive", False))  # PID and NTSM have no estimates to report
     res = RunResult(controller.name, scenario.name, fault_model, rmse, mx, diverged_at is not None,
-                    diverged_at, k + 1, list(controller.rho_hat), list(controller.b_hat), series)
+                    diverged_at, k + 1, list(controller.rho_hat) if adaptive else [],
+                    list(controller.b_hat) if adaptive else [], series)
     return res
 
 

@@ -70,7 +70,7 @@ def comparison_table(case: int | None, scenario: Scenario, fault_model: str,
             f"{_pct(rr.get('mae')):<19} {_pct(paper.get(kind, {}).get('rmse')):<19}{note}"
         )
     for name, r in results.items():
-        if r.final_rho_hat and name != "pid" and name != "ntsm":
+        if r.final_rho_hat:
             lines.append(f"{name} final estimates: rho_hat = [{', '.join(f'{x:.3f}' for x in r.final_rho_hat)}], "
                          f"u_b_hat = [{', '.join(f'{x:.3f}' for x in r.final_b_hat)}]")
     return "\n".join(lines)
