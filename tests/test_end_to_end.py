@@ -171,12 +171,16 @@ def test_torque_output_path_flies_the_mission_through_the_sitls_torque_input() -
 
     from companion.vehicle import load_vehicle
 
-    with RunningBridge(lockstep=True, params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
+    # the demo's bounds (0.5 s lockstep wait, 1 s watchdog): bridge and service share this process,
+    # and on a loaded machine a 50 ms lockstep bound is sometimes exceeded; a frame then runs on the
+    # previous torques (seen once: 80/67/304 mm)
+    with RunningBridge(lockstep=True, lockstep_timeout_s=0.5,
+                       params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
         with rb.client("gcs") as gcs:
             gcs.mav.param_set_send(1, 1, b"SIM_TORQUE_EN", struct.unpack("<f", struct.pack("<i", 1))[0], 6)
             assert gcs.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "SIM_TORQUE_EN") is not None
         cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}", timeout_s=60.0, arm=True,
-                            output="torque")
+                            output="torque", stale_s=1.0)
         svc = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rotor.toml",
                                load_mission(MISSIONS_DIR / "helix.toml"))
         res = svc.run()
@@ -233,8 +237,12 @@ def test_the_same_flight_runs_in_real_time() -> None:
 def test_a_waypoint_mission_flies_end_to_end() -> None:
     from companion.vehicle import load_vehicle
 
-    with RunningBridge(lockstep=True, params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
-        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}", timeout_s=60.0, arm=True)
+    # the demo's bounds (0.5 s lockstep wait, 1 s watchdog): bridge and service share this process,
+    # and on a loaded machine a 100 ms pause of either thread fired the watchdog (seen once)
+    with RunningBridge(lockstep=True, lockstep_timeout_s=0.5,
+                       params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
+        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}", timeout_s=60.0, arm=True,
+                            stale_s=1.0)
         res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates.toml",
                                load_mission(MISSIONS_DIR / "square.toml")).run()
         rb.stop()
