@@ -105,15 +105,7 @@ def _mm(v: list[float | None]) -> str:
     return "/".join("  -  " if x is None else f"{x * 1000:5.1f}" for x in v)
 
 
-def run_demo() -> int:
-    print("make demo: sitl run --lockstep flying companion run over MAVLink (127.0.0.1), the paper's helix")
-    print("with the arm swinging; 30 % loss of effectiveness on rotor 1 from 1 s into the helix.\n")
-    results = {}
-    for ctrl in ("ftc", "pid"):
-        t0 = time.monotonic()
-        res = fly(ctrl)
-        res["wall_s"] = time.monotonic() - t0
-        results[ctrl] = res
+def _print_table(results: dict[str, dict[str, Any]]) -> None:
     print(f"{'controller':<11} {'RMSE x/y/z [mm]':<19} {'MAE x/y/z [mm]':<19} {'rho_hat rotors 1-4':<24} "
           f"{'alarm':<18} {'latency med/p99 [ms]':<21} result")
     for r in results.values():
@@ -129,7 +121,24 @@ def run_demo() -> int:
     f, p = results["ftc"], results["pid"]
     if all(x is not None for x in f["rmse_m"] + p["rmse_m"]):
         red = [100.0 * (1.0 - a / b) for a, b in zip(f["rmse_m"], p["rmse_m"], strict=True)]
-        print("FTC RMSE reduction vs PID [%]: " + "/".join(f"{x:.1f}" for x in red))
+        print("FTC RMSE reduction vs PID [%]: " + "/".join(f"{x:.1f}" for x in red) + "\n")
+
+
+def run_demo() -> int:
+    print("make demo: sitl run --lockstep flying companion run over MAVLink (127.0.0.1), the paper's helix")
+    print("with the arm swinging; 30 % loss of effectiveness on rotor 1 from 1 s into the helix.\n")
+    for output in ("rates", "torque"):
+        if output == "torque":
+            print("The same flight on the torque path (--output torque: U1 and body torques through PX4's mix,")
+            print("SET_ACTUATOR_CONTROL_TARGET; the bundled SITL only, PX4 >= 1.14 dropped it). FTC: ftc_rotor.toml;")
+            print("PID: the paper's gains, faster than the 30 ms motors (pid_rotor.toml, re-tuned, flew 31/30/88 mm):")
+        results = {}
+        for ctrl in ("ftc", "pid"):
+            t0 = time.monotonic()
+            res = fly(ctrl, output=output)
+            res["wall_s"] = time.monotonic() - t0
+            results[ctrl] = res
+        _print_table(results)
     print("rho_hat: the companion's per-rotor effectiveness estimate from telemetry alone (truth 0.70/1/1/1);")
     print("alarm: the first rotor it flagged (lowest estimate, < 0.8 for 1 s) and how long after the onset.\n")
     from sitl.cli import main as sitl_main
