@@ -89,6 +89,19 @@ def _connect(url: str, timeout: float) -> tuple[Any, bool]:
     return conn, hb.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4
 
 
+def set_param(conn: Any, name: str, value: float, ptype: int, bytewise: bool, timeout: float) -> float | None:
+    """PARAM_SET one parameter and wait for its PARAM_VALUE echo; returns the value the autopilot
+    kept (decoded; ``bytewise``: PX4's byte-wise INT32 encoding), or None without an echo."""
+    conn.mav.param_set_send(conn.target_system, conn.target_component, name.encode(),
+                            _encode(value, ptype, bytewise), ptype)
+    deadline = time.monotonic() + timeout
+    while (rest := deadline - time.monotonic()) > 0:
+        m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=rest)
+        if m is not None and m.param_id == name:
+            return _decode(m.param_value, m.param_type, bytewise)
+    return None
+
+
 def push(path: str | Path, url: str, timeout: float = 3.0) -> tuple[list[str], list[str]]:
     """Set every parameter of the file; returns (confirmed, problems)."""
     entries = read_param_file(path)
@@ -97,19 +110,10 @@ def push(path: str | Path, url: str, timeout: float = 3.0) -> tuple[list[str], l
     try:
         for e in entries:
             ptype = e.ptype if e.ptype is not None else 9
-            conn.mav.param_set_send(conn.target_system, conn.target_component, e.name.encode(),
-                                    _encode(e.value, ptype, bytewise), ptype)
-            deadline = time.monotonic() + timeout
-            got = None
-            while (rest := deadline - time.monotonic()) > 0:
-                m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=rest)
-                if m is not None and m.param_id == e.name:
-                    got = m
-                    break
-            if got is None:
+            value = set_param(conn, e.name, e.value, ptype, bytewise, timeout)
+            if value is None:
                 bad.append(f"{e.name}: no echo within {timeout:g} s (unknown to the autopilot?)")
                 continue
-            value = _decode(got.param_value, got.param_type, bytewise)
             if _same(value, e.value):
                 ok.append(e.name)
             else:

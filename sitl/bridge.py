@@ -33,11 +33,12 @@ from pathlib import Path
 from typing import Any
 
 from companion.link import frames
+from companion.link.signing import load_signing_key
 from companion.rotation import quat_to_euler
 from companion.vehicle import DEFAULT_VEHICLE, VehicleModel, load_vehicle
 from sitl.autopilot.core import AutopilotCore, Setpoint, decode_custom_mode
 from sitl.autopilot.params import INT32, ParamError, ParamStore, load_qgc_params
-from sitl.mavlink_io import TlogWriter, UdpLink, load_signing_key, mavlink
+from sitl.mavlink_io import TlogWriter, UdpLink, mavlink
 from sitl.plant.faults import Profile, RotorFault
 from sitl.plant.jsbsim_engine import make_plant
 from sitl.plant.wind import Wind

@@ -21,24 +21,9 @@ from typing import Any, BinaryIO
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink
 
-SIGNING_EPOCH_S = 1420070400
+from companion.link.signing import signing_timestamp_now
+
 ALWAYS_UNSIGNED_OK = {mavlink.MAVLINK_MSG_ID_RADIO_STATUS}
-
-
-def load_signing_key(path: str | Path) -> bytes:
-    """A 32-byte key file (raw bytes, or 64 hex characters)."""
-    p = Path(path)
-    data = p.read_bytes()
-    if len(data) == 32:
-        return data
-    text = data.strip()
-    try:
-        key = bytes.fromhex(text.decode())
-    except (UnicodeDecodeError, ValueError):
-        raise ValueError(f"{p}: a signing key is 32 raw bytes or 64 hex characters") from None
-    if len(key) != 32:
-        raise ValueError(f"{p}: a signing key is 32 bytes, this one has {len(key)}")
-    return key
 
 
 class TlogWriter:
@@ -82,7 +67,7 @@ class UdpLink:
             s.secret_key = signing_key
             s.sign_outgoing = True
             s.link_id = 0
-            s.timestamp = int((time.time() - SIGNING_EPOCH_S) * 100_000)
+            s.timestamp = signing_timestamp_now()
             s.allow_unsigned_callback = self._allow_unsigned
 
     @staticmethod

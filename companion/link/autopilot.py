@@ -20,6 +20,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
 from companion.link import frames
+from companion.link.signing import load_signing_key, signing_timestamp_now
 
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
 PX4_MAIN_OFFBOARD = 6
@@ -57,23 +58,6 @@ def decode_odometry(m: Any) -> VehicleState | None:
     return VehicleState(m.time_usec * 1e-6, pos, (vel[0], vel[1], vel[2]), q, rates)
 
 
-SIGNING_EPOCH_S = 1420070400
-
-
-def load_key(path: str | Path) -> bytes:
-    """A 32-byte signing key: raw bytes or 64 hex characters."""
-    data = Path(path).read_bytes()
-    if len(data) == 32:
-        return data
-    try:
-        key = bytes.fromhex(data.strip().decode())
-    except (UnicodeDecodeError, ValueError):
-        raise ValueError(f"{path}: a signing key is 32 raw bytes or 64 hex characters") from None
-    if len(key) != 32:
-        raise ValueError(f"{path}: a signing key is 32 bytes, this one has {len(key)}")
-    return key
-
-
 class AutopilotLink:
     def __init__(self, url: str, sysid: int = 1, baud: int = 921600, signing_key: Path | None = None,
                  tlog: Path | None = None) -> None:
@@ -87,9 +71,9 @@ class AutopilotLink:
         if signing_key is not None:
             # MAVLink 2 signing; the timestamp must never go backwards for our stream, so it is
             # persisted beside the key (PX4 keeps it with the key too) and resumed after a restart
-            key = load_key(signing_key)
+            key = load_signing_key(signing_key)
             self._ts_file = Path(str(signing_key) + ".timestamp")
-            now = int((time.time() - SIGNING_EPOCH_S) * 100_000)
+            now = signing_timestamp_now()
             saved = int(self._ts_file.read_text()) if self._ts_file.exists() else 0
             self.conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=self._allow_unsigned,
                                     initial_timestamp=max(now, saved + 1), link_id=0)

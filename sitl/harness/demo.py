@@ -86,19 +86,13 @@ def fly(controller: str, motor: int = 1, effectiveness: float = 0.7, fault_after
 
 def _enable_torque_input(conn: Any, timeout_s: float) -> None:
     """SIM_TORQUE_EN = 1 (an INT32 parameter, sent byte-wise as PX4 does), confirmed by its echo."""
-    import struct
-    import time
+    from companion.params import set_param
 
-    raw = struct.unpack("<f", struct.pack("<i", 1))[0]
-    conn.mav.param_set_send(conn.target_system, conn.target_component, b"SIM_TORQUE_EN", raw, 6)
-    deadline = time.monotonic() + timeout_s
-    while (rest := deadline - time.monotonic()) > 0:
-        m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=rest)
-        if m is not None and m.param_id == "SIM_TORQUE_EN":
-            if struct.unpack("<i", struct.pack("<f", m.param_value))[0] != 1:
-                raise RuntimeError("the SITL refused SIM_TORQUE_EN = 1")
-            return
-    raise RuntimeError(f"no PARAM_VALUE echo for SIM_TORQUE_EN within {timeout_s:g} s")
+    kept = set_param(conn, "SIM_TORQUE_EN", 1, 6, True, timeout_s)
+    if kept is None:
+        raise RuntimeError(f"no PARAM_VALUE echo for SIM_TORQUE_EN within {timeout_s:g} s")
+    if kept != 1:
+        raise RuntimeError("the SITL refused SIM_TORQUE_EN = 1")
 
 
 def _mm(v: list[float | None]) -> str:
