@@ -84,9 +84,10 @@ class CompanionService:
         self.torque_ctrl = make_controller(gains, vehicle) if cfg.output == "torque" else None
         if self.torque_ctrl is not None and hasattr(self.torque_ctrl, "set_actuator_model"):
             self.torque_ctrl.set_actuator_model(vehicle.rotors.motor_time_constant_s)
-        from companion.control.allocation import normalized_torque_scale_nm
+        from companion.control.allocation import QuadXAllocator, normalized_torque_scale_nm
 
         self.torque_scale = normalized_torque_scale_nm(vehicle)
+        self.allocator = QuadXAllocator(vehicle)
         self.max_total_thrust_n = len(vehicle.rotors.rotors) * vehicle.rotors.max_thrust_n
         # the per-rotor estimate scales the FTC's collective thrust (PID: the baseline, without it)
         self.use_estimate = gains.kind != "pid"
@@ -334,7 +335,7 @@ class CompanionService:
                         self.log(t, "mission done: handing back (Hold)")
                 ref = plan.reference(t)
                 meas = measure(t, st.position_m, st.velocity_m_s, st.attitude_q, st.body_rates_rad_s)
-                if self.use_estimate and self.estimator.alarms:
+                if self.use_estimate and self.estimator.alarms and self.torque_ctrl is None:
                     # once the estimator has confirmed a fault, its collective effectiveness is the
                     # FTC's thrust-channel rho_hat1: the control law and its ESO's model both use it,
                     # so the ESO only carries the rest. Before that the ESO alone carries the fault:
@@ -342,10 +343,7 @@ class CompanionService:
                     # cost 2-3x on z (dividing the thrust by it on top of the ESO compensated twice).
                     # Only rotors with an alarm contribute their estimate; the others count as healthy
                     # (their estimates scatter 0.85-1 and biased the mean low).
-                    flagged = {a[0] for a in self.estimator.alarms}
-                    rho = self.estimator.rho_hat
-                    eff = sum(rho[i] if (i + 1) in flagged else 1.0 for i in range(4)) / 4.0
-                    self.cascade.ctrl.rho_hat[0] = max(0.5, eff)
+                    self.cascade.ctrl.rho_hat[0] = sum(self._rotor_effectiveness()) / 4.0
                 if self.torque_ctrl is not None:
                     if not self._send_torque(link, t, meas, ref, dt):
                         continue
@@ -378,11 +376,32 @@ class CompanionService:
         if not all(math.isfinite(x) for x in out.u):
             return False
         sc = self.torque_scale
-        tn = tuple(max(-1.0, min(1.0, out.torque_nm[i] / sc[i])) for i in range(3))
-        thrust = max(0.0, min(1.0, out.thrust_n / self.max_total_thrust_n))
-        ctrl.note_applied((thrust * self.max_total_thrust_n, tn[0] * sc[0], tn[1] * sc[1], tn[2] * sc[2]))
+        alloc = self.allocator
+        rho = self._rotor_effectiveness() if (self.use_estimate and self.estimator.alarms) else None
+        u = out.u
+        if rho is not None:
+            # active fault compensation: the rotor thrusts that realize the wanted wrench with healthy
+            # rotors, divided by each rotor's estimated effectiveness, so that the autopilot's mix
+            # (which assumes healthy rotors) delivers the wanted wrench through the faulty ones
+            f, _ = alloc.allocate(u)
+            fc = [min(f[i] / rho[i], alloc.t_max) for i in range(4)]
+            u = tuple(sum(alloc.B[r][i] * fc[i] for i in range(4)) for r in range(4))  # type: ignore[assignment]
+        tn = tuple(max(-1.0, min(1.0, u[1 + i] / sc[i])) for i in range(3))
+        thrust = max(0.0, min(1.0, u[0] / self.max_total_thrust_n))
+        sent = (thrust * self.max_total_thrust_n, tn[0] * sc[0], tn[1] * sc[1], tn[2] * sc[2])
+        if rho is not None:  # what the faulty rotors deliver of it: the ESOs' applied input
+            f, _ = alloc.allocate(sent)
+            sent = tuple(sum(alloc.B[r][i] * rho[i] * f[i] for i in range(4)) for r in range(4))  # type: ignore[assignment]
+        ctrl.note_applied(sent)
         link.send_torque(t, (tn[0], tn[1], tn[2]), thrust)
         return True
+
+    def _rotor_effectiveness(self) -> list[float]:
+        """Per rotor: the estimator's effectiveness once it has raised an alarm for that rotor, else
+        1. Right after an onset the estimate is still settling, and the unflagged rotors' estimates
+        scatter 0.85-1: using those biased the compensation (measured, issue #5 note)."""
+        flagged = {a[0] for a in self.estimator.alarms}
+        return [max(0.5, r) if (i + 1) in flagged else 1.0 for i, r in enumerate(self.estimator.rho_hat)]
 
     def _sent(self, t_recv: float) -> None:
         """Latency bookkeeping: telemetry received -> setpoint sent (wall clock)."""

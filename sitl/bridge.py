@@ -3,9 +3,11 @@
 The shell around the pure cores: sockets (``mavlink_io.UdpLink``), clocks, files. Each frame (default
 250 Hz of sim time) it reads every pending datagram on both links, runs the autopilot core and
 the plant at the physics rate (1 kHz), sends the telemetry that is due, and then either waits for
-the companion's next setpoint (``lockstep``: deterministic and faster than real time; the wait is
-bounded in wall time, and after ``LOCKSTEP_GIVE_UP_FRAMES`` frames without an answer the bridge
-stops waiting, so an offboard-loss failsafe still fires quickly) or sleeps to the wall clock
+the companion's answer to the frame's ODOMETRY (``lockstep``: deterministic and faster than real
+time; the answer is the setpoint stamped with that sample's time, so a backlog of older answers
+does not release a frame; the wait is bounded in wall time, and after ``LOCKSTEP_GIVE_UP_FRAMES``
+frames without an answer the bridge stops waiting, so an offboard-loss failsafe still fires
+quickly) or sleeps to the wall clock
 (``realtime``, optionally ``speed`` x). In lockstep, sim time starts with the companion's first
 packet (before it, heartbeat and state go out at 10 Hz of wall time): a run is then reproducible
 whatever the start-up order.
@@ -132,7 +134,11 @@ class Bridge:
         self.next_due: dict[tuple[str, str], float] = {}
         self.param_queue: dict[str, list[int]] = {"offboard": [], "gcs": []}
         self.setpoints = 0
+        self.lockstep_timeouts = 0
+        self.lockstep_timeout_at_s: list[float] = []
         self.frames_without_setpoint = LOCKSTEP_GIVE_UP_FRAMES
+        self.lockstep_await_us: int | None = None  # stamp of the last ODOMETRY sent to the companion
+        self.lockstep_answered = True
         self.invalid_setpoints = 0
         self.ignored_other_system = 0
         self.torque_refused = 0
@@ -167,13 +173,15 @@ class Bridge:
                     continue
                 got = self.setpoints
                 self.frame()
-                if self.cfg.lockstep:
-                    if self.setpoints > got:
+                if self.cfg.lockstep and self.lockstep_await_us is not None:
+                    if self.setpoints > got:  # the companion is streaming (maybe still catching up)
+                        self.frames_without_setpoint = 0
+                    if self.frames_without_setpoint < LOCKSTEP_GIVE_UP_FRAMES:
+                        self._wait_for_setpoint()  # for the answer to this frame's ODOMETRY
+                    if self.lockstep_answered:
                         self.frames_without_setpoint = 0
                     else:
                         self.frames_without_setpoint += 1
-                    if self.frames_without_setpoint < LOCKSTEP_GIVE_UP_FRAMES:
-                        self._wait_for_setpoint(got_before=self.setpoints)
                 else:
                     target = wall0 + self.t / self.cfg.speed
                     while (rest := target - time.monotonic()) > 0:
@@ -198,10 +206,14 @@ class Bridge:
         if r:
             self.poll()
 
-    def _wait_for_setpoint(self, got_before: int) -> None:
+    def _wait_for_setpoint(self) -> None:
         deadline = time.monotonic() + self.cfg.lockstep_timeout_s
-        while self.setpoints == got_before and (rest := deadline - time.monotonic()) > 0:
+        while not self.lockstep_answered and (rest := deadline - time.monotonic()) > 0:
             self._select(rest)
+        if not self.lockstep_answered:
+            self.lockstep_timeouts += 1  # this frame ran on without its answer: not reproducible
+            if len(self.lockstep_timeout_at_s) < 20:
+                self.lockstep_timeout_at_s.append(round(self.t, 4))
 
     def poll(self) -> None:
         for link in self.links:
@@ -241,6 +253,9 @@ class Bridge:
                 due = self.next_due.get(key, 0.0)
                 if t + 1e-9 >= due:
                     link.send(self.build(name))
+                    if name == "ODOMETRY" and link is self.offboard:
+                        self.lockstep_await_us = self._t_us()
+                        self.lockstep_answered = False
                     self.next_due[key] = max(due + 1.0 / hz, t - 0.5 / hz)
 
     # -- telemetry builders (internal frames -> NED/FRD through frames.py) -----------------------
@@ -406,6 +421,7 @@ class Bridge:
             return
         self.core.offboard_setpoint(sp)
         self.setpoints += 1
+        self._note_answer(m.time_boot_ms * 1000)
 
     def _on_actuator_control(self, m: Any) -> None:
         if not self._for_us(m) or m.group_mlx != 0:
@@ -422,6 +438,17 @@ class Bridge:
         torque = frames.frd_to_flu([min(max(x, -1.0), 1.0) for x in c[:3]])
         self.core.offboard_setpoint(Setpoint(self.t, "torque", min(max(c[3], 0.0), 1.0), torque=torque))
         self.setpoints += 1
+        self._note_answer(m.time_usec)
+
+    def _note_answer(self, stamp_us: int) -> None:
+        """Lockstep: does this setpoint answer the ODOMETRY of the current frame? Its stamp is that
+        sample's time (ms in SET_ATTITUDE_TARGET, so up to 1 ms below the sample's us). An answer to an
+        older sample (a backlog after a stall or at start-up) does not release the frame: releasing on
+        any setpoint let the companion's answers trail the sim by a start-up-dependent number of
+        frames, and runs were not reproducible. A stamp on some other clock (ahead of ours) counts."""
+        aw = self.lockstep_await_us
+        if aw is not None and stamp_us > aw - max(1000, 500_000 // round(self.cfg.frame_hz)):
+            self.lockstep_answered = True
 
     def _on_command(self, link: UdpLink, m: Any) -> None:
         if not self._for_us(m):
@@ -610,6 +637,8 @@ class Bridge:
             "malformed_dropped": sum(lk.malformed for lk in self.links),
             "rejected_signing": sum(lk.rejected_signing for lk in self.links),
             "setpoints": self.setpoints,
+            "lockstep_timeouts": self.lockstep_timeouts,
+            "lockstep_timeout_at_s": self.lockstep_timeout_at_s,
             "last_setpoint_s": self.core.offboard_t if math.isfinite(self.core.offboard_t) else None,
             "invalid_setpoints": self.invalid_setpoints,
             "ignored_other_system": self.ignored_other_system,

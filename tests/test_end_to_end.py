@@ -25,14 +25,20 @@ from sitl.harness.demo import fly
 def test_lockstep_flight_completes_and_ftc_beats_pid(tmp_path) -> None:
     ftc = fly("ftc", workdir=tmp_path)
     pid = fly("pid", workdir=tmp_path)
-    for r in (ftc, pid):
+    (tmp_path / "again").mkdir()
+    again = fly("ftc", workdir=tmp_path / "again")
+    for r in (ftc, pid, again):
         assert r["exit_code"] == 0 and r["phase"] == "done"
         assert r["fault"]["confirmed"]
         assert r["tracking_samples"] > 1500  # 8 s of helix at 250 Hz, every frame answered
         assert r["latency_ms"]["p99"] < 5.0
-    # a 30 % loss on one rotor: the FTC holds altitude better (PID sags ~0.12 m); x/y are comparable
-    assert ftc["rmse_m"][2] < 0.7 * pid["rmse_m"][2]  # measured ratio 0.43-0.57 over 6 runs
-    assert math.hypot(*ftc["rmse_m"]) < math.hypot(*pid["rmse_m"])
+        assert r["sitl_lockstep_timeouts"] <= 1  # only at the companion's exit
+    # lockstep is reproducible: the same flight twice gives the same numbers, to the bit
+    assert again["rmse_m"] == ftc["rmse_m"] and again["rho_hat"] == ftc["rho_hat"]
+    assert again["alarms"] == ftc["alarms"]
+    # a 30 % loss on rotor 1: measured FTC 17.3/15.0/19.7 mm, PID 19.4/23.0/89.2 mm (PID sags)
+    assert all(f < p for f, p in zip(ftc["rmse_m"], pid["rmse_m"], strict=True))
+    assert ftc["rmse_m"][2] < 0.4 * pid["rmse_m"][2]
     # the per-rotor estimator finds the faulty rotor from telemetry alone, after the onset
     for r in (ftc, pid):
         rho = r["rho_hat"]
@@ -48,11 +54,10 @@ def test_torque_path_with_a_rotor_fault_ftc_beats_pid(tmp_path) -> None:
     for r in (ftc, pid):
         assert r["exit_code"] == 0 and r["phase"] == "done" and r["fault"]["confirmed"]
         assert r["output"] == "torque" and r["tracking_samples"] > 1500
-    # measured over 8 runs: FTC 38-122 / 41-132 / 65-594 mm (a wide run-to-run spread after the
-    # alarm, not understood) against PID 310/460/2431 mm: the paper-gain PID's torque loops are
-    # faster than the 30 ms motors (CONTROL_SPEC 5.2 item 8) and it only just stays airborne.
-    # (pid_rotor.toml, re-tuned for the motors, flew 31/30/88 mm once: better than the FTC.)
-    assert max(ftc["rmse_m"]) < 1.0, ftc["rmse_m"]
+    # measured: FTC 37.2/39.1/61.3 mm against PID 301/461/2433 mm: the paper-gain PID's torque
+    # loops are faster than the 30 ms motors (CONTROL_SPEC 5.2 item 8) and it only just stays
+    # airborne (pid_rotor.toml, re-tuned for the motors: 30.1/28.2/83.2 mm)
+    assert max(ftc["rmse_m"]) < 0.1, ftc["rmse_m"]
     assert all(f < 0.5 * p for f, p in zip(ftc["rmse_m"], pid["rmse_m"], strict=True))
     assert ftc["alarms"] and ftc["alarms"][0]["rotor"] == 1
 
@@ -106,8 +111,9 @@ def test_watchdog_stops_the_stream_and_the_sitl_fails_safe() -> None:
     with RunningBridge(lockstep=True, params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
         svc = _service(rb, arm=True)
         th, out = _start_until_mission(svc)
-        # telemetry stops: the autopilot stops streaming ODOMETRY
-        rb.bridge.streams["offboard"]["ODOMETRY"] = 0.0
+        # telemetry stops: the link toward the companion goes dead (the SITL keeps sending into it,
+        # so in lockstep it waits for answers that never come, then runs free and fails safe)
+        rb.bridge.offboard.remote = ("127.0.0.1", 9)  # the discard port: nobody hears it
         th.join(timeout=10)
         assert not th.is_alive()
         res = out["res"]
@@ -187,13 +193,13 @@ def test_torque_output_path_flies_the_mission_through_the_sitls_torque_input() -
         res = svc.run()
         summary = rb.stop()
     assert res.exit_code == 0 and svc.phase == "done"
+    print("torque path, no fault: RMSE", res.summary["rmse_m"])
     assert summary["setpoints"] > 3000 and summary["invalid_setpoints"] == 0
     assert any("PX4 >= 1.14 removed" in e["event"] for e in res.summary["events"])
-    # it flew the mission through torques: no fault, ftc_rotor.toml measured 17/21/16 mm in most
-    # runs but 255/120/669 mm in one full-suite run (the torque path is not reliable yet: issue #5);
+    # it flew the mission through torques: no fault, ftc_rotor.toml measured 15.1/15.8/18.8 mm;
     # ftc_tuned.toml's 4x ESO gave 288/429/2383 mm with the 30 ms motors
     assert res.summary["tracking_samples"] > 1500
-    assert max(res.summary["rmse_m"]) < 1.0, res.summary["rmse_m"]
+    assert max(res.summary["rmse_m"]) < 0.03, res.summary["rmse_m"]
     assert any("AUTO_LAND" in e["text"] for e in summary["mode_changes"])  # handed over to land
 
 

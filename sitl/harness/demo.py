@@ -24,7 +24,8 @@ from companion.vehicle import FIRMWARE_PARAMS
 
 
 def fly(controller: str, motor: int = 1, effectiveness: float = 0.7, fault_after_helix_s: float = 1.0,
-        workdir: Path | None = None, timeout_s: float = 90.0, output: str = "rates") -> dict[str, Any]:
+        workdir: Path | None = None, timeout_s: float = 90.0, output: str = "rates",
+        gains: Path | None = None) -> dict[str, Any]:
     """One MAVLink flight; returns the companion's summary plus what the SITL applied.
     ``output="torque"`` enables the SITL's torque input (SIM_TORQUE_EN) and flies `--output torque`."""
     work = workdir or Path(tempfile.mkdtemp(prefix="am_demo_"))
@@ -55,7 +56,8 @@ def fly(controller: str, motor: int = 1, effectiveness: float = 0.7, fault_after
             # shared 2-core machine can pause longer while another process (the injection) starts
             [py, "-m", "companion.cli", "run", "--controller", controller, "--connect", f"udpin:127.0.0.1:{ob_remote}",
              "--arm", "--stale-ms", "1000", "--timeout", str(timeout_s), "--output", output,
-             "--summary-json", str(work / f"companion_{controller}.json")],
+             "--summary-json", str(work / f"companion_{controller}.json"),
+             *(["--gains", str(gains)] if gains is not None else [])],
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         assert comp.stderr is not None
         for line in comp.stderr:
@@ -81,6 +83,9 @@ def fly(controller: str, motor: int = 1, effectiveness: float = 0.7, fault_after
         sitl.wait(timeout=10)
     out = json.loads((work / f"companion_{controller}.json").read_text())
     out["fault"] = injected
+    sitl_summary = work / f"sitl_{controller}.json"
+    if sitl_summary.exists():  # the frames that ran on without their answer (the companion's exit: 1)
+        out["sitl_lockstep_timeouts"] = json.loads(sitl_summary.read_text()).get("lockstep_timeouts")
     return out
 
 
