@@ -26,7 +26,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
     gains = args.gains or (CONTROLLERS_TORQUE if args.output == "torque" else CONTROLLERS)[args.controller]
     cfg = ServiceConfig(connect=args.connect, sysid=args.sysid, control_hz=args.rate, arm=args.arm,
-                        stale_s=args.stale_ms / 1000.0, timeout_s=args.timeout, summary_json=args.summary_json,
+                        stale_s=args.stale_ms / 1000.0, resume_s=args.resume_s, timeout_s=args.timeout,
+                        summary_json=args.summary_json,
                         signing_key=args.signing_key, tlog=args.tlog, output=args.output, baud=args.baud)
     res = CompanionService(cfg, vehicle, gains, mission).run()
     if args.json:
@@ -90,6 +91,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rate", type=float, default=250.0, help="control and telemetry rate [Hz]")
     p.add_argument("--arm", action="store_true", help="allow the companion to arm the vehicle")
     p.add_argument("--stale-ms", type=float, default=100.0, help="telemetry watchdog [ms]")
+    p.add_argument("--resume-s", type=float, default=10.0,
+                   help="after a watchdog stop, wait this long for telemetry, then resume through the state "
+                        "machine (hold, then land or hand back); 0: exit at once [s]")
     p.add_argument("--timeout", type=float, default=120.0, help="wall-time bound [s]")
     p.add_argument("--summary-json", type=Path, default=None)
     p.add_argument("--signing-key", type=Path, default=None, help="32-byte MAVLink 2 signing key file")

@@ -17,7 +17,13 @@ Offboard state machine (MAVLINK_REFERENCE 10.3):
 A mode change by anyone else is a hand-back: commanding stops at once, the controller's
 integrators and estimates are reset, the event is logged. Watchdog: telemetry older than
 ``stale_s`` (wall time, default 100 ms) stops the setpoint stream (so the autopilot's
-offboard-loss failsafe fires); a stale setpoint is never resent; the service then ends.
+offboard-loss failsafe fires); a stale setpoint is never resent. Resuming goes through the state
+machine: when fresh telemetry comes back within ``resume_s`` the service prestreams again (a
+position hold at the point where telemetry came back, never zero thrust to an armed vehicle: PX4
+returns to OFFBOARD by itself once setpoints flow, if OFFBOARD is still the user's mode), confirms
+OFFBOARD (requesting it if needed), holds there for the mission's final hover and then lands or
+hands back; the mission itself is not resumed. A vehicle found disarmed is not re-armed. The same
+hold is what a companion started against an armed, airborne vehicle does.
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ from companion.control.rates import FTC_RATES, PID_RATES, RatesCascade
 from companion.estimation.rotor_fault import RotorFaultEstimator
 from companion.link.autopilot import PX4_MAIN_OFFBOARD, AutopilotLink, decode_odometry
 from companion.mission import Mission, MissionPlan
+from companion.trajectory import Reference
 from companion.vehicle import VehicleModel
 
 ODOMETRY_ID = 331
@@ -48,6 +55,21 @@ ARDUPILOT_GUIDED_NOGPS = 20
 HIGHRES_IMU_ID = 105
 ACTUATOR_OUTPUT_STATUS_ID = 375
 MAV_SEVERITY_WARNING = 4
+MAV_LANDED_STATE_ON_GROUND = 1
+
+
+class HoldPlan:
+    """Hold a point [m, internal frame] from t0 for duration_s, then done: the plan after a
+    resume or when started against an airborne vehicle (the mission is not resumed)."""
+
+    def __init__(self, point: tuple[float, float, float], t0: float, duration_s: float, yaw: float = 0.0) -> None:
+        self.point, self.t_end, self.yaw = point, t0 + duration_s, yaw
+
+    def phase(self, t: float) -> str:
+        return "hover_end" if t < self.t_end else "done"
+
+    def reference(self, t: float) -> Reference:
+        return Reference(self.point, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), self.yaw)
 
 
 @dataclass
@@ -57,6 +79,7 @@ class ServiceConfig:
     control_hz: float = 250.0
     arm: bool = False
     stale_s: float = 0.1
+    resume_s: float = 10.0  # after a watchdog stop, wait this long (wall) for telemetry; 0: exit at once
     prestream_s: float = 1.0
     timeout_s: float = 120.0  # wall-time bound on the whole run
     summary_json: Path | None = None
@@ -99,7 +122,7 @@ class CompanionService:
         self.timesync_rtt_ms: list[float] = []
         self.timesync_offset_s: float | None = None
         self.mission = mission
-        self.plan: MissionPlan | None = None
+        self.plan: MissionPlan | HoldPlan | None = None
         self.phase = "wait_telemetry"
         self.events: list[dict[str, Any]] = []
         self.latency_ms: list[float] = []
@@ -113,6 +136,11 @@ class CompanionService:
             len(vehicle.rotors.rotors) * vehicle.rotors.max_thrust_n)
         self.armed = False
         self.t_last: float | None = None
+        self.landed_state: int | None = None  # EXTENDED_SYS_STATE (MAV_LANDED_STATE)
+        self.hold_point: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.watchdog_stops = 0
+        self.stream_counts = {"ODOMETRY": 0, "HIGHRES_IMU": 0, "ACTUATOR_OUTPUT_STATUS": 0}
+        self.stream_rates_hz: dict[str, float] = {}
 
     def log(self, t: float | None, text: str) -> None:
         self.events.append({"t_s": None if t is None else round(t, 4), "event": text})
@@ -145,6 +173,11 @@ class CompanionService:
         liftoff: tuple[float, tuple[float, float, float]] = (0.0, (0.0, 0.0, 0.0))
         requested_streams = False
         watchdog_armed = False  # once the autopilot confirmed our telemetry rate
+        lost_since = 0.0
+        resumed = False
+        armed_at_loss = False
+        streams_checked = False
+        counts_from: dict[str, int] = {}
         while True:
             now = time.monotonic()
             if now - wall0 > cfg.timeout_s:
@@ -156,13 +189,29 @@ class CompanionService:
                 link.conn.mav.timesync_send(0, self._ts_sent)  # TIMESYNC request: round trip, offset
                 next_hb = now + 1.0
             if (watchdog_armed and last_tel_wall is not None and now - last_tel_wall > cfg.stale_s
-                    and self.phase not in ("done",)):
+                    and self.phase not in ("done", "lost")):
                 self.log(self.t_last, f"watchdog: telemetry older than {cfg.stale_s * 1000:.0f} ms: setpoints stopped")
+                self.watchdog_stops += 1
+                if cfg.resume_s <= 0.0:
+                    return 3
+                # nothing is sent until fresh telemetry; integrators and observers start again then
+                self.phase = "lost"
+                lost_since = now
+                armed_at_loss = self.armed
+                self.cascade.reset()
+                if self.torque_ctrl is not None:
+                    self.torque_ctrl.reset()
+                self.estimator.restart()
+                continue
+            if self.phase == "lost" and now - lost_since > cfg.resume_s:
+                self.log(self.t_last, f"telemetry did not come back within {cfg.resume_s:g} s: stopping")
                 return 3
             m = link.recv(0.02)
             if m is None:
                 continue
             typ = m.get_type()
+            if typ in self.stream_counts:
+                self.stream_counts[typ] += 1
             if not requested_streams and m.get_srcComponent() == 1:
                 link.request_interval(ODOMETRY_ID, cfg.control_hz)
                 link.request_interval(HIGHRES_IMU_ID, cfg.control_hz)
@@ -192,7 +241,8 @@ class CompanionService:
                 was_offboard = self.mode_main == PX4_MAIN_OFFBOARD
                 self.mode_main = main
                 self.armed = bool(m.base_mode & 128)
-                if was_offboard and main != PX4_MAIN_OFFBOARD and self.phase not in ("landing", "done"):
+                # (while "lost" the mode change is the autopilot's failsafe answering our silence)
+                if was_offboard and main != PX4_MAIN_OFFBOARD and self.phase not in ("landing", "done", "lost"):
                     self.log(self.t_last, f"mode changed to {main} by someone else: handing back, controller reset")
                     self.cascade.reset()
                     self.phase = "handed_back"
@@ -232,6 +282,9 @@ class CompanionService:
                     return 2
                 self.guid_options_ok = True
                 continue
+            if typ == "EXTENDED_SYS_STATE":
+                self.landed_state = m.landed_state
+                continue
             if typ == "ACTUATOR_OUTPUT_STATUS":
                 self.motor_signals = list(m.actuator[:4])
                 continue
@@ -251,17 +304,40 @@ class CompanionService:
             if dt <= 0.0:
                 continue  # not newer than the last: not a new measurement
             self.t_last = t
-            if self.phase == "wait_telemetry":
+            if self.phase in ("wait_telemetry", "lost"):
+                if self.phase == "lost":
+                    resumed = True
+                    self.log(t, "telemetry back: resuming through the state machine (hold here)")
+                else:
+                    self.log(t, "telemetry up: streaming setpoints")
                 self.phase = "prestream"
                 prestream_from = t
-                self.log(t, "telemetry up: streaming setpoints")
+                counts_from = dict(self.stream_counts)
+                self.hold_point = st.position_m
+                mode_sent_t = -1e9
             # commands go out before the setpoint of the same sample: in a lockstep SITL the setpoint
             # releases the frame, and a command sent after it would land a frame later, or not
             if self.phase == "prestream":
                 assert prestream_from is not None
+                if resumed and armed_at_loss and not self.armed:
+                    self.log(t, "the vehicle was disarmed during the link loss: not re-arming, done")
+                    return 3
+                if t - prestream_from >= cfg.prestream_s and not streams_checked:
+                    streams_checked = True
+                    if not self._check_streams(t - prestream_from, counts_from):
+                        return 1
                 if t - prestream_from >= cfg.prestream_s:
                     if self.mode_main == PX4_MAIN_OFFBOARD:
                         self.log(t, "OFFBOARD confirmed")
+                        if self.armed and self.landed_state != MAV_LANDED_STATE_ON_GROUND:
+                            # airborne (after a link loss, or a companion started mid-flight): hold
+                            # where telemetry came back, then end as the mission ends
+                            self.plan = HoldPlan(self.hold_point, t, max(self.mission.hover_after_s, 2.0))
+                            self.phase = "mission"
+                            self.log(t, f"airborne: holding at the resume point for {self.plan.t_end - t:.1f} s")
+                            self._prestream_out(link, t, st, dt)
+                            self._sent(t_recv)
+                            continue
                         if not self.armed:
                             if not cfg.arm:
                                 self.log(t, "not arming: the vehicle is disarmed and --arm was not given")
@@ -277,7 +353,7 @@ class CompanionService:
                         else:
                             link.set_mode_offboard()
                             mode_sent_t = t
-                link.send_rates(t, (0.0, 0.0, 0.0), 0.0)
+                self._prestream_out(link, t, st, dt)
                 self._sent(t_recv)
                 continue
             if self.phase == "arming":
@@ -403,6 +479,41 @@ class CompanionService:
         flagged = {a[0] for a in self.estimator.alarms}
         return [max(0.5, r) if (i + 1) in flagged else 1.0 for i, r in enumerate(self.estimator.rho_hat)]
 
+    def _check_streams(self, window_s: float, counts_from: dict[str, int]) -> bool:
+        """Do the requested streams arrive? Rates over the prestream window (autopilot time). The
+        control loop needs ODOMETRY at half the requested rate at least (a slow serial link cannot
+        carry 250 Hz: say so and stop); the rotor-fault estimator runs on whatever comes."""
+        want = self.cfg.control_hz
+        for name, n in self.stream_counts.items():
+            self.stream_rates_hz[name] = round((n - counts_from.get(name, 0)) / window_s, 1)
+        for name in ("HIGHRES_IMU", "ACTUATOR_OUTPUT_STATUS"):
+            r = self.stream_rates_hz[name]
+            if r < 0.5 * want:
+                self.log(self.t_last, f"{name} arrives at {r:g} Hz of the {want:g} Hz requested: the rotor-fault "
+                                      "estimator " + ("is off" if r == 0 else "runs slower"))
+        odo = self.stream_rates_hz["ODOMETRY"]
+        if odo < 0.5 * want:
+            self.log(self.t_last, f"ODOMETRY arrives at {odo:g} Hz of the {want:g} Hz requested: stopping "
+                                  "(lower --rate, or give the link more bandwidth)")
+            return False
+        return True
+
+    def _prestream_out(self, link: AutopilotLink, t: float, st: Any, dt: float) -> None:
+        """Prestream setpoints: zero thrust to a disarmed vehicle; to an armed one (which returns to
+        OFFBOARD as soon as setpoints flow, if that is its user mode) the controller holding the
+        point where telemetry came back."""
+        if not self.armed or self.landed_state == MAV_LANDED_STATE_ON_GROUND:
+            link.send_rates(t, (0.0, 0.0, 0.0), 0.0)
+            return
+        meas = measure(t, st.position_m, st.velocity_m_s, st.attitude_q, st.body_rates_rad_s)
+        ref = Reference(self.hold_point, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
+        if self.torque_ctrl is not None:
+            self._send_torque(link, t, meas, ref, dt)
+            return
+        out = self.cascade.step(meas, ref, dt)
+        if out is not None:
+            link.send_rates(t, out.body_rates_rad_s, out.thrust_norm)
+
     def _sent(self, t_recv: float) -> None:
         """Latency bookkeeping: telemetry received -> setpoint sent (wall clock)."""
         self.latency_ms.append((time.monotonic() - t_recv) * 1000.0)
@@ -447,7 +558,9 @@ class CompanionService:
             "alarms": [{"rotor": r, "t_s": round(t, 3), "rho_hat": round(v, 3)} for r, t, v in self.estimator.alarms],
             "latency_ms": {"median": statistics.median(lat) if lat else None,
                            "p99": lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else None},
-            "helix_start_s": self.plan.t_helix if self.plan else None,
+            "helix_start_s": getattr(self.plan, "t_helix", None),
+            "watchdog_stops": self.watchdog_stops,
+            "stream_rates_hz": self.stream_rates_hz,
             "first_setpoint_unix_s": self.first_setpoint_unix_s,
             "timesync": {"rtt_ms_median": statistics.median(self.timesync_rtt_ms) if self.timesync_rtt_ms else None,
                          "autopilot_minus_companion_s": self.timesync_offset_s},

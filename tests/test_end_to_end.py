@@ -109,20 +109,65 @@ def test_hand_back_on_a_mode_change_by_someone_else() -> None:
 
 def test_watchdog_stops_the_stream_and_the_sitl_fails_safe() -> None:
     with RunningBridge(lockstep=True, params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
-        svc = _service(rb, arm=True)
+        svc = _service(rb, arm=True, resume_s=1.0, stale_s=0.4)  # 0.4 s: see the next test
         th, out = _start_until_mission(svc)
         # telemetry stops: the link toward the companion goes dead (the SITL keeps sending into it,
         # so in lockstep it waits for answers that never come, then runs free and fails safe)
         rb.bridge.offboard.remote = ("127.0.0.1", 9)  # the discard port: nobody hears it
-        th.join(timeout=10)
+        deadline = time.monotonic() + 5
+        while svc.phase != "lost" and time.monotonic() < deadline:
+            time.sleep(0.005)
+        assert svc.phase == "lost"
+        th.join(timeout=10)  # telemetry never comes back: the service gives up after resume_s
         assert not th.is_alive()
         res = out["res"]
-        assert res.exit_code == 3
-        sent = res.summary["setpoints_sent"]
-        time.sleep(2.0)  # the SITL (free-running without answers) reaches its offboard-loss failsafe
+        assert res.exit_code == 3 and res.summary["watchdog_stops"] == 1
+        assert any("did not come back" in e["event"] for e in res.summary["events"])
+        # the SITL waits out its lockstep bound without answers, then runs free to its failsafe
+        deadline = time.monotonic() + 5
+        while not any(e.kind == "failsafe" for e in rb.bridge.core.events) and time.monotonic() < deadline:
+            time.sleep(0.05)
         summary = rb.stop()
     assert any("offboard signal lost" in e["text"] for e in summary["failsafes"])
-    assert summary["setpoints"] <= sent  # nothing was sent after the watchdog fired
+    assert summary["setpoints"] <= res.summary["setpoints_sent"]  # nothing sent after the watchdog
+
+
+def test_after_a_link_loss_the_service_resumes_through_the_state_machine() -> None:
+    with RunningBridge(lockstep=True, params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
+        # a 400 ms watchdog: bridge and service share this process, and on a loaded machine a
+        # 100 ms pause of either thread fires it before the link is cut (seen once, during arming)
+        svc = _service(rb, arm=True, resume_s=5.0, stale_s=0.4)
+        th, out = _start_until_mission(svc)
+        remote = rb.bridge.offboard.remote
+        rb.bridge.offboard.remote = ("127.0.0.1", 9)  # the link drops ...
+        deadline = time.monotonic() + 5
+        while svc.phase != "lost" and time.monotonic() < deadline:
+            time.sleep(0.005)
+        assert svc.phase == "lost"
+        n_lost = rb.bridge.setpoints
+        deadline = time.monotonic() + 5  # down until the SITL has failed safe
+        while not any(e.kind == "failsafe" for e in rb.bridge.core.events) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert rb.bridge.setpoints == n_lost  # silent while lost: no stale setpoint resent
+        rb.bridge.offboard.remote = remote  # ... and comes back
+        th.join(timeout=30)
+        assert not th.is_alive()
+        summary = rb.stop()
+    res = out["res"]
+    ev = [e["event"] for e in res.summary["events"]]
+    assert res.exit_code == 0 and res.summary["phase"] == "done", ev
+    assert res.summary["watchdog_stops"] == 1
+    i_lost = next(i for i, e in enumerate(ev) if e.startswith("watchdog"))
+    i_back = next(i for i, e in enumerate(ev) if e.startswith("telemetry back"))
+    i_hold = next(i for i, e in enumerate(ev) if e.startswith("airborne: holding"))
+    assert i_lost < i_back < i_hold
+    assert not any("handing back" in e for e in ev)  # the failsafe's mode change was expected
+    # the autopilot failed safe, then took OFFBOARD back once setpoints flowed; the flight ended in
+    # AUTO.LAND, never on the ground in between (no zero-thrust prestream to an armed vehicle)
+    assert any("offboard signal lost" in e["text"] for e in summary["failsafes"])
+    modes = [e["text"] for e in summary["mode_changes"]]
+    assert any("-> OFFBOARD (offboard signal regained)" in m for m in modes), modes
+    assert any("AUTO_LAND" in m for m in modes[-2:]), modes
 
 
 def test_non_finite_telemetry_never_produces_a_setpoint(vehicle: VehicleModel) -> None:
@@ -259,7 +304,7 @@ def test_a_waypoint_mission_flies_end_to_end() -> None:
 
 
 def _fake_ardupilot(port_companion: int, port_self: int, guid_options: float, stop: threading.Event,
-                    seen: list) -> None:
+                    seen: list, odometry_dt_s: float = 0.004) -> None:
     """A scripted ArduPilot peer: HEARTBEAT (autopilot 3, STABILIZE), answers GUID_OPTIONS, streams
     ODOMETRY, records the commands it gets."""
     from sitl.mavlink_io import UdpLink
@@ -278,7 +323,7 @@ def _fake_ardupilot(port_companion: int, port_self: int, guid_options: float, st
             for _ in range(25):
                 link.mav.odometry_send(int(t * 1e6), 1, 12, 0.0, 0.0, 0.0, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0,
                                        [math.nan] * 21, [math.nan] * 21)
-                t += 0.004
+                t += odometry_dt_s
                 link.poll(handle)
                 time.sleep(0.004)
     finally:
@@ -312,6 +357,30 @@ def test_ardupilot_profile_checks_guid_options_and_asks_for_guided_nogps(guid_op
         assert modes and int(modes[0].param2) == 20  # GUIDED_NOGPS
         rates = [m for m in seen if m.get_type() == "SET_ATTITUDE_TARGET"]
         assert rates and all(m.type_mask == 128 for m in rates)  # all three rates present
+
+
+def test_stops_when_odometry_arrives_far_below_the_requested_rate() -> None:
+    from mavclient import free_udp_ports
+
+    from companion.vehicle import load_vehicle
+
+    p_comp, p_ap = free_udp_ports(2)
+    stop = threading.Event()
+    seen: list = []
+    # an autopilot whose ODOMETRY comes at 50 Hz of its own clock (a slow link) against 250 requested
+    th = threading.Thread(target=_fake_ardupilot, args=(p_comp, p_ap, 8.0, stop, seen, 0.02), daemon=True)
+    th.start()
+    try:
+        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{p_comp}", timeout_s=10.0, arm=True)
+        res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates.toml",
+                               load_mission(MISSIONS_DIR / "helix.toml")).run()
+    finally:
+        stop.set()
+        th.join(timeout=5)
+    events = " ".join(e["event"] for e in res.summary["events"])
+    assert res.exit_code == 1 and "ODOMETRY arrives at 50 Hz of the 250 Hz requested" in events, events
+    assert "HIGHRES_IMU arrives at 0 Hz" in events  # the estimator's inputs are checked too
+    assert not any(m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_DO_SET_MODE for m in seen)
 
 
 def test_refuses_when_px4_would_ignore_setpoints() -> None:

@@ -74,6 +74,12 @@ class RotorFaultEstimator:
         self.alarms: list[tuple[int, float, float]] = []  # (rotor, t, rho_hat)
         self._started = False
 
+    def restart(self) -> None:
+        """A gap in the telemetry: the observers start again at the next sample; the estimates, their
+        covariance and the alarms are kept (a rotor does not heal because the link dropped)."""
+        self.t_last = None
+        self.below_since = [None, None, None, None]
+
     @property
     def rho_hat(self) -> list[float]:
         return [min(1.0, max(0.0, 1.0 + x)) for x in self.theta]
