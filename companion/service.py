@@ -107,10 +107,9 @@ class CompanionService:
         self.torque_ctrl = make_controller(gains, vehicle) if cfg.output == "torque" else None
         if self.torque_ctrl is not None and hasattr(self.torque_ctrl, "set_actuator_model"):
             self.torque_ctrl.set_actuator_model(vehicle.rotors.motor_time_constant_s)
-        from companion.control.allocation import QuadXAllocator, normalized_torque_scale_nm
+        from companion.control.allocation import normalized_torque_scale_nm
 
         self.torque_scale = normalized_torque_scale_nm(vehicle)
-        self.allocator = QuadXAllocator(vehicle)
         self.max_total_thrust_n = len(vehicle.rotors.rotors) * vehicle.rotors.max_thrust_n
         # the per-rotor estimate scales the FTC's collective thrust (PID: the baseline, without it)
         self.use_estimate = gains.kind != "pid"
@@ -452,23 +451,12 @@ class CompanionService:
         if not all(math.isfinite(x) for x in out.u):
             return False
         sc = self.torque_scale
-        alloc = self.allocator
-        rho = self._rotor_effectiveness() if (self.use_estimate and self.estimator.alarms) else None
-        u = out.u
-        if rho is not None:
-            # active fault compensation: the rotor thrusts that realize the wanted wrench with healthy
-            # rotors, divided by each rotor's estimated effectiveness, so that the autopilot's mix
-            # (which assumes healthy rotors) delivers the wanted wrench through the faulty ones
-            f, _ = alloc.allocate(u)
-            fc = [min(f[i] / rho[i], alloc.t_max) for i in range(4)]
-            u = tuple(sum(alloc.B[r][i] * fc[i] for i in range(4)) for r in range(4))  # type: ignore[assignment]
-        tn = tuple(max(-1.0, min(1.0, u[1 + i] / sc[i])) for i in range(3))
-        thrust = max(0.0, min(1.0, u[0] / self.max_total_thrust_n))
-        sent = (thrust * self.max_total_thrust_n, tn[0] * sc[0], tn[1] * sc[1], tn[2] * sc[2])
-        if rho is not None:  # what the faulty rotors deliver of it: the ESOs' applied input
-            f, _ = alloc.allocate(sent)
-            sent = tuple(sum(alloc.B[r][i] * rho[i] * f[i] for i in range(4)) for r in range(4))  # type: ignore[assignment]
-        ctrl.note_applied(sent)
+        # no per-rotor re-mix from the estimate: tried (the wanted rotor thrusts divided by each
+        # flagged rotor's estimate), it fed back into the estimator's own inputs and crashed the
+        # rotor-4 flight (issue #5 note); the FTC's ESO carries the fault on this path
+        tn = tuple(max(-1.0, min(1.0, out.torque_nm[i] / sc[i])) for i in range(3))
+        thrust = max(0.0, min(1.0, out.thrust_n / self.max_total_thrust_n))
+        ctrl.note_applied((thrust * self.max_total_thrust_n, tn[0] * sc[0], tn[1] * sc[1], tn[2] * sc[2]))
         link.send_torque(t, (tn[0], tn[1], tn[2]), thrust)
         return True
 

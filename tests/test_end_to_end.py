@@ -54,10 +54,10 @@ def test_torque_path_with_a_rotor_fault_ftc_beats_pid(tmp_path) -> None:
     for r in (ftc, pid):
         assert r["exit_code"] == 0 and r["phase"] == "done" and r["fault"]["confirmed"]
         assert r["output"] == "torque" and r["tracking_samples"] > 1500
-    # measured: FTC 37.2/39.1/61.3 mm against PID 301/461/2433 mm: the paper-gain PID's torque
+    # measured: FTC 20.7/19.7/46.7 mm against PID 301/461/2433 mm: the paper-gain PID's torque
     # loops are faster than the 30 ms motors (CONTROL_SPEC 5.2 item 8) and it only just stays
     # airborne (pid_rotor.toml, re-tuned for the motors: 30.1/28.2/83.2 mm)
-    assert max(ftc["rmse_m"]) < 0.1, ftc["rmse_m"]
+    assert max(ftc["rmse_m"]) < 0.07, ftc["rmse_m"]
     assert all(f < 0.5 * p for f, p in zip(ftc["rmse_m"], pid["rmse_m"], strict=True))
     assert ftc["alarms"] and ftc["alarms"][0]["rotor"] == 1
 
@@ -238,10 +238,9 @@ def test_torque_output_path_flies_the_mission_through_the_sitls_torque_input() -
         res = svc.run()
         summary = rb.stop()
     assert res.exit_code == 0 and svc.phase == "done"
-    print("torque path, no fault: RMSE", res.summary["rmse_m"])
     assert summary["setpoints"] > 3000 and summary["invalid_setpoints"] == 0
     assert any("PX4 >= 1.14 removed" in e["event"] for e in res.summary["events"])
-    # it flew the mission through torques: no fault, ftc_rotor.toml measured 15.1/15.8/18.8 mm;
+    # it flew the mission through torques: no fault, ftc_rotor.toml measured 11.3/7.7/15.6 mm;
     # ftc_tuned.toml's 4x ESO gave 288/429/2383 mm with the 30 ms motors
     assert res.summary["tracking_samples"] > 1500
     assert max(res.summary["rmse_m"]) < 0.03, res.summary["rmse_m"]

@@ -124,15 +124,14 @@ def test_experiment_cli_writes_csv(tmp_path) -> None:
     assert len(lines) == 5001
 
 
-@pytest.mark.parametrize("case", [0, 1, 2])
-def test_ftc_rotor_gains_fly_real_rotors_and_beat_ntsm(vehicle: VehicleModel, case: int) -> None:
-    """ftc_rotor.toml on the rotor fault model (10 N rotors, 30 ms lag, coupled arm): no divergence
-    in Cases 0-2, and better than NTSM overall (measured, mm: Case 0 12/5/9 vs 14/11/7; Case 1
-    19/22/19 vs 26/33/125; Case 2 17/15/12 vs 22/19/50). The paper-gain PID diverges (README);
-    pid_rotor.toml (attitude gains re-tuned for the motors) flies, and the FTC beats it on z under
-    faults (Case 1 19 vs 77 mm, Case 2 12 vs 32 mm) but not on x/y nor without a fault."""
-    import math
-
+@pytest.mark.parametrize("case", [0, 1, 2, 3])
+def test_ftc_rotor_gains_fly_real_rotors_and_beat_both_baselines(vehicle: VehicleModel, case: int) -> None:
+    """ftc_rotor.toml on the rotor fault model (10 N rotors, 30 ms lag, coupled arm) against NTSM
+    (paper gains) and pid_rotor.toml (PID with attitude gains re-tuned for the motors; the
+    paper-gain PID diverges there, as CONTROL_SPEC 1.11 predicts). Measured RMSE x/y/z mm, FTC |
+    NTSM | pid_rotor: Case 0 7.6/3.1/9.5 | 14.4/10.6/7.4 | 8.3/7.4/6.8; Case 1 19.8/12.8/16.1 |
+    25.9/32.6/124.6 | 22.1/21.3/77.3; Case 2 9.4/5.7/10.5 | 21.8/19.1/49.5 | 13.0/12.3/32.4;
+    Case 3 (rotor mapping in case3.toml) 15.5/10.2/12.4 | 23.5/33.1/110.7 | 17.8/21.1/65.7."""
     from companion.control.gains import load_gains
 
     gains = load_controller_set(None, CONTROLLERS_DIR / "ftc_rotor.toml")
@@ -140,9 +139,10 @@ def test_ftc_rotor_gains_fly_real_rotors_and_beat_ntsm(vehicle: VehicleModel, ca
     res = compare(vehicle, load_scenario(paper_case_path(case)), gains, fault_model="rotor")
     assert not any(r.diverged for r in res.values()), {k: r.diverged_at_s for k, r in res.items()}
     ftc, ntsm, pid = res["ftc"].rmse_m, res["ntsm"].rmse_m, res["pid"].rmse_m
-    assert max(ftc) < 0.03, ftc
-    assert math.hypot(*ftc) < math.hypot(*ntsm)
-    if case == 1:  # the loss of effectiveness: z 6x better than NTSM
-        assert ftc[2] < 0.3 * ntsm[2]
-    if case in (1, 2):
-        assert ftc[2] < 0.5 * pid[2]
+    assert max(ftc) < 0.025, ftc
+    if case == 0:  # no fault: better on x/y, not on z (9.5 mm against 6.8 / 7.4)
+        assert ftc[0] < min(ntsm[0], pid[0]) and ftc[1] < min(ntsm[1], pid[1])
+        assert ftc[2] < 0.012
+    else:  # every fault case: better than both baselines on every axis, z by 3-5x
+        assert all(f < min(n, p) for f, n, p in zip(ftc, ntsm, pid, strict=True)), (ftc, ntsm, pid)
+        assert ftc[2] < 0.4 * min(ntsm[2], pid[2])

@@ -51,6 +51,7 @@ class BacksteppingNtsmController:
         self.use_eso = gains.eso
         self.variant = gains.position_adaptation.variant
         self.tilt_max = math.radians(gains.tilt_max_deg)
+        self.yaw_from_measurement = gains.extraction_yaw == "measured"
         self._wf2 = gains.filter_omega_rad_s**2
         self._2zw = 2.0 * gains.filter_zeta * gains.filter_omega_rad_s
         pe, ae = gains.position_eso, gains.attitude_eso
@@ -178,8 +179,8 @@ class BacksteppingNtsmController:
             self._adapt_position(up, sp, Np, bz, dt)
 
         # 3. thrust and desired attitude, command filter
-        U1, phi_d, theta_d = extract_thrust_attitude(up[0], up[1], up[2], ref.yaw_rad, bz,
-                                                     0.1 * m * g, self.tilt_max)
+        yaw_x = meas.euler_rad[2] if self.yaw_from_measurement else ref.yaw_rad
+        U1, phi_d, theta_d = extract_thrust_attitude(up[0], up[1], up[2], yaw_x, bz, 0.1 * m * g, self.tilt_max)
         xi, xid = self._xi, self._xi_dot
         if first:
             xi[0], xi[1] = phi_d, theta_d

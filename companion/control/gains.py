@@ -71,6 +71,10 @@ class FtcGains:
     filter_zeta: float
     tilt_max_deg: float
     kind: str = "ftc"
+    # yaw used to turn the force vector into roll/pitch (Eqs. 44-45): "reference" (psi_d, the
+    # spec) or "measured" (psi: the tilt then points the thrust right while yaw lags, as PX4's
+    # tilt-prioritized attitude control does)
+    extraction_yaw: str = "reference"
 
 
 @dataclass(frozen=True)
@@ -87,6 +91,7 @@ class PidGains:
     filter_zeta: float
     tilt_max_deg: float
     kind: str = "pid"
+    extraction_yaw: str = "reference"
 
 
 Gains = FtcGains | PidGains
@@ -145,15 +150,16 @@ def _eso(t: Table) -> EsoGains:
     return EsoGains(k1, k2, k3, z1, z2, v)
 
 
-def _common(root: Table) -> tuple[float, float, float]:
+def _common(root: Table) -> tuple[float, float, float, str]:
     cf = root.table("command_filter", optional=True)
     cf.unknown_keys(["omega_rad_s", "zeta"])
     lim = root.table("limits", optional=True)
-    lim.unknown_keys(["tilt_max_deg"])
+    lim.unknown_keys(["tilt_max_deg", "extraction_yaw"])
     return (
         cf.number("omega_rad_s", 50.0, positive=True),
         cf.number("zeta", 1.0, positive=True),
         lim.number("tilt_max_deg", 35.0, lo=1.0, hi=89.0),
+        lim.string("extraction_yaw", "reference", choices=("reference", "measured")),
     )
 
 
@@ -164,7 +170,7 @@ def load_gains(path: str | Path) -> Gains:
     ct.unknown_keys(["type", "name", "description"])
     kind = ct.string("type", choices=("pid", "ntsm", "ftc"))
     name = ct.string("name", Path(path).stem)
-    wf, zf, tilt = _common(root)
+    wf, zf, tilt, ext_yaw = _common(root)
     if kind == "pid":
         root.unknown_keys(["controller", "command_filter", "limits", "position", "attitude"])
         pt, at = root.table("position"), root.table("attitude")
@@ -174,7 +180,7 @@ def load_gains(path: str | Path) -> Gains:
             name, str(path),
             _v3(pt, "kp", positive=True), _v3(pt, "kd", positive=True), _v3(pt, "ki", nonnegative=True),
             _v3(at, "kp", positive=True), _v3(at, "kd", positive=True), _v3(at, "ki", nonnegative=True),
-            wf, zf, tilt,
+            wf, zf, tilt, extraction_yaw=ext_yaw,
         )
     root.unknown_keys(["controller", "command_filter", "limits", "position", "attitude"])
     pt, at = root.table("position"), root.table("attitude")
@@ -190,7 +196,7 @@ def load_gains(path: str | Path) -> Gains:
         pa = aa = AdaptationGains(1.0, 1.0, 0.3, 1.0)
         pe = ae = EsoGains((1.0,) * 3, (1.0,) * 3, (0.1,) * 3, 0.5, 0.25, 1.0)
     return FtcGains(name, str(path), _ntsm(pt), _ntsm(at), pa, aa, pe, ae, kind == "ftc",
-                    kind == "ftc", wf, zf, tilt, kind)
+                    kind == "ftc", wf, zf, tilt, kind, extraction_yaw=ext_yaw)
 
 
 def default_gains_path(kind: str, gains_dir: Path = CONTROLLERS_DIR) -> Path:

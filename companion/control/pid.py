@@ -23,6 +23,7 @@ class PidController:
         self.m = vehicle.total_mass_kg
         self.g = vehicle.gravity_m_s2
         self.tilt_max = math.radians(gains.tilt_max_deg)
+        self.yaw_from_measurement = gains.extraction_yaw == "measured"
         self._wf2 = gains.filter_omega_rad_s**2
         self._2zw = 2.0 * gains.filter_zeta * gains.filter_omega_rad_s
         self.reset()
@@ -72,8 +73,9 @@ class PidController:
                 + gn.ki_position[i] * ip[i]
             ip[i] += dt * e
         up[2] += m * g
-        U1, phi_d, theta_d = extract_thrust_attitude(up[0], up[1], up[2], ref.yaw_rad, meas.body_z,
-                                                     0.1 * m * g, self.tilt_max)
+        yaw_x = meas.euler_rad[2] if self.yaw_from_measurement else ref.yaw_rad
+        U1, phi_d, theta_d = extract_thrust_attitude(up[0], up[1], up[2], yaw_x, meas.body_z, 0.1 * m * g,
+                                                     self.tilt_max)
         xi, xid = self._xi, self._xi_dot
         if not self._filter_started:
             xi[0], xi[1] = phi_d, theta_d
