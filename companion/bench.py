@@ -2,7 +2,9 @@
 
 * ``controller_step_us``: one rates-cascade step (FTC position stage + attitude stage), median;
 * ``latency_ms``: telemetry received -> setpoint sent, against ``sitl run --realtime``;
-* ``lockstep_realtime_factor``: the full mission against ``sitl run --lockstep`` at 250 Hz;
+* ``lockstep_realtime_factor``: the full mission against ``sitl run --lockstep`` at 250 Hz (each
+  setpoint acts on the next frame: the processes take turns), and ``lockstep_lag1_realtime_factor``
+  with ``--lockstep-lag 1`` (one frame later: they overlap);
 * ``peak_rss_mib``: the running ``companion run``'s peak resident memory (its own getrusage);
 * ``startup_s``: process start -> first setpoint sent, against an autopilot already running.
 Medians and one run each: the machines are shared and noisy.
@@ -44,27 +46,29 @@ def controller_step_us(vehicle: VehicleModel, steps: int = 1000, blocks: int = 1
     return statistics.median(samples)
 
 
-def _flight(clock: str, work: Path, companion_timeout: float) -> tuple[dict[str, Any], dict[str, Any], float]:
+def _flight(clock: str, work: Path, companion_timeout: float,
+            extra: tuple[str, ...] = ()) -> tuple[dict[str, Any], dict[str, Any], float]:
     ob, ob_remote, gcs, gcs_remote = free_udp_ports(4)
     py = sys.executable
+    tag = clock + "".join(extra)
     sitl = subprocess.Popen(
-        [py, "-m", "sitl.cli", "run", clock, "--duration", "60", "--lockstep-timeout", "0.5",
+        [py, "-m", "sitl.cli", "run", clock, *extra, "--duration", "60", "--lockstep-timeout", "0.5",
          "--params", str(FIRMWARE_PARAMS / "px4" / "companion_offboard.params"), "--offboard-port", str(ob),
          "--offboard-remote-port", str(ob_remote), "--gcs-port", str(gcs), "--gcs-remote-port", str(gcs_remote),
-         "--summary-json", str(work / f"sitl{clock}.json")],
+         "--summary-json", str(work / f"sitl{tag}.json")],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         time.sleep(1.5)  # "against a ready autopilot"
         t_start = time.time()
         subprocess.run([py, "-m", "companion.cli", "run", "--connect", f"udpin:127.0.0.1:{ob_remote}", "--arm",
-                        "--timeout", str(companion_timeout), "--summary-json", str(work / f"comp{clock}.json")],
+                        "--timeout", str(companion_timeout), "--summary-json", str(work / f"comp{tag}.json")],
                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=companion_timeout + 30)
     finally:
         if sitl.poll() is None:
             sitl.terminate()
         sitl.wait(timeout=10)
-    comp = json.loads((work / f"comp{clock}.json").read_text())
-    sim = json.loads((work / f"sitl{clock}.json").read_text())
+    comp = json.loads((work / f"comp{tag}.json").read_text())
+    sim = json.loads((work / f"sitl{tag}.json").read_text())
     return comp, sim, t_start
 
 
@@ -79,4 +83,8 @@ def run_bench(vehicle: VehicleModel) -> dict[str, Any]:
     comp, sim, _ = _flight("--lockstep", work, companion_timeout=60.0)
     out["lockstep_realtime_factor"] = sim.get("realtime_factor")
     out["lockstep_mission_done"] = comp["exit_code"] == 0
+    # --lockstep-lag 1: the answer acts one frame later and the two processes overlap
+    comp, sim, _ = _flight("--lockstep", work, companion_timeout=60.0, extra=("--lockstep-lag", "1"))
+    out["lockstep_lag1_realtime_factor"] = sim.get("realtime_factor")
+    out["lockstep_lag1_mission_done"] = comp["exit_code"] == 0
     return out

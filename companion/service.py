@@ -56,6 +56,8 @@ HIGHRES_IMU_ID = 105
 ACTUATOR_OUTPUT_STATUS_ID = 375
 MAV_SEVERITY_WARNING = 4
 MAV_LANDED_STATE_ON_GROUND = 1
+# PX4 onboard-mode default streams the loop does not read (pose and rates come from ODOMETRY)
+UNUSED_STREAMS = (("ATTITUDE", 30), ("ATTITUDE_QUATERNION", 31), ("LOCAL_POSITION_NED", 32))
 
 
 class HoldPlan:
@@ -171,6 +173,7 @@ class CompanionService:
         prestream_from: float | None = None
         liftoff: tuple[float, tuple[float, float, float]] = (0.0, (0.0, 0.0, 0.0))
         requested_streams = False
+        pending_intervals: list[tuple[str, float]] = []  # SET_MESSAGE_INTERVAL requests awaiting their ACK
         watchdog_armed = False  # once the autopilot confirmed our telemetry rate
         lost_since = 0.0
         resumed = False
@@ -212,15 +215,26 @@ class CompanionService:
             if typ in self.stream_counts:
                 self.stream_counts[typ] += 1
             if not requested_streams and m.get_srcComponent() == 1:
-                link.request_interval(ODOMETRY_ID, cfg.control_hz)
-                link.request_interval(HIGHRES_IMU_ID, cfg.control_hz)
-                link.request_interval(ACTUATOR_OUTPUT_STATUS_ID, cfg.control_hz)
+                # the three streams the loop needs at the control rate, and off the onboard
+                # defaults it does not read: at 250 Hz a 921600-baud serial link has no room left
+                # for them, and in lockstep they are frame time (PX4 answers every request in order)
+                for name, mid, hz in (("ODOMETRY", ODOMETRY_ID, cfg.control_hz),
+                                      ("HIGHRES_IMU", HIGHRES_IMU_ID, cfg.control_hz),
+                                      ("ACTUATOR_OUTPUT_STATUS", ACTUATOR_OUTPUT_STATUS_ID, cfg.control_hz),
+                                      *((n, i, 0.0) for n, i in UNUSED_STREAMS)):
+                    link.request_interval(mid, hz)
+                    pending_intervals.append((name, hz))
                 requested_streams = True
             if typ == "COMMAND_ACK" and m.command == 511:
+                name, hz = pending_intervals.pop(0) if pending_intervals else ("?", 0.0)
                 if m.result != 0:
-                    self.log(self.t_last, f"autopilot refused ODOMETRY at {cfg.control_hz:g} Hz (result {m.result})")
-                    return 1
-                watchdog_armed = True
+                    if name == "ODOMETRY":
+                        self.log(self.t_last, f"autopilot refused ODOMETRY at {hz:g} Hz (result {m.result})")
+                        return 1
+                    what = f"at {hz:g} Hz" if hz > 0 else "off"
+                    self.log(self.t_last, f"autopilot refused {name} {what} (result {m.result}): carrying on")
+                elif name == "ODOMETRY":
+                    watchdog_armed = True
                 continue
             if typ == "HEARTBEAT" and m.get_srcComponent() == 1:
                 if link.profile is None:
@@ -232,8 +246,8 @@ class CompanionService:
                     if link.profile == "ardupilot":
                         link.conn.mav.param_request_read_send(cfg.sysid, 1, b"GUID_OPTIONS", -1)
                     else:
-                        for name in (b"MAV_FWDEXTSP", b"MC_ROLLRATE_MAX", b"MC_PITCHRATE_MAX", b"MC_YAWRATE_MAX"):
-                            link.conn.mav.param_request_read_send(cfg.sysid, 1, name, -1)
+                        for pid in (b"MAV_FWDEXTSP", b"MC_ROLLRATE_MAX", b"MC_PITCHRATE_MAX", b"MC_YAWRATE_MAX"):
+                            link.conn.mav.param_request_read_send(cfg.sysid, 1, pid, -1)
                 # the offboard mode, in the profile's terms: PX4 main mode 6, ArduPilot GUIDED_NOGPS 20
                 main = ((m.custom_mode >> 16) & 0xFF if link.profile == "px4"
                         else (PX4_MAIN_OFFBOARD if m.custom_mode == ARDUPILOT_GUIDED_NOGPS else -1))

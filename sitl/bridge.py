@@ -29,6 +29,7 @@ import random
 import select
 import struct
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -84,6 +85,10 @@ class BridgeConfig:
     gcs_port: int = 18570
     gcs_remote_port: int = 14550
     lockstep_timeout_s: float = 0.05
+    # lockstep: the frame waits for the answer to the ODOMETRY sent this many frames ago. 0: the
+    # setpoint acts on the next frame (no transport delay); 1: one frame later, and the companion
+    # computes while the sim runs the next frame (faster, still reproducible)
+    lockstep_lag: int = 0
     tlog: Path | None = None
     summary_json: Path | None = None
     signing_key: Path | None = None
@@ -137,8 +142,11 @@ class Bridge:
         self.lockstep_timeouts = 0
         self.lockstep_timeout_at_s: list[float] = []
         self.frames_without_setpoint = LOCKSTEP_GIVE_UP_FRAMES
-        self.lockstep_await_us: int | None = None  # stamp of the last ODOMETRY sent to the companion
+        self.lockstep_await_us: int | None = None  # the ODOMETRY stamp whose answer a frame waits for
         self.lockstep_answered = True
+        self._answered_us: int | None = None
+        self.odometry_stamps: deque[int] = deque(maxlen=8)  # stamps of the ODOMETRY sent to the companion
+        self.offboard_queue: deque[Any] = deque()
         self.invalid_setpoints = 0
         self.ignored_other_system = 0
         self.torque_refused = 0
@@ -173,15 +181,8 @@ class Bridge:
                     continue
                 got = self.setpoints
                 self.frame()
-                if self.cfg.lockstep and self.lockstep_await_us is not None:
-                    if self.setpoints > got:  # the companion is streaming (maybe still catching up)
-                        self.frames_without_setpoint = 0
-                    if self.frames_without_setpoint < LOCKSTEP_GIVE_UP_FRAMES:
-                        self._wait_for_setpoint()  # for the answer to this frame's ODOMETRY
-                    if self.lockstep_answered:
-                        self.frames_without_setpoint = 0
-                    else:
-                        self.frames_without_setpoint += 1
+                if self.cfg.lockstep:
+                    self._lockstep_sync(got)
                 else:
                     target = wall0 + self.t / self.cfg.speed
                     while (rest := target - time.monotonic()) > 0:
@@ -206,20 +207,55 @@ class Bridge:
         if r:
             self.poll()
 
-    def _wait_for_setpoint(self) -> None:
-        deadline = time.monotonic() + self.cfg.lockstep_timeout_s
-        while not self.lockstep_answered and (rest := deadline - time.monotonic()) > 0:
-            self._select(rest)
-        if not self.lockstep_answered:
-            self.lockstep_timeouts += 1  # this frame ran on without its answer: not reproducible
-            if len(self.lockstep_timeout_at_s) < 20:
-                self.lockstep_timeout_at_s.append(round(self.t, 4))
+    def _lockstep_sync(self, setpoints_before: int) -> None:
+        """End of a lockstep frame: take in the companion's messages, in order, up to and including
+        its answer to the ODOMETRY sent ``lockstep_lag`` frames ago (0: this frame's), waiting for it
+        (bounded); later messages stay queued for the next frame. So what reaches the autopilot
+        core, and when, depends only on the message streams, never on process timing."""
+        stamps = self.odometry_stamps
+        lag = self.cfg.lockstep_lag
+        if len(stamps) <= lag:
+            self._consume(None)  # no sample that old yet (start-up)
+            return
+        self.lockstep_await_us = stamps[-1 - lag]
+        if self.lockstep_await_us == self._answered_us:
+            return  # answered already (a frame without ODOMETRY)
+        self.lockstep_answered = False
+        self._consume(self.lockstep_await_us)
+        if self.setpoints > setpoints_before:  # the companion is streaming (maybe still catching up)
+            self.frames_without_setpoint = 0
+        if not self.lockstep_answered and self.frames_without_setpoint < LOCKSTEP_GIVE_UP_FRAMES:
+            deadline = time.monotonic() + self.cfg.lockstep_timeout_s
+            while not self.lockstep_answered and (rest := deadline - time.monotonic()) > 0:
+                self._select(rest)
+                self._consume(self.lockstep_await_us)
+            if not self.lockstep_answered:
+                self.lockstep_timeouts += 1  # this frame ran on without its answer: not reproducible
+                if len(self.lockstep_timeout_at_s) < 20:
+                    self.lockstep_timeout_at_s.append(round(self.t, 4))
+        if self.lockstep_answered:
+            self.frames_without_setpoint = 0
+            self._answered_us = self.lockstep_await_us
+        else:
+            self.frames_without_setpoint += 1
+            self._consume(None)  # running free: take whatever came
+
+    def _consume(self, until_us: int | None) -> None:
+        """Handle queued offboard-link messages in arrival order; with ``until_us``, stop right after
+        the setpoint that answers that sample."""
+        q = self.offboard_queue
+        while q:
+            self.handle(self.offboard, q.popleft())
+            if until_us is not None and self.lockstep_answered:
+                return
 
     def poll(self) -> None:
         for link in self.links:
             link.poll(self._handler(link))
 
     def _handler(self, link: UdpLink) -> Callable[[Any], None]:
+        if link is self.offboard and self.cfg.lockstep:
+            return self.offboard_queue.append  # taken in at the frame's sync point (_lockstep_sync)
         return lambda m: self.handle(link, m)
 
     # -- one frame --------------------------------------------------------------------------------
@@ -246,7 +282,11 @@ class Bridge:
                 link.send(self._heartbeat())
             self.hb_next = t + 1.0
         for link in self.links:
-            for name, hz in self.streams[link.name].items():
+            # ODOMETRY first: the companion answers it at once, and packs the rest of the frame's
+            # telemetry while the answer is on its way (in lockstep it is the critical path)
+            streams = self.streams[link.name]
+            order = (("ODOMETRY", streams["ODOMETRY"]),) if "ODOMETRY" in streams else ()
+            for name, hz in (*order, *((n, h) for n, h in streams.items() if n != "ODOMETRY")):
                 if hz <= 0:
                     continue
                 key = (link.name, name)
@@ -254,8 +294,7 @@ class Bridge:
                 if t + 1e-9 >= due:
                     link.send(self.build(name))
                     if name == "ODOMETRY" and link is self.offboard:
-                        self.lockstep_await_us = self._t_us()
-                        self.lockstep_answered = False
+                        self.odometry_stamps.append(self._t_us())
                     self.next_due[key] = max(due + 1.0 / hz, t - 0.5 / hz)
 
     # -- telemetry builders (internal frames -> NED/FRD through frames.py) -----------------------

@@ -107,7 +107,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         vehicle=args.vehicle, params=list(args.params or []), scenario=args.scenario, lockstep=not args.realtime,
         speed=args.speed, frame_hz=args.frame_hz, duration_s=args.duration, host=args.host,
         offboard_port=args.offboard_port, offboard_remote_port=args.offboard_remote_port, gcs_port=args.gcs_port,
-        gcs_remote_port=args.gcs_remote_port, lockstep_timeout_s=args.lockstep_timeout, tlog=args.tlog,
+        gcs_remote_port=args.gcs_remote_port, lockstep_timeout_s=args.lockstep_timeout,
+        lockstep_lag=args.lockstep_lag, tlog=args.tlog,
         summary_json=args.summary_json, signing_key=args.signing_key, engine=args.engine,
     )
     try:
@@ -194,6 +195,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gcs-remote-port", type=int, default=14550, help="the ground station's port")
     p.add_argument("--frame-hz", type=float, default=250.0, help="telemetry frame rate (sim time)")
     p.add_argument("--lockstep-timeout", type=float, default=0.05, help="wall-time bound of a lockstep wait [s]")
+    p.add_argument("--lockstep-lag", type=int, choices=(0, 1), default=0,
+                   help="frames between an ODOMETRY and the frame its answer acts on, beyond the next one: 0 "
+                        "(no transport delay) or 1 (the companion computes while the sim runs; faster)")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("inject", help="inject a motor fault into a running vehicle")

@@ -36,7 +36,7 @@ def test_lockstep_flight_completes_and_ftc_beats_pid(tmp_path) -> None:
     # lockstep is reproducible: the same flight twice gives the same numbers, to the bit
     assert again["rmse_m"] == ftc["rmse_m"] and again["rho_hat"] == ftc["rho_hat"]
     assert again["alarms"] == ftc["alarms"]
-    # a 30 % loss on rotor 1: measured FTC 17.3/15.0/19.7 mm, PID 19.4/23.0/89.2 mm (PID sags)
+    # a 30 % loss on rotor 1: measured FTC 17.3/15.0/19.6 mm, PID 19.4/23.0/89.2 mm (PID sags)
     assert all(f < p for f, p in zip(ftc["rmse_m"], pid["rmse_m"], strict=True))
     assert ftc["rmse_m"][2] < 0.4 * pid["rmse_m"][2]
     # the per-rotor estimator finds the faulty rotor from telemetry alone, after the onset
@@ -45,6 +45,21 @@ def test_lockstep_flight_completes_and_ftc_beats_pid(tmp_path) -> None:
         assert rho[0] < 0.85 and min(rho[1:]) > 0.85, rho
         assert r["alarms"] and r["alarms"][0]["rotor"] == 1
         assert r["alarms"][0]["t_s"] > r["fault"]["t_s"]
+
+
+def test_lockstep_with_one_frame_of_lag_is_reproducible_too(tmp_path) -> None:
+    """--lockstep-lag 1: the answer to a frame's ODOMETRY acts one frame later, so the companion
+    computes while the SITL runs (bench: ~10x real time against ~7x). The SITL still takes the
+    companion's messages in at fixed points of its message stream, so runs repeat exactly."""
+    runs = []
+    for k in range(2):
+        (tmp_path / str(k)).mkdir()
+        runs.append(fly("ftc", workdir=tmp_path / str(k), lockstep_lag=1))
+    a, b = runs
+    assert a["exit_code"] == 0 and a["tracking_samples"] > 1500 and a["sitl_lockstep_timeouts"] <= 1
+    assert a["rmse_m"] == b["rmse_m"] and a["alarms"] == b["alarms"]
+    # the extra 4 ms of delay costs tracking: measured 22.0/19.7/35.9 mm (lag 0: 17.3/15.0/19.6)
+    assert max(a["rmse_m"]) < 0.05
 
 
 def test_torque_path_with_a_rotor_fault_ftc_beats_pid(tmp_path) -> None:

@@ -134,25 +134,39 @@ class RotorFaultEstimator:
         return self._alarms(t)
 
     def _rls(self, phi: list[float], y: float, lam: float) -> None:
+        """One scalar RLS update with forgetting lam (written out: it runs 4x per IMU sample)."""
         P, th = self.P, self.theta
-        Pphi = [sum(P[i][j] * phi[j] for j in range(4)) for i in range(4)]
-        denom = lam + sum(phi[i] * Pphi[i] for i in range(4))
+        p0, p1, p2, p3 = phi
+        P0, P1, P2, P3 = P
+        q0 = P0[0] * p0 + P0[1] * p1 + P0[2] * p2 + P0[3] * p3
+        q1 = P1[0] * p0 + P1[1] * p1 + P1[2] * p2 + P1[3] * p3
+        q2 = P2[0] * p0 + P2[1] * p1 + P2[2] * p2 + P2[3] * p3
+        q3 = P3[0] * p0 + P3[1] * p1 + P3[2] * p2 + P3[3] * p3
+        denom = lam + p0 * q0 + p1 * q1 + p2 * q2 + p3 * q3
         if denom <= 1e-12:
             return
-        k = [x / denom for x in Pphi]
-        err = y - sum(phi[i] * th[i] for i in range(4))
+        inv = 1.0 / denom
+        err = y - (p0 * th[0] + p1 * th[1] + p2 * th[2] + p3 * th[3])
+        q = (q0, q1, q2, q3)
+        ilam = 1.0 / lam
         for i in range(4):
-            th[i] = min(0.0, max(-1.0, th[i] + k[i] * err))  # projection: rho_hat in [0, 1]
-        for i in range(4):
-            for j in range(4):
-                P[i][j] = (P[i][j] - k[i] * Pphi[j]) / lam
+            ki = q[i] * inv
+            v = th[i] + ki * err
+            th[i] = 0.0 if v > 0.0 else (-1.0 if v < -1.0 else v)  # projection: rho_hat in [0, 1]
+            Pi = P[i]
+            Pi[0] = (Pi[0] - ki * q0) * ilam
+            Pi[1] = (Pi[1] - ki * q1) * ilam
+            Pi[2] = (Pi[2] - ki * q2) * ilam
+            Pi[3] = (Pi[3] - ki * q3) * ilam
         # keep P bounded when excitation drops (covariance wind-up)
-        tr = P[0][0] + P[1][1] + P[2][2] + P[3][3]
+        tr = P0[0] + P1[1] + P2[2] + P3[3]
         if tr > 100.0:
-            s = 100.0 / tr
-            for i in range(4):
-                for j in range(4):
-                    P[i][j] *= s
+            sc = 100.0 / tr
+            for Pi in P:
+                Pi[0] *= sc
+                Pi[1] *= sc
+                Pi[2] *= sc
+                Pi[3] *= sc
 
     def _alarms(self, t: float) -> list[tuple[int, float, float]]:
         new: list[tuple[int, float, float]] = []

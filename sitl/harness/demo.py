@@ -25,7 +25,7 @@ from companion.vehicle import FIRMWARE_PARAMS
 
 def fly(controller: str, motor: int = 1, effectiveness: float = 0.7, fault_after_helix_s: float = 1.0,
         workdir: Path | None = None, timeout_s: float = 90.0, output: str = "rates",
-        gains: Path | None = None) -> dict[str, Any]:
+        gains: Path | None = None, lockstep_lag: int = 0) -> dict[str, Any]:
     """One MAVLink flight; returns the companion's summary plus what the SITL applied.
     ``output="torque"`` enables the SITL's torque input (SIM_TORQUE_EN) and flies `--output torque`."""
     work = workdir or Path(tempfile.mkdtemp(prefix="am_demo_"))
@@ -35,6 +35,7 @@ def fly(controller: str, motor: int = 1, effectiveness: float = 0.7, fault_after
         # a 0.5 s wall bound per lockstep wait: on a loaded 2-core machine a 50 ms bound is sometimes
         # exceeded, a frame then runs on the previous setpoint and runs stop being reproducible
         [py, "-m", "sitl.cli", "run", "--lockstep", "--duration", "60", "--lockstep-timeout", "0.5",
+         "--lockstep-lag", str(lockstep_lag),
          "--params", str(FIRMWARE_PARAMS / "px4" / "companion_offboard.params"),
          "--offboard-port", str(ob), "--offboard-remote-port", str(ob_remote), "--gcs-port", str(gcs),
          "--gcs-remote-port", str(gcs_remote), "--summary-json", str(work / f"sitl_{controller}.json")],
