@@ -4,10 +4,12 @@ The shell around the pure cores: sockets (``mavlink_io.UdpLink``), clocks, files
 250 Hz of sim time) it reads every pending datagram on both links, runs the autopilot core and
 the plant at the physics rate (1 kHz), sends the telemetry that is due, and then either waits for
 the companion's answer to the frame's ODOMETRY (``lockstep``: deterministic and faster than real
-time; the answer is the setpoint stamped with that sample's time, so a backlog of older answers
-does not release a frame; the wait is bounded in wall time, and after ``LOCKSTEP_GIVE_UP_FRAMES``
-frames without an answer the bridge stops waiting, so an offboard-loss failsafe still fires
-quickly) or sleeps to the wall clock
+time; the companion's messages are queued and taken in, in order, at one point per frame: up to
+and including the setpoint stamped with the time of the ODOMETRY sent ``lockstep_lag`` frames
+ago, so neither a backlog of older answers nor a message that comes early changes when anything
+acts; the wait is bounded in wall time, and after ``LOCKSTEP_GIVE_UP_FRAMES`` frames without an
+answer the bridge stops waiting, so an offboard-loss failsafe still fires quickly) or sleeps to
+the wall clock
 (``realtime``, optionally ``speed`` x). In lockstep, sim time starts with the companion's first
 packet (before it, heartbeat and state go out at 10 Hz of wall time): a run is then reproducible
 whatever the start-up order.

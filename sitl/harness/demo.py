@@ -118,10 +118,13 @@ def _print_table(results: dict[str, dict[str, Any]]) -> None:
         al_s = "none" if al is None else f"rotor {al['rotor']} +{al['t_s'] - fault_t:.2f} s" if fault_t else "-"
         print(f"{r['controller']:<11} {_mm(r['rmse_m']):<19} {_mm(r['mae_m']):<19} {rho:<24} {al_s:<18} "
               f"{lat_s:<21} {ok} ({r['wall_s']:.1f} s wall)")
-    f, p = results["ftc"], results["pid"]
-    if all(x is not None for x in f["rmse_m"] + p["rmse_m"]):
-        red = [100.0 * (1.0 - a / b) for a, b in zip(f["rmse_m"], p["rmse_m"], strict=True)]
-        print("FTC RMSE reduction vs PID [%]: " + "/".join(f"{x:.1f}" for x in red) + "\n")
+    f = results["ftc"]
+    for key in [k for k in results if k != "ftc"]:
+        p = results[key]
+        if all(x is not None for x in f["rmse_m"] + p["rmse_m"]):
+            red = [100.0 * (1.0 - a / b) for a, b in zip(f["rmse_m"], p["rmse_m"], strict=True)]
+            print(f"FTC RMSE reduction vs {p['controller']} [%]: " + "/".join(f"{x:.1f}" for x in red))
+    print()
 
 
 def run_demo() -> int:
@@ -131,13 +134,17 @@ def run_demo() -> int:
         if output == "torque":
             print("The same flight on the torque path (--output torque: U1 and body torques through PX4's mix,")
             print("SET_ACTUATOR_CONTROL_TARGET; the bundled SITL only, PX4 >= 1.14 dropped it). FTC: ftc_rotor.toml;")
-            print("PID: the paper's gains, faster than the 30 ms motors (pid_rotor.toml, re-tuned, flew 31/30/88 mm):")
+            print("PID: the paper's gains (faster than the 30 ms motors: it does not fly the helix) and")
+            print("pid_rotor.toml (attitude gains re-tuned for the motors):")
         results = {}
-        for ctrl in ("ftc", "pid"):
+        runs: list[tuple[str, str, Path | None]] = [("ftc", "ftc", None), ("pid", "pid", None)]
+        if output == "torque":
+            runs.append(("pid_rotor", "pid", FIRMWARE_PARAMS / "controllers" / "pid_rotor.toml"))
+        for key, ctrl, gains in runs:
             t0 = time.monotonic()
-            res = fly(ctrl, output=output)
+            res = fly(ctrl, output=output, gains=gains)
             res["wall_s"] = time.monotonic() - t0
-            results[ctrl] = res
+            results[key] = res
         _print_table(results)
     print("rho_hat: the companion's per-rotor effectiveness estimate from telemetry alone (truth 0.70/1/1/1);")
     print("alarm: the first rotor it flagged (lowest estimate, < 0.8 for 1 s) and how long after the onset.\n")
