@@ -142,6 +142,7 @@ class Bridge:
         self.param_queue: dict[str, list[int]] = {"offboard": [], "gcs": []}
         self.setpoints = 0
         self.lockstep_timeouts = 0
+        self.foreign_clock_setpoints = 0  # lockstep answers stamped on another clock than ours
         self.lockstep_timeout_at_s: list[float] = []
         self.frames_without_setpoint = LOCKSTEP_GIVE_UP_FRAMES
         self.lockstep_await_us: int | None = None  # the ODOMETRY stamp whose answer a frame waits for
@@ -486,9 +487,16 @@ class Bridge:
         sample's time (ms in SET_ATTITUDE_TARGET, so up to 1 ms below the sample's us). An answer to an
         older sample (a backlog after a stall or at start-up) does not release the frame: releasing on
         any setpoint let the companion's answers trail the sim by a start-up-dependent number of
-        frames, and runs were not reproducible. A stamp on some other clock (ahead of ours) counts."""
+        frames, and runs were not reproducible. A stamp on some other clock counts: ahead of ours,
+        more than 1 s behind it, or 0 (a client that stamps with its own uptime, or not at all, then
+        gets release-on-any-setpoint, not reproducible, instead of a bounded wait on every frame)."""
         aw = self.lockstep_await_us
-        if aw is not None and stamp_us > aw - max(1000, 500_000 // round(self.cfg.frame_hz)):
+        if aw is None:
+            return
+        if stamp_us > aw - max(1000, 500_000 // round(self.cfg.frame_hz)):
+            self.lockstep_answered = True
+        elif stamp_us == 0 or stamp_us < aw - 1_000_000:  # unstamped, or on another clock
+            self.foreign_clock_setpoints += 1
             self.lockstep_answered = True
 
     def _on_command(self, link: UdpLink, m: Any) -> None:
@@ -680,6 +688,7 @@ class Bridge:
             "setpoints": self.setpoints,
             "lockstep_timeouts": self.lockstep_timeouts,
             "lockstep_timeout_at_s": self.lockstep_timeout_at_s,
+            "foreign_clock_setpoints": self.foreign_clock_setpoints,
             "last_setpoint_s": self.core.offboard_t if math.isfinite(self.core.offboard_t) else None,
             "invalid_setpoints": self.invalid_setpoints,
             "ignored_other_system": self.ignored_other_system,

@@ -142,6 +142,32 @@ def test_lockstep_offboard_loss_fails_safe_within_the_timeout() -> None:
     assert 1.0 - 1e-6 <= delay <= 1.0 + 0.001 + 1e-6
 
 
+@pytest.mark.parametrize("stamp", ["own_clock_ahead", "unstamped"])
+def test_lockstep_runs_a_client_whose_setpoints_are_not_on_the_sim_clock(stamp: str) -> None:
+    """Only the companion stamps its answers with the ODOMETRY time; a client on its own uptime
+    (ahead of the sim, which starts with its first packet) or sending 0 must not make every frame
+    wait out the lockstep bound."""
+    with RunningBridge(lockstep=True, frame_hz=250.0) as rb, rb.client() as c:
+        c.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 4000)
+        t0 = time.monotonic()
+        n = 0
+
+        def answer(m) -> bool:
+            nonlocal n
+            if m.get_type() != "ATTITUDE_QUATERNION":
+                return False
+            n += 1
+            c.rates(m.time_boot_ms + 600_000 if stamp == "own_clock_ahead" else 0, 0.0, 0.0, 0.0, 0.0)
+            return m.time_boot_ms >= 2000
+        assert c.wait(answer, timeout=30.0) is not None
+        wall = time.monotonic() - t0
+        summary = rb.stop()
+    assert wall < 10.0, wall  # 2 s of sim; a 50 ms wait per frame would take 25 s
+    assert summary["lockstep_timeouts"] < 10
+    if stamp == "unstamped":
+        assert summary["foreign_clock_setpoints"] > 40  # one per awaited frame (ODOMETRY at 30 Hz)
+
+
 def test_failure_injection_denied_then_effective() -> None:
     with RunningBridge(lockstep=False) as rb, rb.client() as c:
         ack = c.command(mavlink.MAV_CMD_INJECT_FAILURE, mavlink.FAILURE_UNIT_SYSTEM_MOTOR, 1, 1)
