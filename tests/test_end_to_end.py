@@ -344,24 +344,32 @@ def _fake_ardupilot(port_companion: int, port_self: int, guid_options: float, st
         link.close()
 
 
-@pytest.mark.parametrize("guid_options, expect", [(0.0, "refuse"), (8.0, "guided_nogps")])
-def test_ardupilot_profile_checks_guid_options_and_asks_for_guided_nogps(guid_options: float, expect: str) -> None:
+def _fly_against_fake_ardupilot(guid_options: float, arm: bool, timeout_s: float,
+                                odometry_dt_s: float = 0.004) -> tuple:
+    """The service against the scripted ArduPilot peer; returns its result and what the peer got."""
     from mavclient import free_udp_ports
+
+    from companion.vehicle import load_vehicle
 
     p_comp, p_ap = free_udp_ports(2)
     stop = threading.Event()
     seen: list = []
-    th = threading.Thread(target=_fake_ardupilot, args=(p_comp, p_ap, guid_options, stop, seen), daemon=True)
+    th = threading.Thread(target=_fake_ardupilot, args=(p_comp, p_ap, guid_options, stop, seen, odometry_dt_s),
+                          daemon=True)
     th.start()
     try:
-        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{p_comp}", timeout_s=4.0, arm=False)
-        from companion.vehicle import load_vehicle
-
+        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{p_comp}", timeout_s=timeout_s, arm=arm)
         res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates.toml",
                                load_mission(MISSIONS_DIR / "helix.toml")).run()
     finally:
         stop.set()
         th.join(timeout=5)
+    return res, seen
+
+
+@pytest.mark.parametrize("guid_options, expect", [(0.0, "refuse"), (8.0, "guided_nogps")])
+def test_ardupilot_profile_checks_guid_options_and_asks_for_guided_nogps(guid_options: float, expect: str) -> None:
+    res, seen = _fly_against_fake_ardupilot(guid_options, arm=False, timeout_s=4.0)
     events = " ".join(e["event"] for e in res.summary["events"])
     assert "ArduPilot autopilot detected" in events
     modes = [m for m in seen if m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_DO_SET_MODE]
@@ -374,23 +382,8 @@ def test_ardupilot_profile_checks_guid_options_and_asks_for_guided_nogps(guid_op
 
 
 def test_stops_when_odometry_arrives_far_below_the_requested_rate() -> None:
-    from mavclient import free_udp_ports
-
-    from companion.vehicle import load_vehicle
-
-    p_comp, p_ap = free_udp_ports(2)
-    stop = threading.Event()
-    seen: list = []
     # an autopilot whose ODOMETRY comes at 50 Hz of its own clock (a slow link) against 250 requested
-    th = threading.Thread(target=_fake_ardupilot, args=(p_comp, p_ap, 8.0, stop, seen, 0.02), daemon=True)
-    th.start()
-    try:
-        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{p_comp}", timeout_s=10.0, arm=True)
-        res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates.toml",
-                               load_mission(MISSIONS_DIR / "helix.toml")).run()
-    finally:
-        stop.set()
-        th.join(timeout=5)
+    res, seen = _fly_against_fake_ardupilot(8.0, arm=True, timeout_s=10.0, odometry_dt_s=0.02)
     events = " ".join(e["event"] for e in res.summary["events"])
     assert res.exit_code == 1 and "ODOMETRY arrives at 50 Hz of the 250 Hz requested" in events, events
     assert "HIGHRES_IMU arrives at 0 Hz" in events  # the estimator's inputs are checked too
