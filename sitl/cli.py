@@ -95,7 +95,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     """The main job: the SITL flying the companion over MAVLink with a rotor fault (demo.py)."""
     from sitl.harness.demo import run_demo
 
-    return run_demo()
+    return run_demo(args.speed if args.realtime else None)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -216,6 +216,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="the main job (what `make demo` runs)")
     _vehicle_arg(p)
+    p.add_argument("--realtime", action="store_true", help="fly on the wall clock (sitl run --realtime), not lockstep")
+    p.add_argument("--speed", type=float, default=1.0, help="with --realtime: wall-clock speed-up")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("bench", help="benchmarks (medians of repeated blocks)")

@@ -25,17 +25,19 @@ from companion.vehicle import FIRMWARE_PARAMS
 
 def fly(controller: str, motor: int = 1, effectiveness: float = 0.7, fault_after_helix_s: float = 1.0,
         workdir: Path | None = None, timeout_s: float = 90.0, output: str = "rates",
-        gains: Path | None = None, lockstep_lag: int = 0) -> dict[str, Any]:
+        gains: Path | None = None, lockstep_lag: int = 0, realtime_speed: float | None = None) -> dict[str, Any]:
     """One MAVLink flight; returns the companion's summary plus what the SITL applied.
-    ``output="torque"`` enables the SITL's torque input (SIM_TORQUE_EN) and flies `--output torque`."""
+    ``output="torque"`` enables the SITL's torque input (SIM_TORQUE_EN) and flies `--output torque`;
+    ``realtime_speed`` flies on the wall clock (``sitl run --realtime --speed``) instead of lockstep."""
     work = workdir or Path(tempfile.mkdtemp(prefix="am_demo_"))
     ob, ob_remote, gcs, gcs_remote = free_udp_ports(4)
     py = sys.executable
     sitl = subprocess.Popen(
         # a 0.5 s wall bound per lockstep wait: on a loaded 2-core machine a 50 ms bound is sometimes
         # exceeded, a frame then runs on the previous setpoint and runs stop being reproducible
-        [py, "-m", "sitl.cli", "run", "--lockstep", "--duration", "60", "--lockstep-timeout", "0.5",
-         "--lockstep-lag", str(lockstep_lag),
+        [py, "-m", "sitl.cli", "run", "--duration", "60",
+         *(["--lockstep", "--lockstep-timeout", "0.5", "--lockstep-lag", str(lockstep_lag)] if realtime_speed is None
+           else ["--realtime", "--speed", str(realtime_speed)]),
          "--params", str(FIRMWARE_PARAMS / "px4" / "companion_offboard.params"),
          "--offboard-port", str(ob), "--offboard-remote-port", str(ob_remote), "--gcs-port", str(gcs),
          "--gcs-remote-port", str(gcs_remote), "--summary-json", str(work / f"sitl_{controller}.json")],
@@ -127,8 +129,9 @@ def _print_table(results: dict[str, dict[str, Any]]) -> None:
     print()
 
 
-def run_demo() -> int:
-    print("make demo: sitl run --lockstep flying companion run over MAVLink (127.0.0.1), the paper's helix")
+def run_demo(realtime_speed: float | None = None) -> int:
+    clock = "--lockstep" if realtime_speed is None else f"--realtime --speed {realtime_speed:g}"
+    print(f"make demo: sitl run {clock} flying companion run over MAVLink (127.0.0.1), the paper's helix")
     print("with the arm swinging; 30 % loss of effectiveness on rotor 1 from 1 s into the helix.\n")
     for output in ("rates", "torque"):
         if output == "torque":
@@ -142,7 +145,7 @@ def run_demo() -> int:
             runs.append(("pid_rotor", "pid", FIRMWARE_PARAMS / "controllers" / "pid_rotor.toml"))
         for key, ctrl, gains in runs:
             t0 = time.monotonic()
-            res = fly(ctrl, output=output, gains=gains)
+            res = fly(ctrl, output=output, gains=gains, realtime_speed=realtime_speed)
             res["wall_s"] = time.monotonic() - t0
             results[key] = res
         _print_table(results)
