@@ -75,13 +75,16 @@ def load_mission(path: str | Path) -> Mission:
 
 
 class MissionPlan:
-    def __init__(self, mission: Mission, p0: tuple[float, float, float], t0: float, yaw: float = 0.0) -> None:
+    def __init__(self, mission: Mission, p0: tuple[float, float, float], t0: float, yaw: float = 0.0,
+                 airborne: bool = False) -> None:
+        """From the take-off point p0 [m, internal frame] at t0 [s]; ``airborne``: taking over a
+        vehicle already in the air at p0, the mission starts there (no take-off segment)."""
         self.m = mission
         self.p0 = p0
         self.t0 = t0
         self.yaw = yaw
-        self.start = (p0[0], p0[1], p0[2] + mission.takeoff_altitude_m)
-        self.t_hover1 = t0 + mission.takeoff_s
+        self.start = p0 if airborne else (p0[0], p0[1], p0[2] + mission.takeoff_altitude_m)
+        self.t_hover1 = t0 if airborne else t0 + mission.takeoff_s
         self.t_helix = self.t_hover1 + mission.hover_before_s
         self.t_helix_end = self.t_helix + mission.helix_s
         self.t_end = self.t_helix_end + mission.hover_after_s

@@ -22,8 +22,9 @@ machine: when fresh telemetry comes back within ``resume_s`` the service prestre
 position hold at the point where telemetry came back, never zero thrust to an armed vehicle: PX4
 returns to OFFBOARD by itself once setpoints flow, if OFFBOARD is still the user's mode), confirms
 OFFBOARD (requesting it if needed), holds there for the mission's final hover and then lands or
-hands back; the mission itself is not resumed. A vehicle found disarmed is not re-armed. The same
-hold is what a companion started against an armed, airborne vehicle does.
+hands back; the mission itself is not resumed. A vehicle found disarmed is not re-armed. Started
+against an armed, airborne vehicle (a pilot took off), the service prestreams the same hold and
+then flies the mission from where the vehicle is (no take-off segment, no --arm needed).
 """
 
 from __future__ import annotations
@@ -253,6 +254,12 @@ class CompanionService:
                         else (PX4_MAIN_OFFBOARD if m.custom_mode == ARDUPILOT_GUIDED_NOGPS else -1))
                 was_offboard = self.mode_main == PX4_MAIN_OFFBOARD
                 self.mode_main = main
+                if not was_offboard and main == PX4_MAIN_OFFBOARD and self.phase == "prestream":
+                    # our setpoints act from now on: until now the integrators and the ESOs saw a
+                    # vehicle flown by someone else (a hold after a link loss, a pilot's take-off)
+                    self.cascade.reset()
+                    if self.torque_ctrl is not None:
+                        self.torque_ctrl.reset()
                 self.armed = bool(m.base_mode & 128)
                 # (while "lost" the mode change is the autopilot's failsafe answering our silence)
                 if was_offboard and main != PX4_MAIN_OFFBOARD and self.phase not in ("landing", "done", "lost"):
@@ -343,11 +350,17 @@ class CompanionService:
                     if self.mode_main == PX4_MAIN_OFFBOARD:
                         self.log(t, "OFFBOARD confirmed")
                         if self.armed and self.landed_state != MAV_LANDED_STATE_ON_GROUND:
-                            # airborne (after a link loss, or a companion started mid-flight): hold
-                            # where telemetry came back, then end as the mission ends
-                            self.plan = HoldPlan(self.hold_point, t, max(self.mission.hover_after_s, 2.0))
+                            if resumed:
+                                # after a link loss: hold where telemetry came back, then end as the
+                                # mission ends (the mission is not resumed)
+                                self.plan = HoldPlan(self.hold_point, t, max(self.mission.hover_after_s, 2.0))
+                                self.log(t, f"airborne: holding at the resume point for {self.plan.t_end - t:.1f} s")
+                            else:
+                                # a vehicle already flying (a pilot took off): the mission starts here
+                                self.plan = MissionPlan(self.mission, st.position_m, t, airborne=True)
+                                self.log(t, f"airborne at take-over: mission from here; helix from t = "
+                                            f"{self.plan.t_helix:.3f} s to {self.plan.t_helix_end:.3f} s")
                             self.phase = "mission"
-                            self.log(t, f"airborne: holding at the resume point for {self.plan.t_end - t:.1f} s")
                             self._prestream_out(link, t, st, dt)
                             self._sent(t_recv)
                             continue

@@ -147,6 +147,35 @@ def test_watchdog_stops_the_stream_and_the_sitl_fails_safe() -> None:
     assert summary["setpoints"] <= res.summary["setpoints_sent"]  # nothing sent after the watchdog
 
 
+def test_takes_over_a_vehicle_already_in_the_air_and_flies_the_mission_from_there(tmp_path) -> None:
+    from companion.vehicle import load_vehicle
+
+    short = tmp_path / "short.toml"  # the first flight hands back in Hold (a pilot's vehicle in the air)
+    short.write_text("[mission]\nname = \"short\"\ntakeoff_altitude_m = 1.0\ntakeoff_s = 2.0\n"
+                     "hover_before_s = 0.5\nhover_after_s = 0.5\nend = \"handback\"\n"
+                     "[helix]\nradius_m = 0.3\nomega_rad_s = 2.0\nclimb_m_s = 0.0\nduration_s = 2.0\nramp_s = 1.0\n")
+    with RunningBridge(lockstep=True, lockstep_timeout_s=0.5,
+                       params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
+        def service(mission, arm: bool) -> CompanionService:
+            cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}", timeout_s=60.0, arm=arm,
+                                stale_s=1.0)
+            return CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates.toml", load_mission(mission))
+
+        first = service(short, arm=True).run()
+        assert first.exit_code == 0 and rb.bridge.core.armed and not rb.bridge.core.land.landed
+        z_hold = rb.bridge.state.position_m[2]
+        second = service(MISSIONS_DIR / "helix.toml", arm=False)  # no --arm: it must not need to arm
+        res = second.run()
+        summary = rb.stop()
+    ev = [e["event"] for e in res.summary["events"]]
+    assert res.exit_code == 0 and res.summary["phase"] == "done", ev
+    assert any(e.startswith("airborne at take-over") for e in ev), ev
+    assert not any("lift-off" in e or "arm requested" in e for e in ev)  # no open-loop ramp mid-air
+    assert res.summary["tracking_samples"] > 1500 and max(res.summary["rmse_m"]) < 0.05
+    assert z_hold > 0.8  # it was hovering when the second service started
+    assert any("AUTO_LAND" in e["text"] for e in summary["mode_changes"][-2:])
+
+
 def test_after_a_link_loss_the_service_resumes_through_the_state_machine() -> None:
     with RunningBridge(lockstep=True, params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
         # a 400 ms watchdog: bridge and service share this process, and on a loaded machine a
