@@ -29,6 +29,7 @@ import json
 import math
 import random
 import select
+import statistics
 import struct
 import time
 from collections import deque
@@ -143,6 +144,8 @@ class Bridge:
         self.setpoints = 0
         self.lockstep_timeouts = 0
         self.foreign_clock_setpoints = 0  # lockstep answers stamped on another clock than ours
+        self.lockstep_wait_s: list[float] = []  # wall time a frame waited for its answer
+        self.frames = 0
         self.lockstep_timeout_at_s: list[float] = []
         self.frames_without_setpoint = LOCKSTEP_GIVE_UP_FRAMES
         self.lockstep_await_us: int | None = None  # the ODOMETRY stamp whose answer a frame waits for
@@ -228,10 +231,13 @@ class Bridge:
         if self.setpoints > setpoints_before:  # the companion is streaming (maybe still catching up)
             self.frames_without_setpoint = 0
         if not self.lockstep_answered and self.frames_without_setpoint < LOCKSTEP_GIVE_UP_FRAMES:
-            deadline = time.monotonic() + self.cfg.lockstep_timeout_s
+            w0 = time.monotonic()
+            deadline = w0 + self.cfg.lockstep_timeout_s
             while not self.lockstep_answered and (rest := deadline - time.monotonic()) > 0:
                 self._select(rest)
                 self._consume(self.lockstep_await_us)
+            if self.lockstep_answered and len(self.lockstep_wait_s) < 100_000:
+                self.lockstep_wait_s.append(time.monotonic() - w0)
             if not self.lockstep_answered:
                 self.lockstep_timeouts += 1  # this frame ran on without its answer: not reproducible
                 if len(self.lockstep_timeout_at_s) < 20:
@@ -264,6 +270,7 @@ class Bridge:
     # -- one frame --------------------------------------------------------------------------------
 
     def frame(self) -> None:
+        self.frames += 1
         self.poll()
         for _ in range(self.steps_per_frame):
             u = self.core.step(self.t, self.state, self.dt)
@@ -689,6 +696,12 @@ class Bridge:
             "lockstep_timeouts": self.lockstep_timeouts,
             "lockstep_timeout_at_s": self.lockstep_timeout_at_s,
             "foreign_clock_setpoints": self.foreign_clock_setpoints,
+            # where the lockstep time goes: frames that had to wait, and how long (the companion's
+            # share of a frame); the rest of wall_time_s / frames is the SITL's own work
+            "frames": self.frames,
+            "lockstep_waits": len(self.lockstep_wait_s),
+            "lockstep_wait_us_median": (round(statistics.median(self.lockstep_wait_s) * 1e6, 1)
+                                        if self.lockstep_wait_s else None),
             "last_setpoint_s": self.core.offboard_t if math.isfinite(self.core.offboard_t) else None,
             "invalid_setpoints": self.invalid_setpoints,
             "ignored_other_system": self.ignored_other_system,
