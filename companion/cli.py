@@ -27,6 +27,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     gains = args.gains or (CONTROLLERS_TORQUE if args.output == "torque" else CONTROLLERS)[args.controller]
     cfg = ServiceConfig(connect=args.connect, sysid=args.sysid, control_hz=args.rate, arm=args.arm,
                         stale_s=args.stale_ms / 1000.0, resume_s=args.resume_s, timeout_s=args.timeout,
+                        profile=args.profile,
                         summary_json=args.summary_json,
                         signing_key=args.signing_key, tlog=args.tlog, output=args.output, baud=args.baud)
     res = CompanionService(cfg, vehicle, gains, mission).run()
@@ -83,6 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sysid", type=int, default=1, help="the vehicle's system id")
     p.add_argument("--baud", type=int, default=921600, help="serial baud rate (serial devices)")
     p.add_argument("--controller", choices=sorted(CONTROLLERS), default="ftc")
+    p.add_argument("--profile", choices=("auto", "px4", "ardupilot"), default="auto",
+                   help="autopilot profile; auto: from its HEARTBEAT")
     p.add_argument("--output", choices=("rates", "torque"), default="rates",
                    help="rates: thrust + body rates (PX4 OFFBOARD); torque: the full paper scheme (bundled SITL only)")
     p.add_argument("--gains", type=Path, default=None, help="gain file (overrides --controller's)")

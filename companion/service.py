@@ -82,6 +82,7 @@ class ServiceConfig:
     control_hz: float = 250.0
     arm: bool = False
     stale_s: float = 0.1
+    profile: str = "auto"  # "auto" (from the autopilot's HEARTBEAT), "px4" or "ardupilot"
     resume_s: float = 10.0  # after a watchdog stop, wait this long (wall) for telemetry; 0: exit at once
     prestream_s: float = 1.0
     timeout_s: float = 120.0  # wall-time bound on the whole run
@@ -239,11 +240,20 @@ class CompanionService:
                 continue
             if typ == "HEARTBEAT" and m.get_srcComponent() == 1:
                 if link.profile is None:
-                    link.profile = link.detect_profile(m)
+                    detected = link.detect_profile(m)
+                    if cfg.profile != "auto":
+                        link.profile = cfg.profile  # --profile: the user's word over the HEARTBEAT's
+                        if detected != cfg.profile:
+                            self.log(None, f"--profile {cfg.profile}: the autopilot's HEARTBEAT says type "
+                                           f"{m.autopilot} ({detected or 'neither PX4 nor ArduPilot'})")
+                    else:
+                        link.profile = detected
                     if link.profile is None:
-                        self.log(None, f"autopilot type {m.autopilot} is neither PX4 nor ArduPilot: stopping")
+                        self.log(None, f"autopilot type {m.autopilot} is neither PX4 nor ArduPilot: stopping "
+                                       "(--profile px4 or --profile ardupilot to choose one)")
                         return 1
-                    self.log(None, f"{'PX4' if link.profile == 'px4' else 'ArduPilot'} autopilot detected")
+                    self.log(None, f"{'PX4' if link.profile == 'px4' else 'ArduPilot'} autopilot "
+                                   + ("detected" if cfg.profile == "auto" else "(--profile)"))
                     if link.profile == "ardupilot":
                         link.conn.mav.param_request_read_send(cfg.sysid, 1, b"GUID_OPTIONS", -1)
                     else:

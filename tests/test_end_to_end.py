@@ -347,7 +347,8 @@ def test_a_waypoint_mission_flies_end_to_end() -> None:
 
 
 def _fake_ardupilot(port_companion: int, port_self: int, guid_options: float, stop: threading.Event,
-                    seen: list, odometry_dt_s: float = 0.004) -> None:
+                    seen: list, odometry_dt_s: float = 0.004,
+                    autopilot: int = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA) -> None:
     """A scripted ArduPilot peer: HEARTBEAT (autopilot 3, STABILIZE), answers GUID_OPTIONS, streams
     ODOMETRY, records the commands it gets."""
     from sitl.mavlink_io import UdpLink
@@ -362,7 +363,7 @@ def _fake_ardupilot(port_companion: int, port_self: int, guid_options: float, st
 
     try:
         while not stop.is_set():
-            link.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 1, 0, 3)
+            link.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, autopilot, 1, 0, 3)
             for _ in range(25):
                 link.mav.odometry_send(int(t * 1e6), 1, 12, 0.0, 0.0, 0.0, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0,
                                        [math.nan] * 21, [math.nan] * 21)
@@ -374,7 +375,8 @@ def _fake_ardupilot(port_companion: int, port_self: int, guid_options: float, st
 
 
 def _fly_against_fake_ardupilot(guid_options: float, arm: bool, timeout_s: float,
-                                odometry_dt_s: float = 0.004) -> tuple:
+                                odometry_dt_s: float = 0.004, autopilot: int = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                profile: str = "auto") -> tuple:
     """The service against the scripted ArduPilot peer; returns its result and what the peer got."""
     from mavclient import free_udp_ports
 
@@ -383,11 +385,11 @@ def _fly_against_fake_ardupilot(guid_options: float, arm: bool, timeout_s: float
     p_comp, p_ap = free_udp_ports(2)
     stop = threading.Event()
     seen: list = []
-    th = threading.Thread(target=_fake_ardupilot, args=(p_comp, p_ap, guid_options, stop, seen, odometry_dt_s),
-                          daemon=True)
+    th = threading.Thread(target=_fake_ardupilot,
+                          args=(p_comp, p_ap, guid_options, stop, seen, odometry_dt_s, autopilot), daemon=True)
     th.start()
     try:
-        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{p_comp}", timeout_s=timeout_s, arm=arm)
+        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{p_comp}", timeout_s=timeout_s, arm=arm, profile=profile)
         res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates.toml",
                                load_mission(MISSIONS_DIR / "helix.toml")).run()
     finally:
@@ -408,6 +410,18 @@ def test_ardupilot_profile_checks_guid_options_and_asks_for_guided_nogps(guid_op
         assert modes and int(modes[0].param2) == 20  # GUIDED_NOGPS
         rates = [m for m in seen if m.get_type() == "SET_ATTITUDE_TARGET"]
         assert rates and all(m.type_mask == 128 for m in rates)  # all three rates present
+
+
+def test_an_unknown_autopilot_is_refused_unless_the_profile_is_given() -> None:
+    generic = mavlink.MAV_AUTOPILOT_GENERIC
+    res, seen = _fly_against_fake_ardupilot(8.0, arm=False, timeout_s=4.0, autopilot=generic)
+    events = " ".join(e["event"] for e in res.summary["events"])
+    assert res.exit_code == 1 and "neither PX4 nor ArduPilot" in events and "--profile" in events
+    res, seen = _fly_against_fake_ardupilot(8.0, arm=False, timeout_s=4.0, autopilot=generic, profile="ardupilot")
+    events = " ".join(e["event"] for e in res.summary["events"])
+    assert "ArduPilot autopilot (--profile)" in events and res.summary["profile"] == "ardupilot"
+    modes = [m for m in seen if m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_DO_SET_MODE]
+    assert modes and int(modes[0].param2) == 20  # GUIDED_NOGPS, as for a detected ArduPilot
 
 
 def test_stops_when_odometry_arrives_far_below_the_requested_rate() -> None:
