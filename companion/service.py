@@ -447,15 +447,18 @@ class CompanionService:
                         self.log(t, "mission done: handing back (Hold)")
                 ref = plan.reference(t)
                 meas = measure(t, st.position_m, st.velocity_m_s, st.attitude_q, st.body_rates_rad_s)
-                if self.use_estimate and self.estimator.alarms and self.torque_ctrl is None:
+                if self.use_estimate and self.estimator.alarms:
                     # once the estimator has confirmed a fault, its collective effectiveness is the
-                    # FTC's thrust-channel rho_hat1: the control law and its ESO's model both use it,
+                    # FTC's thrust-channel rho_hat1 (on both output paths; on the torque path it took
+                    # rotor 4's z from 61.9 to 46.2 mm, rotor 3's from 31.8 to 35.8, README):
+                    # the control law and its ESO's model both use it,
                     # so the ESO only carries the rest. Before that the ESO alone carries the fault:
                     # right after an onset the estimate is still settling, and feeding it in then
                     # cost 2-3x on z (dividing the thrust by it on top of the ESO compensated twice).
                     # Only rotors with an alarm contribute their estimate; the others count as healthy
                     # (their estimates scatter 0.85-1 and biased the mean low).
-                    self.cascade.ctrl.rho_hat[0] = sum(self._rotor_effectiveness()) / 4.0
+                    ctl = self.cascade.ctrl if self.torque_ctrl is None else self.torque_ctrl
+                    ctl.rho_hat[0] = sum(self._rotor_effectiveness()) / 4.0
                 if self.torque_ctrl is not None:
                     if not self._send_torque(link, t, meas, ref, dt):
                         continue
@@ -490,7 +493,7 @@ class CompanionService:
         sc = self.torque_scale
         # no per-rotor re-mix from the estimate: tried (the wanted rotor thrusts divided by each
         # flagged rotor's estimate), it fed back into the estimator's own inputs and crashed the
-        # rotor-4 flight (issue #5 note); the FTC's ESO carries the fault on this path
+        # rotor-4 flight (issue #5 note); the collective estimate goes into rho_hat1 instead (above)
         tn = tuple(max(-1.0, min(1.0, out.torque_nm[i] / sc[i])) for i in range(3))
         thrust = max(0.0, min(1.0, out.thrust_n / self.max_total_thrust_n))
         ctrl.note_applied((thrust * self.max_total_thrust_n, tn[0] * sc[0], tn[1] * sc[1], tn[2] * sc[2]))
