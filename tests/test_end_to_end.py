@@ -220,6 +220,10 @@ def test_non_finite_telemetry_never_produces_a_setpoint(vehicle: VehicleModel) -
     assert decode_odometry(m) is None
     m.vx, m.q = 0.0, [0.0, 0.0, 0.0, 0.0]
     assert decode_odometry(m) is None  # degenerate quaternion
+    m.q, m.quality = [1.0, 0.0, 0.0, 0.0], -1
+    assert decode_odometry(m) is None  # the autopilot says its estimate failed
+    m.quality = 100
+    assert decode_odometry(m) is not None
     casc = RatesCascade(make_controller(CONTROLLERS_DIR / "ftc_rates.toml", vehicle), vehicle, FTC_RATES)
     bad = measure(0.0, (0.0, 0.0, math.inf), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     assert casc.step(bad, Hover()(0.0), 4e-3) is None

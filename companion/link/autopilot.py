@@ -36,7 +36,10 @@ class VehicleState(NamedTuple):
 
 def decode_odometry(m: Any) -> VehicleState | None:
     """ODOMETRY (pose in MAV_FRAME_LOCAL_NED, twist in MAV_FRAME_BODY_FRD, as PX4) -> internal frames.
-    None if any field is not finite or the quaternion is degenerate."""
+    None if any field is not finite, the quaternion is degenerate, or the autopilot flags the
+    estimate as failed (``quality`` = -1, MAVLink's ODOMETRY definition)."""
+    if getattr(m, "quality", 0) < 0:
+        return None
     vals = [m.x, m.y, m.z, m.vx, m.vy, m.vz, m.rollspeed, m.pitchspeed, m.yawspeed, *m.q]
     if not all(math.isfinite(v) for v in vals):
         return None
