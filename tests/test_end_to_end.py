@@ -324,7 +324,10 @@ def test_the_same_flight_runs_in_real_time() -> None:
     with RunningBridge(lockstep=False, speed=2.0,
                        params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
         t0 = time.monotonic()
-        res = _service(rb, arm=True).run()
+        # a 400 ms watchdog: bridge and service share this process (one GIL), and under the full
+        # suite a 100 ms pause fired the watchdog mid-helix once (the service then resumed, held
+        # and landed, with no helix tracked)
+        res = _service(rb, arm=True, stale_s=0.4).run()
         wall = time.monotonic() - t0
         rb.stop()
     assert res.exit_code == 0 and res.summary["phase"] == "done"
