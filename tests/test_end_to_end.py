@@ -78,6 +78,9 @@ def test_torque_path_with_a_rotor_fault_ftc_beats_pid(tmp_path) -> None:
 
 
 def _service(rb: RunningBridge, **kw) -> CompanionService:
+    # a 400 ms watchdog unless a test says otherwise: bridge and service share this process (one
+    # GIL), and under the full suite a 100 ms pause of either thread fires the real default
+    kw.setdefault("stale_s", 0.4)
     cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}", timeout_s=30.0, **kw)
     from companion.vehicle import load_vehicle
 
@@ -124,7 +127,7 @@ def test_hand_back_on_a_mode_change_by_someone_else() -> None:
 
 def test_watchdog_stops_the_stream_and_the_sitl_fails_safe() -> None:
     with RunningBridge(lockstep=True, params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
-        svc = _service(rb, arm=True, resume_s=1.0, stale_s=0.4)  # 0.4 s: see the next test
+        svc = _service(rb, arm=True, resume_s=1.0)
         th, out = _start_until_mission(svc)
         # telemetry stops: the link toward the companion goes dead (the SITL keeps sending into it,
         # so in lockstep it waits for answers that never come, then runs free and fails safe)
@@ -178,9 +181,7 @@ def test_takes_over_a_vehicle_already_in_the_air_and_flies_the_mission_from_ther
 
 def test_after_a_link_loss_the_service_resumes_through_the_state_machine() -> None:
     with RunningBridge(lockstep=True, params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
-        # a 400 ms watchdog: bridge and service share this process, and on a loaded machine a
-        # 100 ms pause of either thread fires it before the link is cut (seen once, during arming)
-        svc = _service(rb, arm=True, resume_s=5.0, stale_s=0.4)
+        svc = _service(rb, arm=True, resume_s=5.0)
         th, out = _start_until_mission(svc)
         remote = rb.bridge.offboard.remote
         rb.bridge.offboard.remote = ("127.0.0.1", 9)  # the link drops ...
@@ -324,10 +325,8 @@ def test_the_same_flight_runs_in_real_time() -> None:
     with RunningBridge(lockstep=False, speed=2.0,
                        params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
         t0 = time.monotonic()
-        # a 400 ms watchdog: bridge and service share this process (one GIL), and under the full
-        # suite a 100 ms pause fired the watchdog mid-helix once (the service then resumed, held
-        # and landed, with no helix tracked)
-        res = _service(rb, arm=True, stale_s=0.4).run()
+        # (the helper's 400 ms watchdog: with 100 ms it fired mid-helix once under the full suite)
+        res = _service(rb, arm=True).run()
         wall = time.monotonic() - t0
         rb.stop()
     assert res.exit_code == 0 and res.summary["phase"] == "done"
