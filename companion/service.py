@@ -56,7 +56,7 @@ ARDUPILOT_GUIDED_NOGPS = 20
 HIGHRES_IMU_ID = 105
 ACTUATOR_OUTPUT_STATUS_ID = 375
 MAV_SEVERITY_WARNING = 4
-MAV_LANDED_STATE_ON_GROUND = 1
+MAV_LANDED_STATES_AIRBORNE = (2, 3, 4)  # IN_AIR, TAKEOFF, LANDING
 # PX4 onboard-mode default streams the loop does not read (pose and rates come from ODOMETRY)
 UNUSED_STREAMS = (("ATTITUDE", 30), ("ATTITUDE_QUATERNION", 31), ("LOCAL_POSITION_NED", 32))
 
@@ -359,7 +359,7 @@ class CompanionService:
                 if t - prestream_from >= cfg.prestream_s:
                     if self.mode_main == PX4_MAIN_OFFBOARD:
                         self.log(t, "OFFBOARD confirmed")
-                        if self.armed and self.landed_state != MAV_LANDED_STATE_ON_GROUND:
+                        if self._airborne(resumed):
                             if resumed:
                                 # after a link loss: hold where telemetry came back, then end as the
                                 # mission ends (the mission is not resumed)
@@ -526,11 +526,21 @@ class CompanionService:
             return False
         return True
 
+    def _airborne(self, resumed: bool) -> bool:
+        """Armed and in the air, by EXTENDED_SYS_STATE. Without that stream: in the air only if we
+        were flying it before a link loss (otherwise an armed vehicle counts as on the ground, and
+        the normal lift-off follows)."""
+        if not self.armed:
+            return False
+        if self.landed_state is None:
+            return resumed
+        return self.landed_state in MAV_LANDED_STATES_AIRBORNE
+
     def _prestream_out(self, link: AutopilotLink, t: float, st: Any, dt: float) -> None:
         """Prestream setpoints: zero thrust to a disarmed vehicle; to an armed one (which returns to
         OFFBOARD as soon as setpoints flow, if that is its user mode) the controller holding the
         point where telemetry came back."""
-        if not self.armed or self.landed_state == MAV_LANDED_STATE_ON_GROUND:
+        if not self._airborne(self.watchdog_stops > 0):
             link.send_rates(t, (0.0, 0.0, 0.0), 0.0)
             return
         meas = measure(t, st.position_m, st.velocity_m_s, st.attitude_q, st.body_rates_rad_s)
