@@ -63,7 +63,7 @@ UNUSED_STREAMS = (("ATTITUDE", 30), ("ATTITUDE_QUATERNION", 31), ("LOCAL_POSITIO
 
 class HoldPlan:
     """Hold a point [m, internal frame] from t0 for duration_s, then done: the plan after a
-    resume or when started against an airborne vehicle (the mission is not resumed)."""
+    watchdog resume (the interrupted mission is not resumed)."""
 
     def __init__(self, point: tuple[float, float, float], t0: float, duration_s: float, yaw: float = 0.0) -> None:
         self.point, self.t_end, self.yaw = point, t0 + duration_s, yaw
