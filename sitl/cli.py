@@ -75,13 +75,15 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         if g.name in gains:
             raise SystemExit(f"--add {extra}: a controller named {g.name!r} is already in the comparison")
         gains[g.name] = g
+    if args.baseline not in gains:
+        raise SystemExit(f"--baseline {args.baseline}: not a controller of this comparison ({', '.join(gains)})")
     record = bool(args.csv or args.plot)
     results = compare(vehicle, scenario, gains, args.fault_model, args.engine, record=record)
     prefix = scenario.name + ("" if args.fault_model == "paper" else f"_{args.fault_model}")
     if args.json:
-        print(json.dumps(comparison_json(case, scenario, args.fault_model, results)))
+        print(json.dumps(comparison_json(case, scenario, args.fault_model, results, args.baseline)))
     else:
-        print(comparison_table(case, scenario, args.fault_model, results))
+        print(comparison_table(case, scenario, args.fault_model, results, args.baseline))
     if args.csv:
         for p in write_csv(results, args.csv, prefix):
             print(f"wrote {p}", file=sys.stderr)
@@ -160,6 +162,8 @@ def build_parser() -> argparse.ArgumentParser:
     _vehicle_arg(p)
     p.add_argument("--gains", type=Path, default=None, help="directory with pid/ntsm/ftc.toml")
     p.add_argument("--ftc-gains", type=Path, default=None, help="gain file for the FTC (e.g. ftc_tuned.toml)")
+    p.add_argument("--baseline", default="pid", metavar="NAME",
+                   help="the row the reductions are computed against (default pid; e.g. pid_rotor with --add)")
     p.add_argument("--add", type=Path, action="append", metavar="GAINS",
                    help="an extra controller (any gain file, e.g. pid_rotor.toml), named by its "
                         "[controller] name; repeatable")

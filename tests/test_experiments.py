@@ -146,3 +146,20 @@ def test_ftc_rotor_gains_fly_real_rotors_and_beat_both_baselines(vehicle: Vehicl
     else:  # every fault case: better than both baselines on every axis, z by 3-5x
         assert all(f < min(n, p) for f, n, p in zip(ftc, ntsm, pid, strict=True)), (ftc, ntsm, pid)
         assert ftc[2] < 0.4 * min(ntsm[2], pid[2])
+
+
+def test_reductions_against_another_baseline_when_the_paper_pid_diverges(vehicle: VehicleModel) -> None:
+    """`sitl experiment paper --baseline pid_rotor`: on real rotors the paper-gain PID diverges, so
+    its reductions are null; against the re-tuned PID row they exist (and the FTC's are positive)."""
+    from companion.control.gains import load_gains
+    from sitl.harness.report import comparison_json
+
+    gains = load_controller_set(None, CONTROLLERS_DIR / "ftc_rotor.toml")
+    gains["pid_rotor"] = load_gains(CONTROLLERS_DIR / "pid_rotor.toml")
+    sc = load_scenario(paper_case_path(1))
+    res = compare(vehicle, sc, gains, fault_model="rotor")
+    j = comparison_json(1, sc, "rotor", res, baseline="pid_rotor")
+    assert res["pid"].diverged and j["reduction_vs_pid_pct"]["ftc"]["rmse"] == [None, None, None]
+    assert j["baseline"] == "pid_rotor"
+    assert all(x > 5.0 for x in j["reduction_vs_baseline_pct"]["ftc"]["rmse"])  # measured 10/40/79 %
+    assert "pid_rotor" not in j["reduction_vs_baseline_pct"]

@@ -234,12 +234,13 @@ def _reduction(ours: list[float], pid: list[float]) -> list[float]:
     return [round(100.0 * (1.0 - a / b), 2) if b > 0 else math.nan for a, b in zip(ours, pid, strict=True)]
 
 
-def reductions(results: dict[str, RunResult]) -> dict[str, dict[str, list[float]]]:
-    """100 (1 - metric / metric_PID) per axis for every controller but PID."""
-    pid = results["pid"]
+def reductions(results: dict[str, RunResult], baseline: str = "pid") -> dict[str, dict[str, list[float]]]:
+    """100 (1 - metric / metric_baseline) per axis for every controller but the baseline (PID,
+    or another row such as pid_rotor when the paper-gain PID diverges)."""
+    pid = results[baseline]
     out = {}
     for name, r in results.items():
-        if name == "pid":
+        if name == baseline:
             continue
         if r.diverged or pid.diverged:  # metrics of a cut-short run compare nothing
             out[name] = {"rmse": [math.nan] * 3, "mae": [math.nan] * 3}

@@ -14,7 +14,7 @@ AXES = ("x", "y", "z")
 
 
 def comparison_json(case: int | None, scenario: Scenario, fault_model: str,
-                    results: dict[str, RunResult]) -> dict[str, Any]:
+                    results: dict[str, RunResult], baseline: str = "pid") -> dict[str, Any]:
     out: dict[str, Any] = {
         "case": case,
         "scenario": scenario.name,
@@ -26,6 +26,9 @@ def comparison_json(case: int | None, scenario: Scenario, fault_model: str,
         "reduction_vs_pid_pct": reductions(results) if "pid" in results else {},
         "paper_reduction_vs_pid_pct": scenario.paper_reduction_vs_pid_pct,
     }
+    if baseline != "pid":
+        out["baseline"] = baseline
+        out["reduction_vs_baseline_pct"] = reductions(results, baseline)
     return _finite(out)
 
 
@@ -51,15 +54,16 @@ def _pct(v: list[float] | None) -> str:
 
 
 def comparison_table(case: int | None, scenario: Scenario, fault_model: str,
-                     results: dict[str, RunResult]) -> str:
-    red = reductions(results) if "pid" in results else {}
+                     results: dict[str, RunResult], baseline: str = "pid") -> str:
+    red = reductions(results, baseline) if baseline in results else {}
+    vs = "PID" if baseline == "pid" else baseline
     paper = scenario.paper_reduction_vs_pid_pct
     title = f"Case {case}" if case is not None else scenario.name
     lines = [
         f"{title}: {scenario.description} ({scenario.duration_s:g} s, metrics from "
         f"t = {scenario.metrics_from_s:g} s, fault model '{fault_model}')",
         f"{'controller':<11} {'RMSE x/y/z [mm]':<19} {'MAE x/y/z [mm]':<19} "
-        f"{'RMSE red. vs PID [%]':<21} {'MAE red. [%]':<19} {'paper RMSE red. [%]':<19}",
+        f"{'RMSE red. vs ' + vs + ' [%]':<21} {'MAE red. [%]':<19} {'paper RMSE red. [%]':<19}",
     ]
     for name, r in results.items():
         kind = "ftc" if name.startswith("ftc") else name
