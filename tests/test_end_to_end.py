@@ -336,6 +336,24 @@ def test_the_same_flight_runs_in_real_time() -> None:
     assert 6.0 < wall < 25.0  # ~19 s of mission at 2x, not lockstep speed
 
 
+def test_the_helix_flies_at_a_100_hz_control_rate() -> None:
+    """--rate 100 (what a 921600-baud UART carries, README): the command filter sub-steps, so
+    the FTC flies the same helix (measured 16.1/11.9/14.4 mm; a single Euler step at wf*dt = 2 did
+    not fly it: 271/456/2433 mm)."""
+    from companion.vehicle import load_vehicle
+
+    with RunningBridge(lockstep=True, lockstep_timeout_s=0.5,
+                       params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
+        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}", timeout_s=60.0, arm=True,
+                            stale_s=1.0, control_hz=100.0)
+        res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates.toml",
+                               load_mission(MISSIONS_DIR / "helix.toml")).run()
+        rb.stop()
+    assert res.exit_code == 0 and res.summary["phase"] == "done"
+    assert 90.0 <= res.summary["stream_rates_hz"]["ODOMETRY"] <= 110.0
+    assert res.summary["tracking_samples"] > 700 and max(res.summary["rmse_m"]) < 0.03
+
+
 def test_a_waypoint_mission_flies_end_to_end() -> None:
     from companion.vehicle import load_vehicle
 

@@ -3,7 +3,7 @@
 * ``sig``  : sig^a(x) = |x|^a sign(x), sign(0) = 0 (spec 2.1; never a negative exponent, 5.2.1)
 * ``fal``  : Han's fal(e, zeta, v), continuous at |e| = v (Eq. 31)
 * ``extract_thrust_attitude``: U1 = u_p . R b3 and (phi_d, theta_d) from u_p (Eqs. 41-45)
-* ``CommandFilter``: second-order filter giving x1d, x1d_dot, x1d_ddot (spec 2.4)
+* ``advance_command_filter``: second-order filter giving x1d, x1d_dot, x1d_ddot (spec 2.4)
 * ``Measurement``: what a controller reads (position, velocity, Euler angles and rates, R b3)
 
 Hot-path helpers take and return plain floats.
@@ -118,37 +118,23 @@ def extract_thrust_attitude(
     return U1, phi, theta
 
 
-class CommandFilter:
-    """xi_ddot = wf^2 (raw - xi) - 2 zeta wf xi_dot per channel (spec 2.4), forward Euler.
-    Outputs (xi, xi_dot, xi_ddot) at the current raw command, then advances by dt.
-    The first call initializes xi at the raw command (xi_dot = 0)."""
+def advance_command_filter(xi: list[float], xi_dot: list[float], raw0: float, raw1: float, wf: float,
+                           zeta: float, dt: float) -> None:
+    """Advance the two-channel command filter xi_ddot = wf^2 (raw - xi) - 2 zeta wf xi_dot
+    (spec 2.4) by dt [s], in place. Forward Euler, in sub-steps of at most 0.5/wf when wf*dt > 1:
+    one step at 1 kHz and at 250 Hz with wf = 200 rad/s, several at a slow telemetry rate (at
+    100 Hz a single step sits on the stability limit wf*dt = 2 and the filter rings: the rates
+    cascade did not fly the helix at --rate 100 before this)."""
+    wdt = wf * dt
+    n = int(wdt / 0.5) + 1 if wdt > 1.0 else 1
+    h = dt / n
+    wf2, two_zw = wf * wf, 2.0 * zeta * wf
+    for _ in range(n):
+        a0 = wf2 * (raw0 - xi[0]) - two_zw * xi_dot[0]
+        a1 = wf2 * (raw1 - xi[1]) - two_zw * xi_dot[1]
+        xi[0] += h * xi_dot[0]
+        xi[1] += h * xi_dot[1]
+        xi_dot[0] += h * a0
+        xi_dot[1] += h * a1
 
-    __slots__ = ("_init", "a", "b", "xi", "xi_dot")
 
-    def __init__(self, omega_rad_s: float, zeta: float, channels: int = 2) -> None:
-        self.a = omega_rad_s * omega_rad_s
-        self.b = 2.0 * zeta * omega_rad_s
-        self.xi = [0.0] * channels
-        self.xi_dot = [0.0] * channels
-        self._init = False
-
-    def reset(self) -> None:
-        self._init = False
-        for i in range(len(self.xi)):
-            self.xi[i] = 0.0
-            self.xi_dot[i] = 0.0
-
-    def step(self, raw: Sequence[float], dt: float) -> tuple[list[float], list[float], list[float]]:
-        xi, xd = self.xi, self.xi_dot
-        if not self._init:
-            for i in range(len(xi)):
-                xi[i] = raw[i]
-                xd[i] = 0.0
-            self._init = True
-        out_x = list(xi)
-        out_v = list(xd)
-        out_a = [self.a * (raw[i] - xi[i]) - self.b * xd[i] for i in range(len(xi))]
-        for i in range(len(xi)):
-            xi[i] += dt * xd[i]
-            xd[i] += dt * out_a[i]
-        return out_x, out_v, out_a

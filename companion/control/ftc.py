@@ -28,6 +28,7 @@ import math
 from companion.control.common import (
     ControlOutput,
     Measurement,
+    advance_command_filter,
     eso_step,
     extract_thrust_attitude,
     wrap_pi,
@@ -52,6 +53,7 @@ class BacksteppingNtsmController:
         self.variant = gains.position_adaptation.variant
         self.tilt_max = math.radians(gains.tilt_max_deg)
         self.yaw_from_measurement = gains.extraction_yaw == "measured"
+        self._wf = gains.filter_omega_rad_s
         self._wf2 = gains.filter_omega_rad_s**2
         self._2zw = 2.0 * gains.filter_zeta * gains.filter_omega_rad_s
         pe, ae = gains.position_eso, gains.attitude_eso
@@ -189,10 +191,7 @@ class BacksteppingNtsmController:
         acc0 = self._wf2 * (phi_d - xi[0]) - self._2zw * xid[0]
         acc1 = self._wf2 * (theta_d - xi[1]) - self._2zw * xid[1]
         x1d_ddot = (acc0, acc1, 0.0)
-        xi[0] += dt * xid[0]
-        xi[1] += dt * xid[1]
-        xid[0] += dt * acc0
-        xid[1] += dt * acc1
+        advance_command_filter(xi, xid, phi_d, theta_d, self._wf, self.gains.filter_zeta, dt)
         return U1, phi_d, theta_d, x1d, x1d_dot, x1d_ddot
 
     def attitude_stage(self, meas: Measurement, x1d: tuple[float, float, float],

@@ -10,7 +10,13 @@ from __future__ import annotations
 
 import math
 
-from companion.control.common import ControlOutput, Measurement, extract_thrust_attitude, wrap_pi
+from companion.control.common import (
+    ControlOutput,
+    Measurement,
+    advance_command_filter,
+    extract_thrust_attitude,
+    wrap_pi,
+)
 from companion.control.gains import PidGains
 from companion.trajectory import Reference
 from companion.vehicle import VehicleModel
@@ -84,8 +90,5 @@ class PidController:
         x1d_dot = (xid[0], xid[1], ref.yaw_rate_rad_s)
         acc0 = self._wf2 * (phi_d - xi[0]) - self._2zw * xid[0]
         acc1 = self._wf2 * (theta_d - xi[1]) - self._2zw * xid[1]
-        xi[0] += dt * xid[0]
-        xi[1] += dt * xid[1]
-        xid[0] += dt * acc0
-        xid[1] += dt * acc1
+        advance_command_filter(xi, xid, phi_d, theta_d, self.gains.filter_omega_rad_s, self.gains.filter_zeta, dt)
         return U1, phi_d, theta_d, x1d, x1d_dot, (acc0, acc1, 0.0)
