@@ -57,6 +57,7 @@ HIGHRES_IMU_ID = 105
 ACTUATOR_OUTPUT_STATUS_ID = 375
 MAV_SEVERITY_WARNING = 4
 MAV_LANDED_STATES_AIRBORNE = (2, 3, 4)  # IN_AIR, TAKEOFF, LANDING
+TORQUE_MIN_RATE_HZ = 250.0  # the torque output's control loop needs at least this rate
 # PX4 onboard-mode default streams the loop does not read (pose and rates come from ODOMETRY)
 UNUSED_STREAMS = (("ATTITUDE", 30), ("ATTITUDE_QUATERNION", 31), ("LOCAL_POSITION_NED", 32))
 
@@ -151,6 +152,12 @@ class CompanionService:
 
     def run(self) -> ServiceResult:
         cfg = self.cfg
+        if cfg.output == "torque" and cfg.control_hz < TORQUE_MIN_RATE_HZ:
+            # the torque path closes the attitude loop here, through 30 ms motors: measured in
+            # lockstep on the helix, 250 Hz flies 11/8/16 mm, 200 Hz 98/74/407, 100 Hz falls
+            self.log(None, f"--output torque needs --rate {TORQUE_MIN_RATE_HZ:g} Hz or more (got "
+                           f"{cfg.control_hz:g}): the companion closes the attitude loop on that path")
+            return ServiceResult(2, {"exit_code": 2, "events": self.events})
         link = AutopilotLink(cfg.connect, cfg.sysid, baud=cfg.baud, signing_key=cfg.signing_key, tlog=cfg.tlog)
         if cfg.output == "torque":
             self.log(None, "torque output: SET_ACTUATOR_CONTROL_TARGET group 0. PX4 >= 1.14 removed this input "

@@ -354,6 +354,15 @@ def test_the_helix_flies_at_a_100_hz_control_rate() -> None:
     assert res.summary["tracking_samples"] > 700 and max(res.summary["rmse_m"]) < 0.03
 
 
+def test_the_torque_path_refuses_a_slow_control_rate(vehicle: VehicleModel) -> None:
+    # measured: 200 Hz flies 98/74/407 mm and 100 Hz falls, so below 250 Hz it says so and stops
+    cfg = ServiceConfig(connect="udpout:127.0.0.1:9", output="torque", control_hz=100.0, timeout_s=2.0)
+    res = CompanionService(cfg, vehicle, CONTROLLERS_DIR / "ftc_rotor.toml",
+                           load_mission(MISSIONS_DIR / "helix.toml")).run()
+    assert res.exit_code == 2
+    assert any("--output torque needs --rate 250" in e["event"] for e in res.summary["events"])
+
+
 def test_a_waypoint_mission_flies_end_to_end() -> None:
     from companion.vehicle import load_vehicle
 
