@@ -44,6 +44,11 @@ class RatesStageGains:
     rate_max_rad_s: tuple[float, float, float] = (math.radians(220.0), math.radians(220.0), math.radians(200.0))
 
 
+# c1 = 16 1/s on roll/pitch for both cascades. Tried c1 = 10 (over MAVLink, 30 % loss on rotor 1):
+# both track better, the PID much more (PID 19.4/23.0/89.2 -> 11.9/12.4/39.0 mm, FTC 17.3/15.0/19.6
+# -> 14.3/13.2/18.9), but the per-rotor estimator then raised false alarms in 5 of 12 no-fault
+# runs of sitl/harness/estimator_study.py (0 of 12 at 16) and named the wrong rotor in 3 of 12
+# fault runs. Kept at 16 for the estimator; at 16 the PID's x/y is not at its best (README).
 FTC_RATES = RatesStageGains(c1=(16.0, 16.0, 2.8), eso_bandwidth_rad_s=0.0)
 PID_RATES = RatesStageGains(c1=(16.0, 16.0, 2.8), k1=(0.0, 0.0, 0.0), eso_bandwidth_rad_s=0.0)
 
