@@ -185,7 +185,6 @@ class CompanionService:
         pending_intervals: list[tuple[str, float]] = []  # SET_MESSAGE_INTERVAL requests awaiting their ACK
         watchdog_armed = False  # once the autopilot confirmed our telemetry rate
         lost_since = 0.0
-        resumed = False
         armed_at_loss = False
         streams_checked = False
         counts_from: dict[str, int] = {}
@@ -343,7 +342,6 @@ class CompanionService:
             self.t_last = t
             if self.phase in ("wait_telemetry", "lost"):
                 if self.phase == "lost":
-                    resumed = True
                     self.log(t, "telemetry back: resuming through the state machine (hold here)")
                 else:
                     self.log(t, "telemetry up: streaming setpoints")
@@ -356,7 +354,7 @@ class CompanionService:
             # releases the frame, and a command sent after it would land a frame later, or not
             if self.phase == "prestream":
                 assert prestream_from is not None
-                if resumed and armed_at_loss and not self.armed:
+                if self._resumed and armed_at_loss and not self.armed:
                     self.log(t, "the vehicle was disarmed during the link loss: not re-arming, done")
                     return 3
                 if t - prestream_from >= cfg.prestream_s and not streams_checked:
@@ -366,8 +364,8 @@ class CompanionService:
                 if t - prestream_from >= cfg.prestream_s:
                     if self.mode_main == PX4_MAIN_OFFBOARD:
                         self.log(t, "OFFBOARD confirmed")
-                        if self._airborne(resumed):
-                            if resumed:
+                        if self._airborne():
+                            if self._resumed:
                                 # after a link loss: hold where telemetry came back, then end as the
                                 # mission ends (the mission is not resumed)
                                 self.plan = HoldPlan(self.hold_point, t, max(self.mission.hover_after_s, 2.0))
@@ -533,21 +531,26 @@ class CompanionService:
             return False
         return True
 
-    def _airborne(self, resumed: bool) -> bool:
+    @property
+    def _resumed(self) -> bool:
+        """Back from a watchdog stop (the only way into prestream after one)."""
+        return self.watchdog_stops > 0
+
+    def _airborne(self) -> bool:
         """Armed and in the air, by EXTENDED_SYS_STATE. Without that stream: in the air only if we
         were flying it before a link loss (otherwise an armed vehicle counts as on the ground, and
         the normal lift-off follows)."""
         if not self.armed:
             return False
         if self.landed_state is None:
-            return resumed
+            return self._resumed
         return self.landed_state in MAV_LANDED_STATES_AIRBORNE
 
     def _prestream_out(self, link: AutopilotLink, t: float, st: Any, dt: float) -> None:
         """Prestream setpoints: zero thrust to a disarmed vehicle; to an armed one (which returns to
         OFFBOARD as soon as setpoints flow, if that is its user mode) the controller holding the
         point where telemetry came back."""
-        if not self._airborne(self.watchdog_stops > 0):
+        if not self._airborne():
             link.send_rates(t, (0.0, 0.0, 0.0), 0.0)
             return
         meas = measure(t, st.position_m, st.velocity_m_s, st.attitude_q, st.body_rates_rad_s)

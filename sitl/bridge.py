@@ -490,7 +490,7 @@ class Bridge:
         self._note_answer(m.time_usec)
 
     def _note_answer(self, stamp_us: int) -> None:
-        """Lockstep: does this setpoint answer the ODOMETRY of the current frame? Its stamp is that
+        """Lockstep: does this setpoint answer the awaited ODOMETRY (``lockstep_await_us``)? Its stamp is that
         sample's time (ms in SET_ATTITUDE_TARGET, so up to 1 ms below the sample's us). An answer to an
         older sample (a backlog after a stall or at start-up) does not release the frame: releasing on
         any setpoint let the companion's answers trail the sim by a start-up-dependent number of
