@@ -35,6 +35,11 @@ class Mission:
     ramp_s: float
     kind: str = "helix"  # "helix" or "waypoints"
     waypoints: tuple[tuple[tuple[float, float, float], float, float], ...] = ()  # (offset, speed, hold)
+    # a helix fixed in space and time (campaigns over MAVLink fly a scenario's helix this way): its
+    # origin [m, internal frame] and the autopilot time [s] it starts at; the vehicle is expected to be
+    # held until then (the SITL's --start reference), so the controller and the estimator restart there
+    helix_origin_m: tuple[float, float, float] | None = None
+    helix_start_s: float | None = None
 
 
 def load_mission(path: str | Path) -> Mission:
@@ -59,7 +64,7 @@ def load_mission(path: str | Path) -> Mission:
             mt.string("end", "land", choices=("land", "handback")), 0.0, 0.0, 0.0, 0.0, 0.0, "waypoints", tuple(wps),
         )
     ht = root.table("helix")
-    ht.unknown_keys(["radius_m", "omega_rad_s", "climb_m_s", "duration_s", "ramp_s"])
+    ht.unknown_keys(["radius_m", "omega_rad_s", "climb_m_s", "duration_s", "ramp_s", "origin_m", "start_s"])
     helix_s = ht.number("duration_s", positive=True)
     ramp = ht.number("ramp_s", 0.0, nonnegative=True)
     if ramp >= helix_s:
@@ -70,8 +75,16 @@ def load_mission(path: str | Path) -> Mission:
         mt.number("hover_before_s", 0.0, nonnegative=True), mt.number("hover_after_s", 0.0, nonnegative=True),
         mt.string("end", "land", choices=("land", "handback")),
         ht.number("radius_m", nonnegative=True, hi=50.0), ht.number("omega_rad_s"), ht.number("climb_m_s"),
-        helix_s, ramp,
+        helix_s, ramp, helix_origin_m=_origin(ht), helix_start_s=ht.number("start_s", nonnegative=True)
+        if ht.has("start_s") else None,
     )
+
+
+def _origin(ht: Table) -> tuple[float, float, float] | None:
+    if not ht.has("origin_m"):
+        return None
+    o = ht.vector("origin_m", 3, lo=-1000.0, hi=1000.0)
+    return (o[0], o[1], o[2])
 
 
 class MissionPlan:
@@ -86,6 +99,10 @@ class MissionPlan:
         self.start = p0 if airborne else (p0[0], p0[1], p0[2] + mission.takeoff_altitude_m)
         self.t_hover1 = t0 if airborne else t0 + mission.takeoff_s
         self.t_helix = self.t_hover1 + mission.hover_before_s
+        if mission.helix_origin_m is not None:
+            self.start = mission.helix_origin_m
+        if mission.helix_start_s is not None:
+            self.t_helix = max(self.t_hover1, mission.helix_start_s)
         self.t_helix_end = self.t_helix + mission.helix_s
         self.t_end = self.t_helix_end + mission.hover_after_s
         self.helix = Helix(mission.radius_m, mission.omega_rad_s, mission.climb_m_s, self.start, yaw, self.t_helix,

@@ -119,6 +119,8 @@ class CompanionService:
         # the per-rotor estimate scales the FTC's collective thrust (PID: the baseline, without it)
         self.use_estimate = gains.kind != "pid"
         self.motor_signals: list[float] | None = None
+        self.motor_signals_us: int | None = None  # ACTUATOR_OUTPUT_STATUS time_usec
+        self._pending_imu: Any = None  # a HIGHRES_IMU waiting for the motor outputs of its instant
         self.next_rho_pub = 0.0
         self.first_setpoint_unix_s: float | None = None
         self.guid_options_ok = False
@@ -143,6 +145,7 @@ class CompanionService:
         self.landed_state: int | None = None  # EXTENDED_SYS_STATE (MAV_LANDED_STATE)
         self.hold_point: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self.watchdog_stops = 0
+        self._restarted_at_helix = False
         self.stream_counts = {"ODOMETRY": 0, "HIGHRES_IMU": 0, "ACTUATOR_OUTPUT_STATUS": 0}
         self.stream_rates_hz: dict[str, float] = {}
 
@@ -208,9 +211,7 @@ class CompanionService:
                 self.phase = "lost"
                 lost_since = now
                 armed_at_loss = self.armed
-                self.cascade.reset()
-                if self.torque_ctrl is not None:
-                    self.torque_ctrl.reset()
+                self._reset_control()
                 self.estimator.restart()
                 continue
             if self.phase == "lost" and now - lost_since > cfg.resume_s:
@@ -273,9 +274,7 @@ class CompanionService:
                 if not was_offboard and main == PX4_MAIN_OFFBOARD and self.phase == "prestream":
                     # our setpoints act from now on: until now the integrators and the ESOs saw a
                     # vehicle flown by someone else (a hold after a link loss, a pilot's take-off)
-                    self.cascade.reset()
-                    if self.torque_ctrl is not None:
-                        self.torque_ctrl.reset()
+                    self._reset_control()
                 self.armed = bool(m.base_mode & 128)
                 # (while "lost" the mode change is the autopilot's failsafe answering our silence)
                 if was_offboard and main != PX4_MAIN_OFFBOARD and self.phase not in ("landing", "done", "lost"):
@@ -321,11 +320,8 @@ class CompanionService:
             if typ == "EXTENDED_SYS_STATE":
                 self.landed_state = m.landed_state
                 continue
-            if typ == "ACTUATOR_OUTPUT_STATUS":
-                self.motor_signals = list(m.actuator[:4])
-                continue
-            if typ == "HIGHRES_IMU":
-                self._estimate(link, m)
+            if typ in ("ACTUATOR_OUTPUT_STATUS", "HIGHRES_IMU"):
+                self._estimator_sample(link, typ, m)
                 continue
             if typ != "ODOMETRY":
                 continue
@@ -413,12 +409,8 @@ class CompanionService:
                 if st.position_m[2] - p0[2] > 0.1:
                     start = (p0[0], p0[1], st.position_m[2])
                     self.plan = MissionPlan(self.mission, start, t)
-                    self.cascade.reset()
+                    self._reset_control()
                     self.phase = "mission"
-                    if self.torque_ctrl is not None:
-                        self.torque_ctrl.reset()
-                        if hasattr(self.torque_ctrl, "set_actuator_model"):
-                            self.torque_ctrl.set_actuator_model(self.vehicle.rotors.motor_time_constant_s)
                     self.log(t, f"airborne: take-off; helix from t = {self.plan.t_helix:.3f} s to "
                                 f"{self.plan.t_helix_end:.3f} s")
                 elif t - t0 > 5.0:
@@ -450,6 +442,13 @@ class CompanionService:
                         link.set_mode_px4(4, 3)
                         self.phase = "landing"
                         self.log(t, "mission done: handing back (Hold)")
+                if ph == "helix" and self.mission.helix_start_s is not None and not self._restarted_at_helix:
+                    # a vehicle held until the helix's fixed start (the SITL's --start reference): what the
+                    # observers and integrators saw while it could not move must not carry over
+                    self._restarted_at_helix = True
+                    self._reset_control()
+                    self.estimator.reset()
+                    self.log(t, "helix start: controller and estimator restart")
                 ref = plan.reference(t)
                 meas = measure(t, st.position_m, st.velocity_m_s, st.attitude_q, st.body_rates_rad_s)
                 if self.use_estimate and self.estimator.alarms:
@@ -463,7 +462,7 @@ class CompanionService:
                     # Only rotors with an alarm contribute their estimate; the others count as healthy
                     # (their estimates scatter 0.85-1 and biased the mean low).
                     ctl = self.cascade.ctrl if self.torque_ctrl is None else self.torque_ctrl
-                    ctl.rho_hat[0] = sum(self._rotor_effectiveness()) / 4.0
+                    ctl.rho_hat[0] = self.estimator.collective_effectiveness()
                 if self.torque_ctrl is not None:
                     if not self._send_torque(link, t, meas, ref, dt):
                         continue
@@ -505,12 +504,13 @@ class CompanionService:
         link.send_torque(t, (tn[0], tn[1], tn[2]), thrust)
         return True
 
-    def _rotor_effectiveness(self) -> list[float]:
-        """Per rotor: the estimator's effectiveness once it has raised an alarm for that rotor, else
-        1. Right after an onset the estimate is still settling, and the unflagged rotors' estimates
-        scatter 0.85-1: using those biased the compensation (measured, issue #5 note)."""
-        flagged = {a[0] for a in self.estimator.alarms}
-        return [max(0.5, r) if (i + 1) in flagged else 1.0 for i, r in enumerate(self.estimator.rho_hat)]
+    def _reset_control(self) -> None:
+        """Integrators, observers and adaptive estimates start again (someone else flew until now)."""
+        self.cascade.reset()
+        if self.torque_ctrl is not None:
+            self.torque_ctrl.reset()
+            if hasattr(self.torque_ctrl, "set_actuator_model"):
+                self.torque_ctrl.set_actuator_model(self.vehicle.rotors.motor_time_constant_s)
 
     def _check_streams(self, window_s: float, counts_from: dict[str, int]) -> bool:
         """Do the requested streams arrive? Rates over the prestream window (autopilot time). The
@@ -567,6 +567,27 @@ class CompanionService:
         self.latency_ms.append((time.monotonic() - t_recv) * 1000.0)
         if self.first_setpoint_unix_s is None:
             self.first_setpoint_unix_s = time.time()
+
+    def _estimator_sample(self, link: AutopilotLink, typ: str, m: Any) -> None:
+        """Pair each IMU sample with the motor outputs of the same instant, whichever arrives first: an
+        IMU sample waits for the ACTUATOR_OUTPUT_STATUS stamped at or after it (or for the next IMU
+        sample, then it takes the latest outputs). Taking the outputs received before the IMU sample,
+        as before, paired this frame's IMU with the last frame's commands on the bundled SITL (it sends
+        ACTUATOR_OUTPUT_STATUS after HIGHRES_IMU)."""
+        if typ == "ACTUATOR_OUTPUT_STATUS":
+            self.motor_signals = list(m.actuator[:4])
+            self.motor_signals_us = m.time_usec
+            if self._pending_imu is not None and m.time_usec >= self._pending_imu.time_usec:
+                self._estimate(link, self._pending_imu)
+                self._pending_imu = None
+            return
+        if self._pending_imu is not None:
+            self._estimate(link, self._pending_imu)
+            self._pending_imu = None
+        if self.motor_signals_us is not None and self.motor_signals_us >= m.time_usec:
+            self._estimate(link, m)
+        else:
+            self._pending_imu = m
 
     def _estimate(self, link: AutopilotLink, m: Any) -> None:
         """The per-rotor effectiveness estimator on HIGHRES_IMU + ACTUATOR_OUTPUT_STATUS; RHO1..RHO4

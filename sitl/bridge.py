@@ -43,12 +43,14 @@ from companion.link.signing import load_signing_key
 from companion.rotation import quat_to_euler
 from companion.vehicle import DEFAULT_VEHICLE, VehicleModel, load_vehicle
 from sitl.autopilot.core import AutopilotCore, Setpoint, decode_custom_mode
-from sitl.autopilot.params import INT32, ParamError, ParamStore, load_qgc_params
+from sitl.autopilot.params import INT32, ParamError, ParamStore, load_qgc_params, vehicle_params
 from sitl.mavlink_io import TlogWriter, UdpLink, mavlink
 from sitl.plant.faults import Profile, RotorFault
 from sitl.plant.jsbsim_engine import make_plant
 from sitl.plant.wind import Wind
+from sitl.scenario import start_state
 
+START_GROUND_CLEARANCE_M = 1.0  # --start reference: the ground this far below the start
 LOCKSTEP_GIVE_UP_FRAMES = 25
 FORCE_ARM_MAGIC = 21196
 
@@ -97,6 +99,13 @@ class BridgeConfig:
     signing_key: Path | None = None
     engine: str = "native"
     seed: int = 0
+    # "ground": at rest on the ground, disarmed (a vehicle on the pad). "reference": armed, in the air,
+    # trimmed on the scenario's reference at t = 0 and held there ("pinned", as on a test stand) for
+    # ``hold_s`` of autopilot time, so that a companion can connect and take OFFBOARD; the plant is
+    # released at autopilot time hold_s, its time 0 (scenario times are plant times). For campaigns
+    # over MAVLink (sitl/campaign/mavlink.py), which must fly what the in-process runs fly.
+    start: str = "ground"
+    hold_s: float = 0.0
 
 
 class Bridge:
@@ -105,9 +114,7 @@ class Bridge:
         self.vehicle: VehicleModel = load_vehicle(cfg.vehicle)
         self.params = ParamStore()
         v = self.vehicle
-        self.params.set("THR_MDL_FAC", v.rotors.thr_mdl_fac)
-        self.params.set("MPC_THR_HOVER", min(0.8, max(0.1, v.total_mass_kg * v.gravity_m_s2
-                                                      / (len(v.rotors.rotors) * v.rotors.max_thrust_n))))
+        vehicle_params(self.params, v)
         for p in cfg.params:
             load_qgc_params(self.params, p)
         self.params.drain_changes()
@@ -123,11 +130,27 @@ class Bridge:
             wind = self.scenario.wind
         self.sysid = int(self.params.get("MAV_SYS_ID"))
         self.compid = int(self.params.get("MAV_COMP_ID"))
-        self._plant_kwargs: dict[str, Any] = dict(faults=faults, wind=wind, ground_z_m=0.0)
+        self.dt = 1.0 / cfg.physics_hz
+        self.t_release = 0.0  # autopilot time at which plant time 0 starts
+        ground_z = 0.0
+        if cfg.start == "reference":
+            if self.scenario is None:
+                raise ValueError("--start reference needs --scenario (the reference to start on)")
+            ground_z = self.scenario.initial_position_m[2] - START_GROUND_CLEARANCE_M
+            self.t_release = cfg.hold_s
+        elif cfg.start != "ground":
+            raise ValueError(f"start must be 'ground' or 'reference', got {cfg.start!r}")
+        self._plant_kwargs: dict[str, Any] = dict(faults=faults, wind=wind, ground_z_m=ground_z)
         self.plant = make_plant(cfg.engine, self.vehicle, **self._plant_kwargs)
         self.core = AutopilotCore(self.vehicle, self.params)
-        self.state = self.plant.initial_state(motor_signal=(0.0,) * 4)
+        if self.scenario is not None and cfg.start == "reference":
+            self.state = start_state(self.plant, self.vehicle, self.scenario, "rotor")
+            self._start_in_air()
+        else:
+            self.state = self.plant.initial_state(motor_signal=(0.0,) * 4)
         self.t = 0.0
+        self.pinned_steps = 0
+        self.nav_at_release: str | None = None  # with --start reference: who flies at the release
         self.dt = 1.0 / cfg.physics_hz
         self.steps_per_frame = max(1, round(cfg.physics_hz / cfg.frame_hz))
         self.tlog = TlogWriter(cfg.tlog) if cfg.tlog else None
@@ -162,6 +185,17 @@ class Bridge:
         self._boot_wall = time.time()
         self.stop_requested = False
         self.hb_next = 0.0
+
+    def _start_in_air(self) -> None:
+        """Armed and flying (as after a pilot's take-off), in Hold; the land detector agrees."""
+        core = self.core
+        core.step(0.0, self.state, self.dt)  # the core sees the state before it arms
+        core.arm(0.0, True, force=True)
+        land = core.land
+        land.landed = land.maybe_landed = land.ground_contact = False
+        core.taken_off = True
+        core._capture_hold()
+        core.motor_signal = list(self.state.motor_signal)
 
     # -- lifecycle -------------------------------------------------------------------------------
 
@@ -274,11 +308,20 @@ class Bridge:
         self.poll()
         for _ in range(self.steps_per_frame):
             u = self.core.step(self.t, self.state, self.dt)
+            if self.t < self.t_release - 1e-9:  # pinned on the reference until the release
+                # the stand holds the motors at their trim too: the outputs reported are the plant's
+                self.core.motor_signal = list(self.state.motor_signal)
+                self.pinned_steps += 1
+                self.t = self.pinned_steps * self.dt
+                if self.t >= self.t_release - 1e-9:
+                    self.nav_at_release = self.core.nav_state
+                    self.core.rate.reset()  # the rate integrator wound up while the plant could not move
+                continue
             v0 = self.state.velocity_m_s
             self.state = self.plant.step_rotor(self.state, u, self.dt)
             v1 = self.state.velocity_m_s
-            self._accel_world = tuple((b - a) / self.dt for a, b in zip(v0, v1, strict=True))  # type: ignore[assignment]
-            self.t = self.state.t_s
+            self._accel_world = tuple((b - a) / self.dt for a, b in zip(v0, v1, strict=True))
+            self.t = self.t_release + self.state.t_s
         for sev, text in self.core.outbox:
             self._statustext(sev, text)
         self.core.outbox.clear()
@@ -590,10 +633,11 @@ class Bridge:
         if not 0 <= inst <= 4:
             return MAV_RESULT_DENIED
         motors = [inst] if inst > 0 else [1, 2, 3, 4]
-        thrusts = self.plant.rotor_thrusts(self.state.motor_signal, self.t) if hasattr(self.plant, "rotor_thrusts") \
-            else self.plant.model.rotor_thrusts(self.state.motor_signal, self.t)
+        tp = self.state.t_s  # faults act in plant time
+        thrusts = self.plant.rotor_thrusts(self.state.motor_signal, tp) if hasattr(self.plant, "rotor_thrusts") \
+            else self.plant.model.rotor_thrusts(self.state.motor_signal, tp)
         for mot in motors:
-            now = Profile(start_s=self.t)
+            now = Profile(start_s=tp)
             if ftype == mavlink.FAILURE_TYPE_OK:
                 self.plant.faults.clear(mot)
             elif ftype == mavlink.FAILURE_TYPE_OFF:
@@ -603,7 +647,7 @@ class Bridge:
             elif ftype == mavlink.FAILURE_TYPE_SLOW:
                 self.plant.faults.replace_rotor(RotorFault(rotor=mot, effectiveness=0.5, profile=now))
             elif ftype == mavlink.FAILURE_TYPE_INTERMITTENT:
-                prof = Profile("intermittent", start_s=self.t, period_s=1.0, duty=0.5)
+                prof = Profile("intermittent", start_s=tp, period_s=1.0, duty=0.5)
                 self.plant.faults.replace_rotor(RotorFault(rotor=mot, off=True, profile=prof))
             else:
                 return MAV_RESULT_UNSUPPORTED
@@ -662,7 +706,8 @@ class Bridge:
                 eff, bias = p.get(f"SIM_MOT{mot}_EFF"), p.get(f"SIM_MOT{mot}_BIAS")
                 self.plant.faults.clear(mot)
                 if eff < 1.0 or bias != 0.0:
-                    start = max(self.t, p.get("SIM_FAULT_T"))
+                    # SIM_FAULT_T is autopilot time (what telemetry shows); the plant's clock starts at the release
+                    start = max(self.state.t_s, p.get("SIM_FAULT_T") - self.t_release)
                     self.plant.faults.add(RotorFault(rotor=mot, effectiveness=eff, bias_n=bias,
                                                      profile=Profile(start_s=start)))
             self.faults_applied.append({"t_s": round(self.t, 4), "source": "param", "param": name,
@@ -686,6 +731,9 @@ class Bridge:
         ev = self.core.events
         return {
             "sim_time_s": round(self.t, 6),
+            "start": self.cfg.start,
+            "release_t_s": self.t_release,
+            "nav_state_at_release": self.nav_at_release,
             "wall_time_s": round(wall_s, 3),
             "realtime_factor": round(self.t / wall_s, 2) if wall_s > 0 else None,
             "clock": "lockstep" if self.cfg.lockstep else f"realtime x{self.cfg.speed:g}",

@@ -37,11 +37,12 @@ def cmd_crosscheck(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from sitl.harness.bench import control_benchmarks, lockstep_benchmarks, plant_benchmarks
+    from sitl.harness.bench import campaign_benchmarks, control_benchmarks, lockstep_benchmarks, plant_benchmarks
 
     vehicle = load_vehicle(args.vehicle)
     out: dict[str, object] = dict(plant_benchmarks(vehicle))
     out.update(control_benchmarks(vehicle))
+    out.update(campaign_benchmarks())
     out.update(lockstep_benchmarks())
     if args.json:
         print(json.dumps(out))
@@ -112,6 +113,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         gcs_remote_port=args.gcs_remote_port, lockstep_timeout_s=args.lockstep_timeout,
         lockstep_lag=args.lockstep_lag, tlog=args.tlog,
         summary_json=args.summary_json, signing_key=args.signing_key, engine=args.engine,
+        start=args.start, hold_s=args.hold,
     )
     try:
         bridge = Bridge(cfg)
@@ -136,6 +138,63 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_campaign_run(args: argparse.Namespace) -> int:
+    from sitl.campaign.execute import CampaignError, CampaignOptions, run_campaign
+    from sitl.campaign.report import summary_table
+    from sitl.campaign.spec import load_spec
+
+    spec = load_spec(args.spec)
+    path = args.path or spec.path
+    if path == "rates" and spec.fault_model != "rotor":
+        print(f"sitl campaign: {spec.source}: the rates path needs fault_model = 'rotor' (PX4's mixer drives "
+              "rotors; the paper's Eq. 8 model acts on U1..U4, which only the torque path has)", file=sys.stderr)
+        return 2
+    import os
+
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    opts = CampaignOptions(runs=args.runs or spec.runs, seed=spec.seed if args.seed is None else args.seed,
+                           path=path, transport=args.transport, workers=workers, dask=args.dask, quiet=args.quiet)
+    try:
+        summary = run_campaign(spec, args.out, opts)
+    except CampaignError as exc:
+        print(f"sitl campaign: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"sitl campaign: interrupted; {args.out / 'runs.jsonl'} holds every run finished so far: "
+              "the same command resumes", file=sys.stderr)
+        return 130
+    if not args.quiet:
+        print(summary_table(summary))
+    print(f"results: {args.out / 'runs.jsonl'}, {args.out / 'summary.json'}", file=sys.stderr)
+    return 0
+
+
+def cmd_campaign_report(args: argparse.Namespace) -> int:
+    from sitl.campaign.execute import read_records, write_summary
+    from sitl.campaign.report import summary_table, write_plots
+    from sitl.campaign.stats import summarize
+
+    marker = args.dir / "campaign.json"
+    if not marker.exists():
+        print(f"sitl campaign report: {args.dir} is not a campaign directory (no campaign.json)", file=sys.stderr)
+        return 2
+    ident = json.loads(marker.read_text())
+    records = read_records(args.dir / "runs.jsonl")
+    old = json.loads((args.dir / "summary.json").read_text()) if (args.dir / "summary.json").exists() else {}
+    speed = {k: old[k] for k in ("wall_s", "runs_flown", "runs_per_s", "vehicle_steps_per_s", "workers", "executor")
+             if k in old}  # the speed of the last `run` into this directory
+    summary = summarize(records, ident, speed)
+    write_summary(args.dir, summary)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(summary_table(summary))
+    if args.plot:
+        for p in write_plots(records, args.dir / "figures"):
+            print(f"wrote {p}", file=sys.stderr)
+    return 0
+
+
 def cmd_inject(args: argparse.Namespace) -> int:
     from sitl.inject import run_inject
 
@@ -156,7 +215,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("experiment", help="in-process experiments (no MAVLink)")
     esub = p.add_subparsers(dest="experiment", required=True)
-    p = esub.add_parser("paper", help="PID vs NTSM vs FTC on the paper's helix with faults")
+    p = esub.add_parser("paper", help="PID vs NTSM vs FTC on the paper's helix with faults: RMSE and MAE "
+                        "(the maximum absolute error) per axis")
     p.add_argument("--case", type=int, choices=(0, 1, 2, 3), default=1,
                    help="0 no fault, 1 loss of effectiveness, 2 bias, 3 staggered (default 1)")
     _vehicle_arg(p)
@@ -192,6 +252,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--summary-json", type=Path, default=None, help="write what happened, at exit")
     p.add_argument("--signing-key", type=Path, default=None, help="32-byte MAVLink 2 signing key file")
     p.add_argument("--engine", choices=("native", "jsbsim"), default="native")
+    p.add_argument("--start", choices=("ground", "reference"), default="ground",
+                   help="ground: disarmed on the pad; reference (needs --scenario): armed, in the air on the "
+                        "scenario's reference at t = 0, held there for --hold seconds (a test stand), then released")
+    p.add_argument("--hold", type=float, default=3.0,
+                   help="with --start reference: autopilot seconds the vehicle is held before the release "
+                        "(plant time 0, when the scenario's faults and arm motion start) (default 3)")
     p.add_argument("--host", default="127.0.0.1")
     p.add_argument("--offboard-port", type=int, default=14580, help="local port of the offboard-API link")
     p.add_argument("--offboard-remote-port", type=int, default=14540, help="the companion's port")
@@ -217,6 +283,29 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --standard and no --off/--clear")
     p.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for each confirmation")
     p.set_defaults(func=cmd_inject)
+
+    p = sub.add_parser("campaign", help="Monte Carlo fault campaigns (firmware_params/campaigns/*.toml)")
+    csub = p.add_subparsers(dest="campaign", required=True)
+    p = csub.add_parser("run", help="fly every controller over the spec's sampled conditions, into DIR")
+    p.add_argument("spec", type=Path, help="campaign spec TOML")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR",
+                   help="results directory (runs.jsonl, summary.json); an existing one resumes")
+    ex = p.add_mutually_exclusive_group()
+    ex.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
+    ex.add_argument("--dask", default=None, metavar="ADDRESS",
+                    help="a Dask scheduler address, or 'local' for a LocalCluster (needs the campaign extra)")
+    p.add_argument("--runs", type=int, default=None, help="sampled conditions (default: the spec's)")
+    p.add_argument("--seed", type=int, default=None, help="campaign seed (default: the spec's)")
+    p.add_argument("--path", choices=("torque", "rates"), default=None, help="default: the spec's")
+    p.add_argument("--transport", choices=("inprocess", "mavlink"), default="inprocess",
+                   help="mavlink: each run through sitl run --lockstep + companion run (slow; for a subset)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no table")
+    p.set_defaults(func=cmd_campaign_run)
+    p = csub.add_parser("report", help="the table (and figures) of a campaign directory")
+    p.add_argument("dir", type=Path)
+    p.add_argument("--plot", action="store_true", help="write figures into DIR/figures (needs the plot extra)")
+    p.add_argument("--json", action="store_true", help="print summary.json")
+    p.set_defaults(func=cmd_campaign_report)
 
     p = sub.add_parser("demo", help="the main job (what `make demo` runs)")
     _vehicle_arg(p)

@@ -9,8 +9,11 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from companion.config import ConfigError, Table
+from companion.control.common import extract_thrust_attitude
+from companion.rotation import euler_to_quat
 from companion.trajectory import Helix, Hover
 from companion.vehicle import FIRMWARE_PARAMS, VehicleModel
 from sitl.plant.faults import FaultError, FaultSchedule, Profile, RotorFault, VirtualFault
@@ -158,6 +161,30 @@ def load_scenario(path: str | Path) -> Scenario:
         metrics_from, traj, (p0[0], p0[1], p0[2]), v0, arm_enabled, motion, wind, tuple(virtual),
         tuple(rotor), paper,
     )
+
+
+def start_state(plant: Any, veh: VehicleModel, scenario: Scenario, fault_model: str) -> Any:
+    """The run's initial plant state on the scenario's reference at t = 0."""
+    ref0 = scenario.trajectory(0.0)
+    v0 = scenario.initial_velocity_m_s or ref0.velocity_m_s
+    if fault_model == "paper":
+        # spec 4.2: level, at rest in rotation (the reproduction's initial condition)
+        return plant.initial_state(position_m=scenario.initial_position_m, velocity_m_s=v0)
+    # rotors cannot deliver the instant 80 N*m the level start asks for (the helix needs
+    # 0.38 rad of roll at t = 0): start trimmed, attitude and rotor thrust on the reference
+    q0, thrust0 = trim(ref0.acceleration_m_s2, ref0.yaw_rad, veh.total_mass_kg, veh.gravity_m_s2)
+    u0 = veh.rotors.signal_from_thrust(thrust0 / 4.0)
+    return plant.initial_state(position_m=scenario.initial_position_m, velocity_m_s=v0,
+                               attitude_q=q0, motor_signal=(u0, u0, u0, u0))
+
+
+def trim(acc: tuple[float, float, float], yaw: float, m: float, g: float
+         ) -> tuple[tuple[float, float, float, float], float]:
+    """Attitude and collective thrust that produce the acceleration ``acc`` (Eqs. 41-45)."""
+    up = (m * acc[0], m * acc[1], m * (acc[2] + g))
+    n = math.sqrt(sum(c * c for c in up))
+    _, phi, theta = extract_thrust_attitude(up[0], up[1], up[2], yaw, (0.0, 0.0, 1.0), 0.0, math.pi / 2)
+    return euler_to_quat(phi, theta, yaw), n
 
 
 def paper_case_path(case: int) -> Path:

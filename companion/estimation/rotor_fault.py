@@ -84,6 +84,17 @@ class RotorFaultEstimator:
     def rho_hat(self) -> list[float]:
         return [min(1.0, max(0.0, 1.0 + x)) for x in self.theta]
 
+    def flagged_effectiveness(self) -> list[float]:
+        """Per rotor: the estimate once an alarm has named that rotor (floored at 0.5), else 1. Right
+        after an onset the estimate is still settling, and the unflagged rotors' estimates scatter
+        0.85-1: using those biased the thrust compensation (measured, issue #5 note)."""
+        flagged = {a[0] for a in self.alarms}
+        return [max(0.5, r) if (i + 1) in flagged else 1.0 for i, r in enumerate(self.rho_hat)]
+
+    def collective_effectiveness(self) -> float:
+        """What the companion gives the FTC as its thrust-channel rho_hat1 after an alarm."""
+        return sum(self.flagged_effectiveness()) / 4.0
+
     def update(self, t: float, motor_signals: list[float], specific_force_flu: tuple[float, float, float],
                body_rates_flu: tuple[float, float, float]) -> list[tuple[int, float, float]]:
         """One sample; returns the alarms raised by it (rotor number 1..4, t, rho_hat)."""

@@ -16,6 +16,7 @@ import math
 import struct
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 INT32 = 6  # MAV_PARAM_TYPE_INT32
 REAL32 = 9  # MAV_PARAM_TYPE_REAL32
@@ -171,6 +172,15 @@ class ParamStore:
     def drain_changes(self) -> list[str]:
         out, self.changed = self.changed, []
         return out
+
+
+def vehicle_params(store: ParamStore, vehicle: Any) -> None:
+    """What the vehicle file fixes before any .params file loads: PX4's thrust curve THR_MDL_FAC and
+    the hover thrust MPC_THR_HOVER (clamped to PX4's range 0.1..0.8) of this airframe."""
+    rs = vehicle.rotors
+    store.set("THR_MDL_FAC", rs.thr_mdl_fac)
+    store.set("MPC_THR_HOVER", min(0.8, max(0.1, vehicle.total_mass_kg * vehicle.gravity_m_s2
+                                            / (len(rs.rotors) * rs.max_thrust_n))))
 
 
 def load_qgc_params(store: ParamStore, path: str | Path) -> list[str]:

@@ -199,3 +199,33 @@ def lockstep_benchmarks(sim_seconds: float = 6.0, setpoint_hz: float = 250.0) ->
             "lockstep_frame_us": round(wall_per_frame_us, 1),
             "bridge_overhead_us": round(wall_per_frame_us - per_frame_physics, 1),
             "physics_and_autopilot_step_us": round(phys_us, 2), "lockstep_bench_final_altitude_m": round(final_z, 2)}
+
+
+def campaign_benchmarks(runs: int = 3) -> dict[str, float]:
+    """What a campaign costs per vehicle-step (one worker, in process): median over ``runs`` runs of
+    ``sitl.campaign.run.run_task`` flying ftc_rotor + pid_rotor on the torque path and ftc_rates + pid
+    on the rates path, 4 s of a 30 % loss on rotor 1 with the arm swinging (estimator included)."""
+    import time
+
+    from companion.vehicle import FIRMWARE_PARAMS
+    from sitl.campaign.run import RunTask, run_task
+
+    fp = FIRMWARE_PARAMS
+    cond = {"fault.kind": "loe", "fault.rotor": 1, "fault.effectiveness": 0.7, "fault.onset_s": 1.0}
+    out: dict[str, float] = {}
+    for path, ctrls in (("torque", ("ftc_rotor", "pid_rotor")), ("rates", ("ftc_rates", "pid"))):
+        task = RunTask(0, cond, str(fp / "scenarios" / "nofault.toml"),
+                       str(fp / "vehicles" / "aerial_manipulator.toml"),
+                       tuple(str(fp / "controllers" / f"{c}.toml") for c in ctrls), "rotor", path, 4.0, 1.0,
+                       "sampled", 1)
+        run_task(task)  # files loaded and cached, as in a worker after its first run
+        per_step = []
+        for _ in range(runs):
+            t0 = time.perf_counter()
+            recs = run_task(task)
+            per_step.append((time.perf_counter() - t0) / sum(r["steps"] for r in recs))
+        us = statistics.median(per_step) * 1e6
+        out[f"campaign_vehicle_step_us_{path}"] = round(us, 2)
+        out[f"campaign_vehicle_steps_per_s_{path}"] = round(1e6 / us)
+    out["campaign_vehicle_steps_per_s"] = out["campaign_vehicle_steps_per_s_torque"]
+    return out

@@ -107,13 +107,30 @@ def _mm(v: list[float | None]) -> str:
     return "/".join("  -  " if x is None else f"{x * 1000:5.1f}" for x in v)
 
 
+def flight_result(r: dict[str, Any]) -> str:
+    """'ok' only for a flight that ended cleanly and stayed inside the campaigns' survival bound (0.5 m
+    of tracking error on every axis, sitl/campaign/run.py): a 2.4 m error is no result to compare."""
+    from sitl.campaign.run import SURVIVAL_ERROR_M
+
+    if r["exit_code"] != 0:
+        return f"exit {r['exit_code']}"
+    if not r["fault"].get("confirmed"):
+        return "fault not confirmed"
+    worst = max((x for x in r["mae_m"] if x is not None), default=None)
+    if worst is None:
+        return "no tracking samples"
+    if worst > SURVIVAL_ERROR_M:
+        return f"did not track (max |e| {worst:.2f} m > {SURVIVAL_ERROR_M:g} m)"
+    return "ok"
+
+
 def _print_table(results: dict[str, dict[str, Any]]) -> None:
-    print(f"{'controller':<11} {'RMSE x/y/z [mm]':<19} {'MAE x/y/z [mm]':<19} {'rho_hat rotors 1-4':<24} "
+    print(f"{'controller':<11} {'RMSE x/y/z [mm]':<19} {'max|e| x/y/z [mm]':<19} {'rho_hat rotors 1-4':<24} "
           f"{'alarm':<18} {'latency med/p99 [ms]':<21} result")
     for r in results.values():
         lat = r["latency_ms"]
         lat_s = "-" if lat["median"] is None else f"{lat['median']:.2f}/{lat['p99']:.2f}"
-        ok = "ok" if r["exit_code"] == 0 and r["fault"].get("confirmed") else f"exit {r['exit_code']}"
+        ok = flight_result(r)
         rho = "/".join(f"{x:.2f}" for x in r["rho_hat"])
         al = r["alarms"][0] if r["alarms"] else None
         fault_t = r["fault"].get("t_s")
@@ -123,6 +140,10 @@ def _print_table(results: dict[str, dict[str, Any]]) -> None:
     f = results["ftc"]
     for key in [k for k in results if k != "ftc"]:
         p = results[key]
+        why = flight_result(p) if flight_result(f) == "ok" else "the FTC: " + flight_result(f)
+        if why != "ok":
+            print(f"no RMSE reduction vs {p['controller']} ({why})")
+            continue
         if all(x is not None for x in f["rmse_m"] + p["rmse_m"]):
             red = [100.0 * (1.0 - a / b) for a, b in zip(f["rmse_m"], p["rmse_m"], strict=True)]
             print(f"FTC RMSE reduction vs {p['controller']} [%]: " + "/".join(f"{x:.1f}" for x in red))
@@ -149,6 +170,7 @@ def run_demo(realtime_speed: float | None = None) -> int:
             res["wall_s"] = time.monotonic() - t0
             results[key] = res
         _print_table(results)
+    print("max|e|: the largest absolute tracking error per axis (the tables' MAE).")
     print("rho_hat: the companion's per-rotor effectiveness estimate from telemetry alone (truth 0.70/1/1/1);")
     print("alarm: the first rotor it flagged (lowest estimate, < 0.8 for 1 s) and how long after the onset.\n")
     from sitl.cli import main as sitl_main

@@ -15,6 +15,7 @@ diverged, with the time.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,7 +27,7 @@ from companion.control.ftc import BacksteppingNtsmController
 from companion.control.gains import FtcGains, PidGains, default_gains_path, load_gains
 from companion.vehicle import VehicleModel
 from sitl.plant.jsbsim_engine import make_plant
-from sitl.scenario import Scenario
+from sitl.scenario import Scenario, start_state
 
 DIVERGED_ERROR_M = 5.0
 DIVERGED_TILT_DEG = 80.0
@@ -45,6 +46,8 @@ class RunResult:
     final_rho_hat: list[float] = field(default_factory=list)
     final_b_hat: list[float] = field(default_factory=list)
     series: dict[str, list[Any]] | None = None
+    diverged_reason: str | None = None  # "error", "tilt", "ground" or "non-finite"
+    max_error_m: float = 0.0  # largest |p_d - p| over the metrics window
 
     def summary(self) -> dict[str, Any]:
         out: dict[str, Any] = {"rmse_m": self.rmse_m, "mae_m": self.mae_m, "diverged": self.diverged}
@@ -75,9 +78,13 @@ def run_one(
     engine: str = "native",
     coupling: str | None = None,
     record: bool = False,
+    limits: Limits | None = None,
+    on_step: Callable[[int, Any, Any, list[float] | None], None] | None = None,
 ) -> RunResult:
     """Fly ``scenario`` with ``controller``; ``vehicle`` is the plant's (the controller keeps
-    its own model, so model-mismatch studies pass different vehicles)."""
+    its own model, so model-mismatch studies pass different vehicles). ``limits`` say when the run
+    is lost (default: 5 m, 80 deg, no floor); ``on_step(k, state, new_state, rotor_signals)`` sees
+    every step (rotor signals None in paper mode), e.g. to feed an estimator."""
     veh = scenario.vehicle_for(vehicle)
     faults = scenario.faults(fault_model)
     if coupling is None:
@@ -91,32 +98,17 @@ def run_one(
     rotors = veh.rotors
     dt = scenario.dt_s
     traj = scenario.trajectory
-    ref0 = traj(0.0)
-    v0 = scenario.initial_velocity_m_s or ref0.velocity_m_s
-    if fault_model == "paper":
-        # spec 4.2: level, at rest in rotation (the reproduction's initial condition)
-        state = plant.initial_state(position_m=scenario.initial_position_m, velocity_m_s=v0)
-    else:
-        # rotors cannot deliver the instant 80 N*m the level start asks for (the helix needs
-        # 0.38 rad of roll at t = 0): start trimmed, attitude and rotor thrust on the reference
-        q0, thrust0 = trim(ref0.acceleration_m_s2, ref0.yaw_rad, veh.total_mass_kg, veh.gravity_m_s2)
-        u0 = rotors.signal_from_thrust(thrust0 / 4.0)
-        state = plant.initial_state(position_m=scenario.initial_position_m, velocity_m_s=v0,
-                                    attitude_q=q0, motor_signal=(u0, u0, u0, u0))
+    state = start_state(plant, veh, scenario, fault_model)
     controller.reset()
     if hasattr(controller, "set_actuator_model"):
         # rotors lag; the paper's generalized inputs act at once
         controller.set_actuator_model(0.0 if fault_model == "paper" else rotors.motor_time_constant_s)
     n = round(scenario.duration_s / dt)
-    t_from = scenario.metrics_from_s
-    sq = [0.0, 0.0, 0.0]
-    mx = [0.0, 0.0, 0.0]
-    count = 0
+    track = Tracking(scenario.metrics_from_s, limits or Limits())
     series: dict[str, list[Any]] | None = {k: [] for k in SERIES_KEYS} if record else None
     is_ftc = isinstance(controller, BacksteppingNtsmController)
-    cos_tilt_min = math.cos(math.radians(DIVERGED_TILT_DEG))
-    diverged_at: float | None = None
     m_ctrl = getattr(controller, "m", veh.total_mass_kg)
+    k = 0
     try:
         for k in range(n):
             t = k * dt
@@ -125,8 +117,9 @@ def run_one(
             out = controller.step(meas, ref, dt)
             u = out.u
             if not all(math.isfinite(c) for c in u):
-                diverged_at = t
+                track.stop(t, "non-finite")
                 break
+            signals: list[float] | None = None
             if fault_model == "paper":
                 applied = u
                 controller.note_applied(applied)
@@ -136,43 +129,83 @@ def run_one(
                 controller.note_applied(applied)
                 signals = [rotors.signal_from_thrust(x) for x in T]
                 new = plant.step_rotor(state, signals, dt)
-            p = state.position_m
-            rp = ref.position_m
-            e = (rp[0] - p[0], rp[1] - p[1], rp[2] - p[2])
-            if t >= t_from - 1e-12:
-                for i in range(3):
-                    sq[i] += e[i] * e[i]
-                    mx[i] = max(mx[i], abs(e[i]))
-                count += 1
+            e = track.add(t, state.position_m, ref.position_m)
             if series is not None:
                 _record(series, t, state, new, meas, ref, out, applied, e, controller, is_ftc, plant, m_ctrl)
+            if on_step is not None:
+                on_step(k, state, new, signals)
             state = new
-            bad = (not all(math.isfinite(c) for c in state.position_m + state.attitude_q)
-                   or max(abs(c) for c in e) > DIVERGED_ERROR_M or meas.body_z[2] < cos_tilt_min)
-            if bad:
-                diverged_at = t + dt
+            if track.check(t + dt, state.position_m, state.attitude_q, e):
                 break
     finally:
         if hasattr(plant, "close"):
             plant.close()
-    rmse = [math.sqrt(s / count) if count else math.nan for s in sq]
     adaptive = bool(getattr(controller, "adaptive", False))  # PID and NTSM have no estimates to report
-    res = RunResult(controller.name, scenario.name, fault_model, rmse, mx, diverged_at is not None,
-                    diverged_at, k + 1, list(controller.rho_hat) if adaptive else [],
-                    list(controller.b_hat) if adaptive else [], series)
-    return res
+    return RunResult(controller.name, scenario.name, fault_model, track.rmse(), track.mx, track.diverged_at is not None,
+                     track.diverged_at, k + 1, list(controller.rho_hat) if adaptive else [],
+                     list(controller.b_hat) if adaptive else [], series, track.reason, track.max_norm)
 
 
-def trim(acc: tuple[float, float, float], yaw: float, m: float, g: float
-         ) -> tuple[tuple[float, float, float, float], float]:
-    """Attitude and collective thrust that produce the acceleration ``acc`` (Eqs. 41-45)."""
-    from companion.control.common import extract_thrust_attitude
-    from companion.rotation import euler_to_quat
+@dataclass(frozen=True)
+class Limits:
+    """When a run counts as lost: position error [m], tilt [deg], height below the start [m]."""
 
-    up = (m * acc[0], m * acc[1], m * (acc[2] + g))
-    n = math.sqrt(sum(c * c for c in up))
-    _, phi, theta = extract_thrust_attitude(up[0], up[1], up[2], yaw, (0.0, 0.0, 1.0), 0.0, math.pi / 2)
-    return euler_to_quat(phi, theta, yaw), n
+    error_m: float = DIVERGED_ERROR_M
+    tilt_deg: float = DIVERGED_TILT_DEG
+    floor_z_m: float = -math.inf  # world z below which the vehicle has touched the ground
+
+
+class Tracking:
+    """Tracking metrics (spec 4.3: RMSE and the maximum absolute error per axis over t >= t_from) and
+    the divergence check of a run; shared by every in-process path."""
+
+    def __init__(self, t_from: float, limits: Limits) -> None:
+        self.t_from = t_from
+        self.limits = limits
+        self.cos_tilt_min = math.cos(math.radians(limits.tilt_deg))
+        self.sq = [0.0, 0.0, 0.0]
+        self.mx = [0.0, 0.0, 0.0]
+        self.max_norm = 0.0
+        self.count = 0
+        self.diverged_at: float | None = None
+        self.reason: str | None = None
+
+    def add(self, t: float, p: tuple[float, float, float], rp: tuple[float, float, float]
+            ) -> tuple[float, float, float]:
+        """One sample at time t; returns the error p_d - p [m]."""
+        e = (rp[0] - p[0], rp[1] - p[1], rp[2] - p[2])
+        if t >= self.t_from - 1e-12:
+            sq, mx = self.sq, self.mx
+            for i in range(3):
+                sq[i] += e[i] * e[i]
+                if abs(e[i]) > mx[i]:
+                    mx[i] = abs(e[i])
+            self.max_norm = max(self.max_norm, math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]))
+            self.count += 1
+        return e
+
+    def check(self, t: float, p: tuple[float, float, float], q: tuple[float, float, float, float],
+              e: tuple[float, float, float]) -> bool:
+        """True (and the run stops, at time t) when the new state is lost."""
+        if not all(math.isfinite(c) for c in (*p, *q)):
+            return self.stop(t, "non-finite")
+        lim = self.limits
+        if max(abs(c) for c in e) > lim.error_m:
+            return self.stop(t, "error")
+        x, y = q[1], q[2]
+        if 1.0 - 2.0 * (x * x + y * y) < self.cos_tilt_min:  # body z . world z
+            return self.stop(t, "tilt")
+        if p[2] < lim.floor_z_m:
+            return self.stop(t, "ground")
+        return False
+
+    def stop(self, t: float, reason: str) -> bool:
+        self.diverged_at = t
+        self.reason = reason
+        return True
+
+    def rmse(self) -> list[float]:
+        return [math.sqrt(s / self.count) if self.count else math.nan for s in self.sq]
 
 
 def _record(series: dict[str, list[Any]], t: float, state: Any, new: Any, meas: Any, ref: Any, out: Any,

@@ -62,7 +62,7 @@ def comparison_table(case: int | None, scenario: Scenario, fault_model: str,
     lines = [
         f"{title}: {scenario.description} ({scenario.duration_s:g} s, metrics from "
         f"t = {scenario.metrics_from_s:g} s, fault model '{fault_model}')",
-        f"{'controller':<11} {'RMSE x/y/z [mm]':<19} {'MAE x/y/z [mm]':<19} "
+        f"{'controller':<11} {'RMSE x/y/z [mm]':<19} {'MAE=max|e| [mm]':<19} "
         f"{'RMSE red. vs ' + vs + ' [%]':<21} {'MAE red. [%]':<19} {'paper RMSE red. [%]':<19}",
     ]
     for name, r in results.items():
@@ -97,8 +97,8 @@ def write_csv(results: dict[str, RunResult], directory: Path, prefix: str) -> li
     return paths
 
 
-def write_plots(results: dict[str, RunResult], directory: Path, prefix: str, title: str) -> list[Path]:
-    """Figures like the paper's Figures 5-7: tracking, errors, fault estimates."""
+def pyplot() -> Any:
+    """matplotlib's pyplot on the file backend, or a clear error naming the extra to install."""
     try:
         import matplotlib
 
@@ -106,6 +106,12 @@ def write_plots(results: dict[str, RunResult], directory: Path, prefix: str, tit
         import matplotlib.pyplot as plt
     except ImportError:
         raise RuntimeError("figures need matplotlib: pip install -e '.[plot]'") from None
+    return plt
+
+
+def write_plots(results: dict[str, RunResult], directory: Path, prefix: str, title: str) -> list[Path]:
+    """Figures like the paper's Figures 5-7: tracking, errors, fault estimates."""
+    plt = pyplot()
     directory.mkdir(parents=True, exist_ok=True)
     paths = []
     fig = plt.figure(figsize=(11, 4.5))

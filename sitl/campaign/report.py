@@ -1,0 +1,169 @@
+"""``sitl campaign report``: the summary as a table, and figures (matplotlib, the ``plot`` extra).
+
+Figures: RMSE CDFs per axis and controller; survival and RMSE against the fault's magnitude (remaining
+effectiveness); the estimator's detection delays; a map of the worst runs over two sampled conditions.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+
+def _mm(v: list[float | None] | None) -> str:
+    if not v:
+        return "-"
+    return "/".join("-" if x is None else f"{x * 1000:.1f}" for x in v)
+
+
+def _rate(x: float | None) -> str:
+    return "-" if x is None else f"{x:.3f}"
+
+
+def summary_table(s: dict[str, Any]) -> str:
+    lines = [f"campaign {s['campaign']} ({s['fault_model']} fault model, {s['path']} path, {s['transport']}): "
+             f"{s['runs']} runs, {s['feasible_runs']} feasible ({s['infeasible_runs']} that no controller can fly "
+             f"are left out), {s['errors']} errors",
+             "RMSE and max |e| (the tables' MAE: maximum absolute error) over the feasible runs survived, x/y/z mm:",
+             f"{'controller':<12} {'survival':>9} {'RMSE p50':<17} {'RMSE p90':<17} {'RMSE p99':<17} "
+             f"{'max|e| p90':<17}"]
+    for name, c in s["controllers"].items():
+        lines.append(f"{name:<12} {_rate(c['survival_rate']):>9} {_mm(c['rmse_m_p50']):<17} {_mm(c['rmse_m_p90']):<17} "
+                     f"{_mm(c['rmse_m_p99']):<17} {_mm(c['mae_m_p90']):<17}")
+    for key, p in s["paired"].items():
+        win = "/".join(_rate(x) for x in p["win_rate"])
+        ratio = "/".join(_rate(x) for x in p["median_rmse_ratio"])
+        lines.append(f"paired {key}: win rate x/y/z {win}, median RMSE ratio {ratio} over {p['both_survived']} "
+                     f"runs both survived; won by surviving: {p['won_by_surviving']}")
+    for name, e in (s.get("estimator") or {}).items():
+        lines.append(f"estimator ({name}'s flights): {e['faulted_runs']} faulted runs, detected "
+                     f"{_rate(e['detection_rate'])}, right rotor {_rate(e['right_rotor_rate'])}, delay p50/p90 "
+                     f"{_rate(e['detection_delay_s_p50'])}/{_rate(e['detection_delay_s_p90'])} s, "
+                     f"|rho error| p50 {_rate(e['rho_abs_error_p50'])}; false alarms "
+                     f"{_rate(e['false_alarm_rate'])} of {e['no_fault_runs']} no-fault runs, "
+                     f"{e['early_alarm_runs']} runs alarmed before the onset")
+    if s.get("runs_per_s"):
+        lines.append(f"speed: {s['runs_flown']} runs in {s['wall_s']:.1f} s ({s['executor']}, {s['workers']} workers): "
+                     f"{s['runs_per_s']:.2f} runs/s, {s['vehicle_steps_per_s']} vehicle-steps/s")
+    return "\n".join(lines)
+
+
+def write_plots(records: list[dict[str, Any]], directory: Path) -> list[Path]:
+    from sitl.harness.report import pyplot
+
+    plt = pyplot()
+    directory.mkdir(parents=True, exist_ok=True)
+    feas = [r for r in records if r.get("feasible") and "error" not in r]
+    names = list(dict.fromkeys(r["controller"] for r in sorted(feas, key=lambda r: r["run"])))
+    paths = [_cdf(plt, feas, names, directory), _magnitude(plt, feas, names, directory),
+             _delays(plt, feas, names, directory), _worst(plt, feas, names, directory)]
+    return [p for p in paths if p is not None]
+
+
+def _cdf(plt: Any, feas: list[dict[str, Any]], names: list[str], d: Path) -> Path:
+    import numpy as np
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    for i, ax in enumerate(axes):
+        for n in names:
+            v = np.sort([1000 * r["rmse_m"][i] for r in feas if r["controller"] == n and r["survived"]])
+            if len(v):
+                ax.step(v, np.arange(1, len(v) + 1) / len(v), where="post", label=n)
+        ax.set_xscale("log")
+        ax.set_xlabel(f"RMSE {'xyz'[i]} [mm]")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("fraction of runs survived")
+    axes[0].legend(fontsize=8)
+    fig.suptitle("RMSE CDF per axis (feasible runs survived)")
+    fig.tight_layout()
+    return _save(plt, fig, d / "rmse_cdf.png")
+
+
+def _magnitude(plt: Any, feas: list[dict[str, Any]], names: list[str], d: Path) -> Path | None:
+    import numpy as np
+
+    rows = [r for r in feas if "fault.effectiveness" in r["conditions"]
+            and r["conditions"].get("fault.kind") in ("loe", "intermittent")]
+    if not rows:
+        return None
+    bins = np.linspace(min(r["conditions"]["fault.effectiveness"] for r in rows),
+                       max(r["conditions"]["fault.effectiveness"] for r in rows) + 1e-9, 7)
+    mid = 0.5 * (bins[1:] + bins[:-1])
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
+    for n in names:
+        mine = [r for r in rows if r["controller"] == n]
+        idx = np.digitize([r["conditions"]["fault.effectiveness"] for r in mine], bins) - 1
+        surv = [np.mean([m["survived"] for m, j in zip(mine, idx, strict=True) if j == k]) if any(idx == k)
+                else np.nan for k in range(len(mid))]
+        a.plot(mid, surv, "o-", label=n)
+        b.scatter([r["conditions"]["fault.effectiveness"] for r in mine if r["survived"]],
+                  [1000 * float(np.linalg.norm(r["rmse_m"])) for r in mine if r["survived"]], s=8, label=n)
+    a.set_xlabel("remaining effectiveness of the faulted rotor")
+    a.set_ylabel("survival rate")
+    b.set_xlabel("remaining effectiveness of the faulted rotor")
+    b.set_ylabel("|RMSE| [mm]")
+    b.set_yscale("log")
+    for ax in (a, b):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    return _save(plt, fig, d / "fault_magnitude.png")
+
+
+def _delays(plt: Any, feas: list[dict[str, Any]], names: list[str], d: Path) -> Path | None:
+    data = {}
+    for n in names:
+        v = []
+        for r in feas:
+            if r["controller"] != n or r.get("fault_onset_s") is None or r["conditions"].get("fault.kind") == "none":
+                continue
+            after = [a for a in r["alarms"] if a["t_s"] >= r["fault_onset_s"]]
+            if after and after[0]["rotor"] == r["conditions"].get("fault.rotor"):
+                v.append(after[0]["t_s"] - r["fault_onset_s"])
+        if v:
+            data[n] = v
+    if not data:
+        return None
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.hist(list(data.values()), bins=20, label=list(data), alpha=0.8)
+    ax.set_xlabel("detection delay (first alarm on the right rotor - onset) [s]")
+    ax.set_ylabel("runs")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return _save(plt, fig, d / "detection_delay.png")
+
+
+def _worst(plt: Any, feas: list[dict[str, Any]], names: list[str], d: Path) -> Path | None:
+    """The first controller's runs over the two most varied sampled numbers; lost runs as crosses."""
+    import numpy as np
+
+    mine = [r for r in feas if r["controller"] == names[0]]
+    keys = [k for k, v in mine[0]["conditions"].items() if isinstance(v, float)] if mine else []
+    spread = sorted(keys, key=lambda k: -float(np.ptp([r["conditions"][k] for r in mine])))
+    if len(spread) < 2 or float(np.ptp([r["conditions"][spread[1]] for r in mine])) == 0.0:
+        return None
+    kx, ky = spread[0], spread[1]
+    fig, ax = plt.subplots(figsize=(7, 5))
+    ok = [r for r in mine if r["survived"]]
+    sc = ax.scatter([r["conditions"][kx] for r in ok], [r["conditions"][ky] for r in ok],
+                    c=[1000 * float(np.linalg.norm(r["rmse_m"])) for r in ok], cmap="viridis", s=14)
+    lost = [r for r in mine if not r["survived"]]
+    ax.scatter([r["conditions"][kx] for r in lost], [r["conditions"][ky] for r in lost], marker="x", c="r",
+               label="lost")
+    for r in sorted(ok, key=lambda r: -float(np.linalg.norm(r["rmse_m"])))[:8]:
+        ax.annotate(str(r["run"]), (r["conditions"][kx], r["conditions"][ky]), fontsize=7)
+    fig.colorbar(sc, label=f"{names[0]} |RMSE| [mm]")
+    ax.set_xlabel(kx)
+    ax.set_ylabel(ky)
+    ax.set_title(f"{names[0]}: worst runs numbered")
+    if lost:
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    return _save(plt, fig, d / "worst_runs.png")
+
+
+def _save(plt: Any, fig: Any, p: Path) -> Path:
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    return p

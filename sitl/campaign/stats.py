@@ -1,0 +1,118 @@
+"""Campaign statistics: ``summary.json`` from the records of ``runs.jsonl`` (pure).
+
+Definitions (issue #9):
+* survival rate: over the feasible runs a controller flew without an error;
+* RMSE / MAE percentiles: over the feasible runs it survived (a cut-short run's window is shorter);
+  "MAE" is the maximum absolute error per axis, as in the tables;
+* paired (the first controller against each other one): per axis, the win rate is the fraction of the
+  feasible runs both survived in which the first has the lower RMSE; ``median_rmse_ratio`` is the
+  median of first/other over the same runs; runs only one survived are wins for the survivor, counted
+  apart (``won_by_surviving``);
+* estimator (rotor fault model): over feasible runs. A faulted run has one faulted rotor (any kind but
+  'none'); it is detected when an alarm comes after the onset, and on the right rotor when the first
+  alarm after the onset names the faulted rotor (delay: that alarm's time minus the onset). A false
+  alarm is any alarm in a run without a fault. ``rho_abs_error_p50``: the median |rho_hat - truth|
+  of the faulted rotor 3 s after onset, over loss-of-effectiveness runs.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from typing import Any
+
+import numpy as np
+
+
+def _pct(values: list[float], q: float) -> float | None:
+    return None if not values else round(float(np.percentile(values, q)), 6)
+
+
+def _axes(rows: list[list[float]], q: float) -> list[float | None]:
+    return [_pct([r[i] for r in rows if r[i] is not None], q) for i in range(3)]
+
+
+def summarize(records: list[dict[str, Any]], ident: dict[str, Any], speed: dict[str, Any]) -> dict[str, Any]:
+    """``ident``: what the directory holds (``execute.identity``); ``speed``: wall time and rates."""
+    by_run: dict[int, dict[str, dict[str, Any]]] = defaultdict(dict)
+    for r in records:
+        by_run[r["run"]][r["controller"]] = r
+    runs = sorted(by_run)
+    feasible = [k for k in runs if any(r.get("feasible") for r in by_run[k].values())]
+    names = _controller_order(records)
+    out: dict[str, Any] = {**ident, "runs": len(runs), "feasible_runs": len(feasible),
+                           "infeasible_runs": len(runs) - len(feasible)}
+    out["controllers"] = {n: controller_stats([by_run[k][n] for k in feasible if n in by_run[k]]) for n in names}
+    out["paired"] = {f"{names[0]}_vs_{b}": paired(by_run, feasible, names[0], b) for b in names[1:]}
+    if ident["fault_model"] == "rotor":
+        out["estimator"] = {n: estimator_stats([by_run[k][n] for k in feasible if n in by_run[k]]) for n in names}
+    out["errors"] = sum(1 for r in records if "error" in r)
+    out.update(speed)
+    return out
+
+
+def _controller_order(records: list[dict[str, Any]]) -> list[str]:
+    seen: list[str] = []
+    for r in sorted(records, key=lambda r: r["run"]):
+        if r["controller"] not in seen:
+            seen.append(r["controller"])
+    return seen
+
+
+def controller_stats(recs: list[dict[str, Any]]) -> dict[str, Any]:
+    flown = [r for r in recs if "error" not in r]
+    alive = [r for r in flown if r["survived"]]
+    rmse = [r["rmse_m"] for r in alive]
+    mae = [r["mae_m"] for r in alive]
+    return {"flown": len(flown), "errors": len(recs) - len(flown), "survived": len(alive),
+            "survival_rate": round(len(alive) / len(flown), 4) if flown else None,
+            "rmse_m_p50": _axes(rmse, 50), "rmse_m_p90": _axes(rmse, 90), "rmse_m_p99": _axes(rmse, 99),
+            "mae_m_p50": _axes(mae, 50), "mae_m_p90": _axes(mae, 90)}
+
+
+def paired(by_run: dict[int, dict[str, dict[str, Any]]], feasible: list[int], a: str, b: str) -> dict[str, Any]:
+    both = []
+    only = {a: 0, b: 0}
+    for k in feasible:
+        ra, rb = by_run[k].get(a), by_run[k].get(b)
+        if ra is None or rb is None or "error" in ra or "error" in rb:
+            continue
+        if ra["survived"] and rb["survived"]:
+            both.append((ra["rmse_m"], rb["rmse_m"]))
+        elif ra["survived"] or rb["survived"]:
+            only[a if ra["survived"] else b] += 1
+    win = [round(sum(1 for x, y in both if x[i] < y[i]) / len(both), 4) if both else None for i in range(3)]
+    ratio = [_pct([x[i] / y[i] for x, y in both if y[i]], 50) for i in range(3)]
+    return {"both_survived": len(both), "win_rate": win, "median_rmse_ratio": ratio, "won_by_surviving": only}
+
+
+def _faulted(r: dict[str, Any]) -> bool:
+    c = r["conditions"]
+    return c.get("fault.kind", "scenario") not in ("none", "scenario") and r.get("fault_onset_s") is not None
+
+
+def estimator_stats(recs: list[dict[str, Any]]) -> dict[str, Any]:
+    recs = [r for r in recs if "error" not in r]
+    faulted = [r for r in recs if _faulted(r)]
+    clean = [r for r in recs if r["conditions"].get("fault.kind", "scenario") == "none"]
+    detected = right = 0
+    delays: list[float] = []
+    rho_err: list[float] = []
+    for r in faulted:
+        onset = r["fault_onset_s"]
+        after = [a for a in r["alarms"] if a["t_s"] >= onset]
+        detected += bool(after)
+        if after and after[0]["rotor"] == r["conditions"].get("fault.rotor", 1):
+            right += 1
+            delays.append(after[0]["t_s"] - onset)
+        c = r["conditions"]
+        if c.get("fault.kind") == "loe" and r.get("rho_hat_after_onset") is not None:
+            rho_err.append(abs(r["rho_hat_after_onset"] - float(c.get("fault.effectiveness", 0.7))))
+    n = len(faulted)
+    return {"faulted_runs": n, "detection_rate": round(detected / n, 4) if n else None,
+            "right_rotor_rate": round(right / n, 4) if n else None,
+            "detection_delay_s_p50": _pct(delays, 50), "detection_delay_s_p90": _pct(delays, 90),
+            "no_fault_runs": len(clean),
+            "false_alarm_rate": round(sum(1 for r in clean if r["alarms"]) / len(clean), 4) if clean else None,
+            "early_alarm_runs": sum(1 for r in faulted if any(a["t_s"] < r["fault_onset_s"] for a in r["alarms"])),
+            "rho_abs_error_p50": _pct(rho_err, 50)}
+

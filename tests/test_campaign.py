@@ -1,0 +1,288 @@
+"""Campaigns (issue #9): spec validation, seeded sampling, feasibility, the run records, statistics,
+resume after an interruption, executor equality, the rates path over MAVLink against in process."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from companion.config import ConfigError
+from companion.vehicle import FIRMWARE_PARAMS, load_vehicle
+from sitl.campaign.conditions import feasible, scaled_vehicle, scenario_for, thrust_to_weight
+from sitl.campaign.execute import CampaignError, CampaignOptions, read_records, run_campaign
+from sitl.campaign.files import scenario_toml, vehicle_toml
+from sitl.campaign.run import RunTask, run_task
+from sitl.campaign.spec import load_spec
+from sitl.campaign.stats import summarize
+from sitl.plant.faults import FaultSchedule, Profile, RotorFault
+from sitl.scenario import load_scenario
+
+FP = FIRMWARE_PARAMS
+TIMING_KEYS = {"wall_s"}
+
+
+def write_spec(tmp: Path, body: str = "", campaign: str = "", name: str = "spec.toml",
+               controllers: str = '["ftc_rotor.toml", "pid_rotor.toml"]') -> Path:
+    ctrl = ", ".join(f'"{FP / "controllers" / c.strip().strip(chr(34))}"' for c in controllers.strip("[]").split(","))
+    text = f"""[campaign]
+name = "test"
+runs = 4
+seed = 7
+fault_model = "rotor"
+duration_s = 2.0
+scenario = "{FP / 'scenarios' / 'nofault.toml'}"
+vehicle = "{FP / 'vehicles' / 'aerial_manipulator.toml'}"
+controllers = [{ctrl}]
+controllers_rates = ["{FP / 'controllers' / 'ftc_rates.toml'}", "{FP / 'controllers' / 'pid.toml'}"]
+{campaign}
+{body}
+"""
+    p = tmp / name
+    p.write_text(text)
+    return p
+
+
+FAULTS = """
+[sample.fault]
+kind = {choice = ["none", "loe"], weights = [1, 3]}
+rotor = {choice = [1, 2, 3, 4]}
+effectiveness = {uniform = [0.6, 0.8]}
+onset_s = {uniform = [0.5, 1.0]}
+[sample.arm]
+phase_rad = {uniform = [0.0, 6.2832]}
+"""
+
+
+@pytest.mark.parametrize(("body", "key", "words"), [
+    ("[sample.fault]\nkindd = 'loe'", "sample.fault.kindd", "unknown key"),
+    ("[sample.fault]\nkind = {choice = []}", "sample.fault.kind.choice", "non-empty"),
+    ("[sample.fault]\nonset_s = {uniform = [2.0, 1.0]}", "sample.fault.onset_s.uniform", "lo <= hi"),
+    ("[sample.fault]\neffectiveness = {normal = [0.7, 0.1]}", "sample.fault.effectiveness.clip", "clip"),
+    ("[sample.fault]\neffectiveness = 1.5", "sample.fault.effectiveness", "[0, 1]"),
+    ("[sample.fault]\nkind = {choice = ['loe', 'melted']}", "sample.fault.kind.choice[1]", "'intermittent'"),
+    ("[sample.fault]\nonset_s = {uniform = [1.0, 2.5]}", "sample.fault.onset_s", "before the end"),
+    ("[sample.vehicle]\nmax_thrust_scale = {uniform = [0.3, 0.45]}", "sample.vehicle.max_thrust_scale", "hover"),
+    ("[sample.wind]\nmean_m_s = {uniform = [0.0, 1.0], weights = [1]}", "sample.wind.mean_m_s", "one of"),
+    ("[sample.fault]\nkind = {choice = ['loe'], weights = [0]}", "sample.fault.kind.weights", "positive sum"),
+])
+def test_bad_spec_names_file_key_and_rule(tmp_path: Path, body: str, key: str, words: str) -> None:
+    p = write_spec(tmp_path, body)
+    with pytest.raises(ConfigError) as exc:
+        load_spec(p)
+    assert exc.value.path == str(p.resolve())
+    assert exc.value.key == key
+    assert words in str(exc.value)
+
+
+def test_paper_fault_model_refuses_per_rotor_kinds(tmp_path: Path) -> None:
+    p = write_spec(tmp_path, "[sample.fault]\nkind = 'loe'")
+    p.write_text(p.read_text().replace('fault_model = "rotor"', 'fault_model = "paper"'))
+    with pytest.raises(ConfigError, match="per-rotor kinds need fault_model = 'rotor'"):
+        load_spec(p)
+
+
+def test_shipped_campaigns_load() -> None:
+    names = {load_spec(p).name for p in sorted((FP / "campaigns").glob("*.toml"))}
+    assert names == {"paper_cases", "rotor_faults", "nofault", "vehicles"}
+    assert load_spec(FP / "campaigns" / "nofault.toml").runs >= 300
+
+
+def test_sampling_depends_on_seed_run_and_key_only(tmp_path: Path) -> None:
+    spec = load_spec(write_spec(tmp_path, FAULTS))
+    again = load_spec(write_spec(tmp_path, FAULTS, name="again.toml"))
+    assert [spec.sample(k) for k in range(5)] == [again.sample(k) for k in range(5)]
+    assert spec.sample(0) != spec.sample(1)
+    # a key added to the spec leaves every other key's draws as they were (one stream per key)
+    more = load_spec(write_spec(tmp_path, FAULTS + "amplitude_rad = {uniform = [0.1, 0.9]}\n", name="more.toml"))
+    for k in range(5):
+        a, b = spec.sample(k), more.sample(k)
+        assert {key: a[key] for key in a} == {key: b[key] for key in a}
+        assert 0.1 <= b["arm.amplitude_rad"] <= 0.9
+    kinds = [spec.sample(k)["fault.kind"] for k in range(400)]
+    assert 0.68 < kinds.count("loe") / 400 < 0.82  # weights 1:3 -> 0.75
+
+
+def test_feasibility_from_allocation_and_fault_limits(vehicle) -> None:  # type: ignore[no-untyped-def]
+    def ok(f: RotorFault) -> bool:
+        return feasible(vehicle, FaultSchedule([f]), 5.0, "rotor")
+
+    # zero roll, pitch and yaw moment on a quad-X: all four thrusts equal, so one rotor limited to x N
+    # leaves 4x N against 1.2 m g = 23.54 N (10 N rotors, 2 kg)
+    assert ok(RotorFault(1, effectiveness=0.6, profile=Profile(start_s=1.0)))  # 24 N
+    assert not ok(RotorFault(3, effectiveness=0.58, profile=Profile(start_s=1.0)))  # 23.2 N
+    assert not ok(RotorFault(2, off=True, profile=Profile(start_s=1.0)))
+    assert ok(RotorFault(1, stuck_thrust_n=6.0, profile=Profile(start_s=1.0)))
+    assert not ok(RotorFault(4, stuck_thrust_n=5.5, profile=Profile(start_s=1.0)))
+    assert not ok(RotorFault(1, bias_n=-4.5, profile=Profile(start_s=1.0)))  # 10 - 4.5 = 5.5 N at most
+    assert thrust_to_weight(vehicle, FaultSchedule(), 5.0, "rotor") == pytest.approx(40.0 / 19.62)
+
+
+def test_vehicle_and_scenario_files_round_trip(tmp_path: Path, vehicle) -> None:  # type: ignore[no-untyped-def]
+    c = {"vehicle.body_mass_scale": 1.2, "vehicle.link_length_scale": 1.3, "vehicle.max_thrust_scale": 1.4,
+         "vehicle.motor_time_constant_s": 0.02, "fault.kind": "intermittent", "fault.rotor": 3,
+         "fault.effectiveness": 0.6, "fault.onset_s": 1.5, "arm.phase_rad": 2.0, "wind.mean_m_s": 2.0,
+         "wind.gust_m_s": 0.5, "wind.direction_rad": 1.0}
+    v = scaled_vehicle(vehicle, c)
+    (tmp_path / "v.toml").write_text(vehicle_toml(v))
+    back = load_vehicle(tmp_path / "v.toml")
+    assert back.rotors == v.rotors and back.arm == v.arm and back.inertia_kg_m2 == v.inertia_kg_m2
+    assert back.total_mass_kg == pytest.approx(1.8 * 1.2 + 0.2)
+    s = scenario_for(load_scenario(FP / "scenarios" / "nofault.toml"), c, 6.0, "rotor", 5, 5.0)
+    (tmp_path / "s.toml").write_text(scenario_toml(s))
+    sb = load_scenario(tmp_path / "s.toml")
+    assert (sb.rotor_faults, sb.arm_motion, sb.duration_s, sb.trajectory) == (s.rotor_faults, s.arm_motion, 6.0,
+                                                                              s.trajectory)
+    assert sb.wind.force(3.3) == s.wind.force(3.3)
+    assert math.hypot(*s.wind.force_n[:2]) == pytest.approx(0.1 * 2.0 ** 2)
+
+
+def _task(path: str, controllers: tuple[str, ...], duration_s: float = 4.0, **cond: object) -> RunTask:
+    return RunTask(0, dict(cond), str(FP / "scenarios" / "nofault.toml"),
+                   str(FP / "vehicles" / "aerial_manipulator.toml"),
+                   tuple(str(FP / "controllers" / c) for c in controllers), "rotor", path, duration_s, 1.0,
+                   "sampled", 1)
+
+
+def test_torque_path_record_the_paper_gain_pid_is_lost_on_rotors() -> None:
+    ftc, pid = run_task(_task("torque", ("ftc_rotor.toml", "pid.toml"), **{"fault.kind": "none"}))
+    # measured: ftc_rotor 7.4/3.0/9.1 mm; the paper-gain PID (faster than the 30 ms motors) tilts past
+    # 60 deg at 2.255 s
+    assert ftc["survived"] and ftc["feasible"] and max(ftc["rmse_m"]) < 0.0101
+    assert not pid["survived"] and pid["diverged_reason"] == "tilt" and pid["t_diverged_s"] == pytest.approx(2.255)
+    assert ftc["alarms"] == [] and len(ftc["rho_hat_final"]) == 4 and ftc["steps"] == 4000
+
+
+def test_rates_path_finds_the_rotor() -> None:
+    ftc, = run_task(_task("rates", ("ftc_rates.toml",), 6.0, **{"fault.kind": "loe", "fault.rotor": 2,
+                                                                "fault.effectiveness": 0.7, "fault.onset_s": 1.0}))
+    # measured: 21.7/22.2/23.6 mm, alarm on rotor 2 at 4.012 s (after the estimator's 3 s warm-up and
+    # 1 s hold), rotor 2 at 0.7245 three seconds after the onset (truth 0.7)
+    assert ftc["survived"] and max(ftc["rmse_m"]) < 0.026
+    assert ftc["alarms"][0]["rotor"] == 2 and ftc["alarms"][0]["t_s"] < 4.5
+    assert ftc["rho_hat_after_onset"] == pytest.approx(0.7, abs=0.035)
+
+
+def _records(records: list[dict]) -> list[dict]:  # type: ignore[type-arg]
+    return sorted(({k: v for k, v in r.items() if k not in TIMING_KEYS} for r in records),
+                  key=lambda r: (r["run"], r["controller"]))
+
+
+def test_summary_statistics_on_hand_made_records() -> None:
+    def rec(run: int, ctrl: str, rmse: list[float], survived: bool = True, kind: str = "loe",
+            alarms: tuple[tuple[int, float], ...] = (), feasible: bool = True, rho: float | None = None) -> dict:  # type: ignore[type-arg]
+        return {"run": run, "controller": ctrl, "feasible": feasible, "survived": survived, "rmse_m": rmse,
+                "mae_m": [2 * x for x in rmse], "fault_onset_s": 1.0 if kind != "none" else None,
+                "conditions": {"fault.kind": kind, "fault.rotor": 2, "fault.effectiveness": 0.6},
+                "alarms": [{"rotor": a, "t_s": t} for a, t in alarms], "rho_hat_after_onset": rho}
+
+    records = [
+        rec(0, "a", [0.01, 0.02, 0.03], alarms=((2, 1.5),), rho=0.62), rec(0, "b", [0.02, 0.01, 0.06]),
+        rec(1, "a", [0.01, 0.01, 0.01], alarms=((3, 2.0),)), rec(1, "b", [0.03, 0.03, 0.03]),
+        rec(2, "a", [0.05, 0.05, 0.05], survived=False), rec(2, "b", [0.01, 0.01, 0.01]),
+        rec(3, "a", [0.01, 0.01, 0.01], kind="none", alarms=((1, 3.0),)), rec(3, "b", [0.02, 0.02, 0.02], kind="none"),
+        rec(4, "a", [9.0, 9.0, 9.0], feasible=False), rec(4, "b", [9.0, 9.0, 9.0], feasible=False),
+    ]
+    s = summarize(records, {"campaign": "t", "fault_model": "rotor"}, {})
+    assert (s["runs"], s["feasible_runs"], s["infeasible_runs"]) == (5, 4, 1)
+    assert s["controllers"]["a"]["survival_rate"] == 0.75 and s["controllers"]["b"]["survival_rate"] == 1.0
+    assert s["controllers"]["a"]["rmse_m_p50"] == [0.01, 0.01, 0.01]
+    p = s["paired"]["a_vs_b"]
+    assert p["both_survived"] == 3 and p["won_by_surviving"] == {"a": 0, "b": 1}
+    assert p["win_rate"] == [1.0, pytest.approx(0.6667), 1.0]
+    assert p["median_rmse_ratio"] == [0.5, 0.5, 0.5]
+    e = s["estimator"]["a"]
+    assert e["faulted_runs"] == 3
+    assert (e["detection_rate"], e["right_rotor_rate"]) == (pytest.approx(0.6667), pytest.approx(0.3333))
+    assert e["detection_delay_s_p50"] == 0.5 and e["false_alarm_rate"] == 1.0 and e["no_fault_runs"] == 1
+    assert e["rho_abs_error_p50"] == pytest.approx(0.02)
+
+
+def test_executors_and_worker_counts_agree_bit_for_bit(tmp_path: Path) -> None:
+    spec = load_spec(write_spec(tmp_path, FAULTS))
+    out = {}
+    for name, opts in {"one": CampaignOptions(4, 7, "torque", workers=1, quiet=True),
+                       "pool": CampaignOptions(4, 7, "torque", workers=2, quiet=True),
+                       "dask": CampaignOptions(4, 7, "torque", workers=2, dask="local", quiet=True)}.items():
+        run_campaign(spec, tmp_path / name, opts)
+        out[name] = _records(read_records(tmp_path / name / "runs.jsonl"))
+    assert len(out["one"]) == 8
+    assert out["one"] == out["pool"] == out["dask"]
+
+
+def test_another_campaign_in_the_same_directory_is_refused(tmp_path: Path) -> None:
+    spec = load_spec(write_spec(tmp_path, FAULTS))
+    run_campaign(spec, tmp_path / "d", CampaignOptions(1, 7, "torque", quiet=True))
+    with pytest.raises(CampaignError, match="holds another campaign"):
+        run_campaign(spec, tmp_path / "d", CampaignOptions(1, 8, "torque", quiet=True))
+
+
+def test_interrupted_campaign_resumes_to_the_uninterrupted_result(tmp_path: Path) -> None:
+    spec_path = write_spec(tmp_path, FAULTS)
+    cmd = [sys.executable, "-m", "sitl.cli", "campaign", "run", str(spec_path), "--runs", "6", "--workers", "1",
+           "--quiet"]
+    subprocess.run([*cmd, "--out", str(tmp_path / "whole")], check=True, timeout=300, capture_output=True)
+    cut = tmp_path / "cut"
+    proc = subprocess.Popen([*cmd, "--out", str(cut)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and len(read_records(cut / "runs.jsonl")) < 4:
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=60) == 130
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    partial = read_records(cut / "runs.jsonl")
+    assert 4 <= len(partial) < 12
+    assert (cut / "runs.jsonl").read_bytes().endswith(b"\n")
+    subprocess.run([*cmd, "--out", str(cut)], check=True, timeout=300, capture_output=True)
+    whole, resumed = read_records(tmp_path / "whole" / "runs.jsonl"), read_records(cut / "runs.jsonl")
+    assert len({(r["run"], r["controller"]) for r in resumed}) == len(resumed) == 12
+    assert _records(resumed) == _records(whole)
+    a = json.loads((tmp_path / "whole" / "summary.json").read_text())
+    b = json.loads((cut / "summary.json").read_text())
+    for key in ("controllers", "paired", "estimator", "runs", "feasible_runs"):
+        assert a[key] == b[key]
+
+
+def test_report_prints_the_table_and_json(tmp_path: Path) -> None:
+    spec = load_spec(write_spec(tmp_path, FAULTS))
+    run_campaign(spec, tmp_path / "d", CampaignOptions(2, 7, "torque", quiet=True))
+    env = {**os.environ}
+    res = subprocess.run([sys.executable, "-m", "sitl.cli", "campaign", "report", str(tmp_path / "d")],
+                         capture_output=True, text=True, timeout=60, env=env, check=True)
+    assert "paired ftc_rotor_vs_pid_rotor: win rate" in res.stdout and "survival" in res.stdout
+    res = subprocess.run([sys.executable, "-m", "sitl.cli", "campaign", "report", str(tmp_path / "d"), "--json"],
+                         capture_output=True, text=True, timeout=60, env=env, check=True)
+    assert json.loads(res.stdout)["runs"] == 2
+
+
+def test_rates_path_over_mavlink_agrees_with_in_process_within_1_percent(tmp_path: Path) -> None:
+    """The issue asks for 5 %; measured over 5 runs x 2 controllers (30-40 % losses): at most 0.29 %
+    on any axis, alarms on the same rotor within 4 ms. Bound: 1 % and 12 ms."""
+    body = FAULTS.replace('kind = {choice = ["none", "loe"], weights = [1, 3]}', 'kind = "loe"')
+    spec_path = write_spec(tmp_path, body)
+    spec_path.write_text(spec_path.read_text().replace("duration_s = 2.0", "duration_s = 5.0"))
+    spec = load_spec(spec_path)
+    run_campaign(spec, tmp_path / "inproc", CampaignOptions(2, 7, "rates", quiet=True))
+    run_campaign(spec, tmp_path / "mav", CampaignOptions(2, 7, "rates", transport="mavlink", quiet=True))
+    a = {(r["run"], r["controller"]): r for r in read_records(tmp_path / "inproc" / "runs.jsonl")}
+    b = {(r["run"], r["controller"]): r for r in read_records(tmp_path / "mav" / "runs.jsonl")}
+    assert set(a) == set(b) and len(a) == 4
+    for key, r in a.items():
+        m = b[key]
+        assert "error" not in m, m.get("error")
+        assert r["survived"] and m["survived"] and m["companion_exit_code"] == 0
+        for x, y in zip(r["rmse_m"], m["rmse_m"], strict=True):
+            assert abs(y - x) <= 0.01 * x, (key, r["rmse_m"], m["rmse_m"])
+        assert [al["rotor"] for al in r["alarms"]] == [al["rotor"] for al in m["alarms"]]
+        for al, am in zip(r["alarms"], m["alarms"], strict=True):
+            assert abs(al["t_s"] - am["t_s"]) <= 0.012
