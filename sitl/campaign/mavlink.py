@@ -23,7 +23,7 @@ from typing import Any
 
 from companion.link.ports import free_udp_ports
 from companion.vehicle import FIRMWARE_PARAMS
-from sitl.campaign.conditions import fault_onset_s, feasible, scaled_vehicle, scenario_for
+from sitl.campaign.conditions import fault_onset_s
 from sitl.campaign.files import helix_mission_toml, scenario_toml, vehicle_toml
 from sitl.campaign.run import (
     RHO_AFTER_ONSET_S,
@@ -31,9 +31,8 @@ from sitl.campaign.run import (
     SURVIVAL_TILT_DEG,
     RunTask,
     cached_gains,
-    cached_scenario,
-    cached_vehicle,
     faulted_rotor,
+    prepare,
 )
 from sitl.harness.experiment import Limits, Tracking
 from sitl.scenario import Scenario
@@ -46,14 +45,9 @@ def fly_task_mavlink(task: RunTask) -> list[dict[str, Any]]:
     if task.path != "rates" or task.fault_model != "rotor":
         raise ValueError("the MAVLink transport confirms the rates path on the rotor fault model "
                          "(--path rates; the companion's torque output runs at 250 Hz, not at the in-process 1 kHz)")
-    base = cached_vehicle(task.vehicle)
-    plant_vehicle = scaled_vehicle(base, task.conditions)
-    ctrl_vehicle = plant_vehicle if task.controller_vehicle == "sampled" else base
-    base_scen = cached_scenario(task.scenario)
-    duration = base_scen.duration_s if task.duration_s is None else task.duration_s
-    scen = scenario_for(base_scen, task.conditions, duration, task.fault_model,
-                        task.seed * 1_000_003 + task.run, plant_vehicle.hover_thrust_per_rotor_n)
-    ok = feasible(plant_vehicle, scen.faults("rotor"), duration, "rotor")
+    pr = prepare(task)
+    plant_vehicle, ctrl_vehicle, scen = pr.plant_vehicle, pr.ctrl_vehicle, pr.scenario
+    duration = scen.duration_s
     out = []
     with tempfile.TemporaryDirectory(prefix=f"am_campaign_{task.run}_") as tmp:
         work = Path(tmp)
@@ -63,9 +57,7 @@ def fly_task_mavlink(task: RunTask) -> list[dict[str, Any]]:
         (work / "mission.toml").write_text(helix_mission_toml(scen, HOLD_S))
         for gains_path in task.controllers:
             g = cached_gains(gains_path)
-            rec: dict[str, Any] = {"run": task.run, "controller": g.name, "path": task.path, "transport": "mavlink",
-                                   "conditions": task.conditions, "feasible": ok,
-                                   "fault_onset_s": fault_onset_s(scen, "rotor")}
+            rec = {**pr.record_head(task, g.name), "transport": "mavlink"}
             t0 = time.perf_counter()
             try:
                 companion, tlog = fly_pair(work, gains_path, duration)

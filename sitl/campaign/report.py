@@ -135,29 +135,40 @@ def _delays(plt: Any, feas: list[dict[str, Any]], names: list[str], d: Path) -> 
 
 
 def _worst(plt: Any, feas: list[dict[str, Any]], names: list[str], d: Path) -> Path | None:
-    """The first controller's runs over the two most varied sampled numbers; lost runs as crosses."""
+    """The first controller's runs over the two sampled numbers that go most with losing the run (or,
+    without a loss, with its RMSE); lost runs as crosses, the worst survivors numbered."""
     import numpy as np
 
     mine = [r for r in feas if r["controller"] == names[0]]
     keys = [k for k, v in mine[0]["conditions"].items() if isinstance(v, float)] if mine else []
-    spread = sorted(keys, key=lambda k: -float(np.ptp([r["conditions"][k] for r in mine])))
-    if len(spread) < 2 or float(np.ptp([r["conditions"][spread[1]] for r in mine])) == 0.0:
+    keys = [k for k in keys if float(np.ptp([r["conditions"][k] for r in mine])) > 0.0]
+    if len(keys) < 2:
         return None
+    lost = np.array([0.0 if r["survived"] else 1.0 for r in mine])
+    score = lost if lost.any() and not lost.all() else np.array(
+        [float(np.linalg.norm(r["rmse_m"])) if r["survived"] else 0.0 for r in mine])
+
+    def relevance(k: str) -> float:
+        x = np.array([r["conditions"][k] for r in mine])
+        c = np.corrcoef(x, score)[0, 1] if np.std(score) > 0 else 0.0
+        return 0.0 if not np.isfinite(c) else abs(float(c))
+
+    spread = sorted(keys, key=relevance, reverse=True)
     kx, ky = spread[0], spread[1]
     fig, ax = plt.subplots(figsize=(7, 5))
     ok = [r for r in mine if r["survived"]]
     sc = ax.scatter([r["conditions"][kx] for r in ok], [r["conditions"][ky] for r in ok],
                     c=[1000 * float(np.linalg.norm(r["rmse_m"])) for r in ok], cmap="viridis", s=14)
-    lost = [r for r in mine if not r["survived"]]
-    ax.scatter([r["conditions"][kx] for r in lost], [r["conditions"][ky] for r in lost], marker="x", c="r",
+    gone = [r for r in mine if not r["survived"]]
+    ax.scatter([r["conditions"][kx] for r in gone], [r["conditions"][ky] for r in gone], marker="x", c="r",
                label="lost")
     for r in sorted(ok, key=lambda r: -float(np.linalg.norm(r["rmse_m"])))[:8]:
         ax.annotate(str(r["run"]), (r["conditions"][kx], r["conditions"][ky]), fontsize=7)
     fig.colorbar(sc, label=f"{names[0]} |RMSE| [mm]")
     ax.set_xlabel(kx)
     ax.set_ylabel(ky)
-    ax.set_title(f"{names[0]}: worst runs numbered")
-    if lost:
+    ax.set_title(f"{names[0]}: lost runs (x) and the worst survivors, numbered")
+    if gone:
         ax.legend(fontsize=8)
     fig.tight_layout()
     return _save(plt, fig, d / "worst_runs.png")

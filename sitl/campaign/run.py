@@ -77,9 +77,24 @@ def cached_gains(path: str) -> Gains:
     return load_gains(path)
 
 
-def run_task(task: RunTask) -> list[dict[str, Any]]:
-    """Fly every controller on the task's conditions; one record per controller. An exception in
-    one controller's flight is recorded as ``"error"`` and the others still fly."""
+@dataclass(frozen=True)
+class Prepared:
+    """A task's conditions made concrete: what the plant flies and what the controller believes."""
+
+    plant_vehicle: VehicleModel
+    ctrl_vehicle: VehicleModel
+    scenario: Scenario
+    thrust_to_weight: float
+
+    def record_head(self, task: RunTask, controller: str) -> dict[str, Any]:
+        """The part of a record that does not depend on the flight."""
+        return {"run": task.run, "controller": controller, "path": task.path, "conditions": task.conditions,
+                "feasible": self.thrust_to_weight >= FEASIBLE_THRUST_TO_WEIGHT,
+                "thrust_to_weight": round(self.thrust_to_weight, 4),
+                "fault_onset_s": fault_onset_s(self.scenario, task.fault_model)}
+
+
+def prepare(task: RunTask) -> Prepared:
     base = cached_vehicle(task.vehicle)
     plant_vehicle = scaled_vehicle(base, task.conditions)
     ctrl_vehicle = plant_vehicle if task.controller_vehicle == "sampled" else base
@@ -88,13 +103,18 @@ def run_task(task: RunTask) -> list[dict[str, Any]]:
     scen = scenario_for(base_scen, task.conditions, duration, task.fault_model,
                         task.seed * 1_000_003 + task.run, plant_vehicle.hover_thrust_per_rotor_n)
     margin = thrust_to_weight(plant_vehicle, scen.faults(task.fault_model), duration, task.fault_model)
-    onset = fault_onset_s(scen, task.fault_model)
+    return Prepared(plant_vehicle, ctrl_vehicle, scen, margin)
+
+
+def run_task(task: RunTask) -> list[dict[str, Any]]:
+    """Fly every controller on the task's conditions; one record per controller. An exception in
+    one controller's flight is recorded as ``"error"`` and the others still fly."""
+    pr = prepare(task)
+    plant_vehicle, ctrl_vehicle, scen = pr.plant_vehicle, pr.ctrl_vehicle, pr.scenario
     out = []
     for gains_path in task.controllers:
         g = cached_gains(gains_path)
-        rec: dict[str, Any] = {"run": task.run, "controller": g.name, "path": task.path,
-                               "conditions": task.conditions, "feasible": margin >= FEASIBLE_THRUST_TO_WEIGHT,
-                               "thrust_to_weight": round(margin, 4), "fault_onset_s": onset}
+        rec = pr.record_head(task, g.name)
         t0 = time.perf_counter()
         try:
             rec.update(fly(g, plant_vehicle, ctrl_vehicle, scen, task))
