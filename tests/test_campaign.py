@@ -253,16 +253,23 @@ def test_interrupted_campaign_resumes_to_the_uninterrupted_result(tmp_path: Path
         assert a[key] == b[key]
 
 
-def test_report_prints_the_table_and_json(tmp_path: Path) -> None:
-    spec = load_spec(write_spec(tmp_path, FAULTS))
-    run_campaign(spec, tmp_path / "d", CampaignOptions(2, 7, "torque", quiet=True))
+def test_report_prints_the_table_and_json_and_writes_four_figures(tmp_path: Path) -> None:
+    p = write_spec(tmp_path, FAULTS)
+    p.write_text(p.read_text().replace("duration_s = 2.0", "duration_s = 5.0"))  # alarms need > 4 s
+    spec = load_spec(p)
+    run_campaign(spec, tmp_path / "d", CampaignOptions(4, 7, "torque", quiet=True))
     env = {**os.environ}
     res = subprocess.run([sys.executable, "-m", "sitl.cli", "campaign", "report", str(tmp_path / "d")],
                          capture_output=True, text=True, timeout=60, env=env, check=True)
     assert "paired ftc_rotor_vs_pid_rotor: win rate" in res.stdout and "survival" in res.stdout
     res = subprocess.run([sys.executable, "-m", "sitl.cli", "campaign", "report", str(tmp_path / "d"), "--json"],
                          capture_output=True, text=True, timeout=60, env=env, check=True)
-    assert json.loads(res.stdout)["runs"] == 2
+    assert json.loads(res.stdout)["runs"] == 4
+    res = subprocess.run([sys.executable, "-m", "sitl.cli", "campaign", "report", str(tmp_path / "d"), "--plot"],
+                         capture_output=True, text=True, timeout=120, env=env, check=True)
+    figs = sorted(p.name for p in (tmp_path / "d" / "figures").glob("*.png"))
+    assert figs == ["detection_delay.png", "fault_magnitude.png", "rmse_cdf.png", "worst_runs.png"], res.stderr
+    assert all((tmp_path / "d" / "figures" / f).stat().st_size > 10_000 for f in figs)
 
 
 def test_rates_path_over_mavlink_agrees_with_in_process_within_1_percent(tmp_path: Path) -> None:
