@@ -175,7 +175,7 @@ def _records(records: list[dict]) -> list[dict]:  # type: ignore[type-arg]
                   key=lambda r: (r["run"], r["controller"]))
 
 
-def test_summary_statistics_on_hand_made_records() -> None:
+def test_summary_statistics_on_a_hand_made_runs_jsonl(tmp_path: Path) -> None:
     def rec(run: int, ctrl: str, rmse: list[float], survived: bool = True, kind: str = "loe",
             alarms: tuple[tuple[int, float], ...] = (), feasible: bool = True, rho: float | None = None) -> dict:  # type: ignore[type-arg]
         return {"run": run, "controller": ctrl, "feasible": feasible, "survived": survived, "rmse_m": rmse,
@@ -190,7 +190,10 @@ def test_summary_statistics_on_hand_made_records() -> None:
         rec(3, "a", [0.01, 0.01, 0.01], kind="none", alarms=((1, 3.0),)), rec(3, "b", [0.02, 0.02, 0.02], kind="none"),
         rec(4, "a", [9.0, 9.0, 9.0], feasible=False), rec(4, "b", [9.0, 9.0, 9.0], feasible=False),
     ]
-    s = summarize(records, {"campaign": "t", "fault_model": "rotor"}, {})
+    f = tmp_path / "runs.jsonl"
+    f.write_text("".join(json.dumps(r) + "\n" for r in records) + '{"run": 9, "controller": "a", "feas')  # torn
+    assert read_records(f) == records
+    s = summarize(read_records(f), {"campaign": "t", "fault_model": "rotor"}, {})
     assert (s["runs"], s["feasible_runs"], s["infeasible_runs"]) == (5, 4, 1)
     assert s["controllers"]["a"]["survival_rate"] == 0.75 and s["controllers"]["b"]["survival_rate"] == 1.0
     assert s["controllers"]["a"]["rmse_m_p50"] == [0.01, 0.01, 0.01]
@@ -215,6 +218,27 @@ def test_executors_and_worker_counts_agree_bit_for_bit(tmp_path: Path) -> None:
         out[name] = _records(read_records(tmp_path / name / "runs.jsonl"))
     assert len(out["one"]) == 8
     assert out["one"] == out["pool"] == out["dask"]
+
+
+def test_a_flight_that_raises_is_recorded_and_the_campaign_goes_on(tmp_path: Path,
+                                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    import sitl.campaign.run as run_mod
+
+    real = run_mod.fly
+
+    def flaky(g, *args):  # type: ignore[no-untyped-def]
+        if g.name == "pid_rotor":
+            raise FloatingPointError("plant blew up")
+        return real(g, *args)
+
+    monkeypatch.setattr(run_mod, "fly", flaky)
+    spec = load_spec(write_spec(tmp_path, FAULTS))
+    summary = run_campaign(spec, tmp_path / "d", CampaignOptions(2, 7, "torque", quiet=True))
+    recs = {(r["run"], r["controller"]): r for r in read_records(tmp_path / "d" / "runs.jsonl")}
+    assert len(recs) == 4 and summary["errors"] == 2
+    assert recs[(0, "pid_rotor")]["error"] == "FloatingPointError: plant blew up"
+    assert recs[(0, "ftc_rotor")]["survived"] and "error" not in recs[(1, "ftc_rotor")]
+    assert summary["controllers"]["pid_rotor"]["errors"] == 2 and summary["controllers"]["pid_rotor"]["flown"] == 0
 
 
 def test_another_campaign_in_the_same_directory_is_refused(tmp_path: Path) -> None:
