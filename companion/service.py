@@ -45,7 +45,7 @@ from companion.control.common import measure
 from companion.control.factory import make_controller
 from companion.control.gains import load_gains
 from companion.control.rates import FTC_RATES, PID_RATES, RatesCascade
-from companion.estimation.rotor_fault import RotorFaultEstimator
+from companion.estimation.rotor_fault import make_estimator
 from companion.link.autopilot import PX4_MAIN_OFFBOARD, AutopilotLink, decode_odometry
 from companion.mission import Mission, MissionPlan
 from companion.trajectory import Reference
@@ -92,6 +92,7 @@ class ServiceConfig:
     tlog: Path | None = None
     output: str = "rates"  # "rates" (SET_ATTITUDE_TARGET) or "torque" (SET_ACTUATOR_CONTROL_TARGET)
     baud: int = 921600
+    estimator: str = "rls"  # the per-rotor estimator: "rls" (issue #5) or "box_ls" (CONTROL_SPEC 2.7)
 
 
 @dataclass
@@ -108,7 +109,7 @@ class CompanionService:
         ctrl = make_controller(gains, vehicle)
         self.controller_name = gains.name
         self.cascade = RatesCascade(ctrl, vehicle, PID_RATES if gains.kind == "pid" else FTC_RATES)
-        self.estimator = RotorFaultEstimator(vehicle)
+        self.estimator = make_estimator(cfg.estimator, vehicle)
         self.torque_ctrl = make_controller(gains, vehicle) if cfg.output == "torque" else None
         if self.torque_ctrl is not None and hasattr(self.torque_ctrl, "set_actuator_model"):
             self.torque_ctrl.set_actuator_model(vehicle.rotors.motor_time_constant_s)

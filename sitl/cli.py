@@ -153,7 +153,8 @@ def cmd_campaign_run(args: argparse.Namespace) -> int:
 
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     opts = CampaignOptions(runs=args.runs or spec.runs, seed=spec.seed if args.seed is None else args.seed,
-                           path=path, transport=args.transport, workers=workers, dask=args.dask, quiet=args.quiet)
+                           path=path, transport=args.transport, workers=workers, dask=args.dask, quiet=args.quiet,
+                           estimator=args.estimator)
     try:
         summary = run_campaign(spec, args.out, opts)
     except CampaignError as exc:
@@ -299,6 +300,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--path", choices=("torque", "rates"), default=None, help="default: the spec's")
     p.add_argument("--transport", choices=("inprocess", "mavlink"), default="inprocess",
                    help="mavlink: each run through sitl run --lockstep + companion run (slow; for a subset)")
+    p.add_argument("--estimator", choices=("rls", "box_ls"), default=None,
+                   help="the per-rotor estimator the runs carry (default: the spec's, else rls)")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no table")
     p.set_defaults(func=cmd_campaign_run)
     p = csub.add_parser("report", help="the table (and figures) of a campaign directory")

@@ -24,6 +24,7 @@ lag; the rotor-to-wrench map B (collective thrust and the three body moments of 
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
 from companion.vehicle import VehicleModel
@@ -43,8 +44,41 @@ class EstimatorConfig:
     yaw_weight: float = 3.0
 
 
+class RotorEstimatorBase(ABC):
+    """What every per-rotor estimator gives the companion: ``rho_hat`` (4 rotors, 0..1), ``alarms``
+    (rotor 1..4, t, rho_hat), ``update``/``reset``/``restart``, and the two rules below."""
+
+    alarms: list[tuple[int, float, float]]
+
+    @property
+    @abstractmethod
+    def rho_hat(self) -> list[float]: ...
+
+    @abstractmethod
+    def update(self, t: float, motor_signals: list[float], specific_force_flu: tuple[float, float, float],
+               body_rates_flu: tuple[float, float, float]) -> list[tuple[int, float, float]]: ...
+
+    @abstractmethod
+    def reset(self) -> None: ...
+
+    @abstractmethod
+    def restart(self) -> None: ...
+
+    def flagged_effectiveness(self) -> list[float]:
+        """Per rotor: the estimate once an alarm has named that rotor (floored at 0.5), else 1. Right
+        after an onset the estimate is still settling, and the unflagged rotors' estimates scatter
+        0.85-1: using those biased the thrust compensation (measured, issue #5 note)."""
+        flagged = {a[0] for a in self.alarms}
+        return [max(0.5, r) if (i + 1) in flagged else 1.0 for i, r in enumerate(self.rho_hat)]
+
+    def collective_effectiveness(self) -> float:
+        """What the companion gives the FTC as its thrust-channel rho_hat1 after an alarm."""
+        return sum(self.flagged_effectiveness()) / 4.0
+
+
+
 @dataclass
-class RotorFaultEstimator:
+class RotorFaultEstimator(RotorEstimatorBase):
     vehicle: VehicleModel
     cfg: EstimatorConfig = field(default_factory=EstimatorConfig)
 
@@ -83,17 +117,6 @@ class RotorFaultEstimator:
     @property
     def rho_hat(self) -> list[float]:
         return [min(1.0, max(0.0, 1.0 + x)) for x in self.theta]
-
-    def flagged_effectiveness(self) -> list[float]:
-        """Per rotor: the estimate once an alarm has named that rotor (floored at 0.5), else 1. Right
-        after an onset the estimate is still settling, and the unflagged rotors' estimates scatter
-        0.85-1: using those biased the thrust compensation (measured, issue #5 note)."""
-        flagged = {a[0] for a in self.alarms}
-        return [max(0.5, r) if (i + 1) in flagged else 1.0 for i, r in enumerate(self.rho_hat)]
-
-    def collective_effectiveness(self) -> float:
-        """What the companion gives the FTC as its thrust-channel rho_hat1 after an alarm."""
-        return sum(self.flagged_effectiveness()) / 4.0
 
     def update(self, t: float, motor_signals: list[float], specific_force_flu: tuple[float, float, float],
                body_rates_flu: tuple[float, float, float]) -> list[tuple[int, float, float]]:
@@ -198,3 +221,18 @@ class RotorFaultEstimator:
             else:
                 self.below_since[i] = None
         return new
+
+
+ESTIMATORS = ("rls", "box_ls")
+
+
+def make_estimator(kind: str, vehicle: VehicleModel) -> RotorEstimatorBase:
+    """'rls': this module's ESO + recursive least squares with a level-and-hold alarm (issue #5);
+    'box_ls': CONTROL_SPEC 2.7's filtered box-constrained LS with a CUSUM decision (rotor_box_ls.py)."""
+    if kind == "rls":
+        return RotorFaultEstimator(vehicle)
+    if kind == "box_ls":
+        from companion.estimation.rotor_box_ls import BoxLsRotorEstimator
+
+        return BoxLsRotorEstimator(vehicle)
+    raise ValueError(f"estimator must be one of {', '.join(ESTIMATORS)}, got {kind!r}")

@@ -42,11 +42,13 @@ class CampaignOptions:
     workers: int = 1
     dask: str | None = None  # scheduler address, or "local"
     quiet: bool = False
+    estimator: str | None = None  # None: the spec's
 
 
 def identity(spec: CampaignSpec, opts: CampaignOptions) -> dict[str, Any]:
     return {"campaign": spec.name, "spec": spec.source, "spec_sha256": spec.sha256, "seed": opts.seed,
-            "path": opts.path, "transport": opts.transport, "fault_model": spec.fault_model}
+            "path": opts.path, "transport": opts.transport, "fault_model": spec.fault_model,
+            "estimator": opts.estimator or spec.estimator}
 
 
 def open_dir(out: Path, spec: CampaignSpec, opts: CampaignOptions) -> None:
@@ -56,7 +58,8 @@ def open_dir(out: Path, spec: CampaignSpec, opts: CampaignOptions) -> None:
     marker = out / "campaign.json"
     if marker.exists():
         old = json.loads(marker.read_text())
-        diff = [k for k in ("spec_sha256", "seed", "path", "transport") if old.get(k) != ident[k]]
+        diff = [k for k in ("spec_sha256", "seed", "path", "transport", "estimator")
+                if old.get(k, "rls") != ident[k]]
         if diff:
             what = ", ".join(f"{k}: {old.get(k)!r} here, {ident[k]!r} asked" for k in diff)
             raise CampaignError(f"{out} holds another campaign ({what}); use another --out directory")
@@ -100,7 +103,7 @@ def tasks_to_fly(spec: CampaignSpec, opts: CampaignOptions, done: set[tuple[int,
         cond = sample_spec.sample(run)
         tasks.append(RunTask(run, cond, str(spec.scenario_path(cond)), str(spec.vehicle), missing, spec.fault_model,
                              opts.path, spec.duration_s, spec.ground_clearance_m, spec.controller_vehicle,
-                             opts.seed))
+                             opts.seed, opts.estimator or spec.estimator))
     return tasks
 
 

@@ -60,7 +60,7 @@ def fly_task_mavlink(task: RunTask) -> list[dict[str, Any]]:
             rec = {**pr.record_head(task, g.name), "transport": "mavlink"}
             t0 = time.perf_counter()
             try:
-                companion, tlog = fly_pair(work, gains_path, duration)
+                companion, tlog = fly_pair(work, gains_path, duration, task.estimator)
                 rec.update(evaluate(scen, companion, tlog, task, ctrl_vehicle.gravity_m_s2))
             except Exception as exc:  # recorded; the campaign goes on
                 rec["error"] = f"{type(exc).__name__}: {exc}"
@@ -69,7 +69,7 @@ def fly_task_mavlink(task: RunTask) -> list[dict[str, Any]]:
     return out
 
 
-def fly_pair(work: Path, gains: str, duration_s: float) -> tuple[dict[str, Any], Path]:
+def fly_pair(work: Path, gains: str, duration_s: float, estimator: str) -> tuple[dict[str, Any], Path]:
     """One lockstep flight; returns the companion's summary and its tlog."""
     ob, ob_remote, gcs, gcs_remote = free_udp_ports(4)
     py = sys.executable
@@ -91,7 +91,7 @@ def fly_pair(work: Path, gains: str, duration_s: float) -> tuple[dict[str, Any],
             [py, "-m", "companion.cli", "run", "--gains", gains, "--vehicle", str(work / "controller_vehicle.toml"),
              "--mission", str(work / "mission.toml"), "--connect", f"udpin:127.0.0.1:{ob_remote}",
              "--stale-ms", "1000", "--resume-s", "0", "--timeout", str(FLIGHT_TIMEOUT_S),
-             "--summary-json", str(summary), "--tlog", str(tlog)],
+             "--summary-json", str(summary), "--tlog", str(tlog), "--estimator", estimator],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         deadline = time.monotonic() + FLIGHT_TIMEOUT_S + 30.0
         while comp.poll() is None:

@@ -27,7 +27,7 @@ from companion.control.common import measure
 from companion.control.factory import make_controller
 from companion.control.gains import Gains, load_gains
 from companion.control.rates import FTC_RATES, PID_RATES, RatesCascade
-from companion.estimation.rotor_fault import RotorFaultEstimator
+from companion.estimation.rotor_fault import RotorEstimatorBase, make_estimator
 from companion.vehicle import FIRMWARE_PARAMS, VehicleModel, load_vehicle
 from sitl.campaign.conditions import (
     FEASIBLE_THRUST_TO_WEIGHT,
@@ -60,6 +60,7 @@ class RunTask:
     ground_clearance_m: float
     controller_vehicle: str
     seed: int
+    estimator: str = "rls"  # companion/estimation: "rls" or "box_ls"
 
 
 @functools.lru_cache(maxsize=32)
@@ -131,7 +132,7 @@ def fly(g: Gains, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleModel, scen:
     z0 = scen.initial_position_m[2]
     limits = Limits(SURVIVAL_ERROR_M, SURVIVAL_TILT_DEG, z0 - task.ground_clearance_m)
     onset = fault_onset_s(scen, task.fault_model)
-    est = EstimatorTap(plant_vehicle if task.controller_vehicle == "sampled" else ctrl_vehicle, onset,
+    est = EstimatorTap(make_estimator(task.estimator, ctrl_vehicle), ctrl_vehicle.gravity_m_s2, onset,
                        faulted_rotor(task.conditions, scen)) if task.fault_model == "rotor" else None
     if task.path == "rates":
         if task.fault_model != "rotor":
@@ -172,9 +173,10 @@ class EstimatorTap:
     """Feeds the per-rotor estimator what the companion would read, every 4th 1 ms step (250 Hz), and
     notes the faulted rotor's estimate ``RHO_AFTER_ONSET_S`` after the onset."""
 
-    def __init__(self, vehicle: VehicleModel, onset_s: float | None, rotor: int | None) -> None:
-        self.estimator = RotorFaultEstimator(vehicle)
-        self.g = vehicle.gravity_m_s2
+    def __init__(self, estimator: RotorEstimatorBase, gravity_m_s2: float, onset_s: float | None,
+                 rotor: int | None) -> None:
+        self.estimator = estimator
+        self.g = gravity_m_s2
         self.t_rho = None if onset_s is None or rotor is None else onset_s + RHO_AFTER_ONSET_S
         self.rotor = rotor
         self.rho_after_onset: float | None = None

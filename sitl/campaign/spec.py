@@ -138,6 +138,7 @@ class CampaignSpec:
     controllers_rates: tuple[Path, ...]
     controller_vehicle: str  # "sampled" (the controller knows the sampled vehicle) or "base"
     ground_clearance_m: float
+    estimator: str  # the companion's per-rotor estimator the runs carry: "rls" or "box_ls"
     distributions: dict[str, Distribution] = field(default_factory=dict)
 
     def controllers_for(self, path: str) -> tuple[Path, ...]:
@@ -262,7 +263,8 @@ def load_spec(path: str | Path) -> CampaignSpec:
     root.unknown_keys(["campaign", "sample"])
     ct = root.table("campaign")
     ct.unknown_keys(["name", "description", "runs", "seed", "fault_model", "path", "duration_s", "scenario",
-                     "vehicle", "controllers", "controllers_rates", "controller_vehicle", "ground_clearance_m"])
+                     "vehicle", "controllers", "controllers_rates", "controller_vehicle", "ground_clearance_m",
+                     "estimator"])
     base = p.parent
     fault_model = ct.string("fault_model", "rotor", choices=("rotor", "paper"))
     scenarios, weights = _scenarios(ct, base)
@@ -290,6 +292,7 @@ def load_spec(path: str | Path) -> CampaignSpec:
         controllers_rates=_paths(ct, "controllers_rates", base) if ct.has("controllers_rates") else controllers,
         controller_vehicle=ct.string("controller_vehicle", "sampled", choices=("sampled", "base")),
         ground_clearance_m=ct.number("ground_clearance_m", 1.0, positive=True),
+        estimator=ct.string("estimator", "rls", choices=("rls", "box_ls")),
         distributions=dists,
     )
     _check_spec(spec, root)
