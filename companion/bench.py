@@ -1,6 +1,7 @@
 """``companion bench``: the companion's own benchmarks (a shell: it starts ``sitl run`` as a process).
 
 * ``controller_step_us``: one rates-cascade step (FTC position stage + attitude stage), median;
+* ``estimator_update_us_box_ls`` / ``_rls``: one per-rotor estimator update (a 250 Hz IMU sample);
 * ``latency_ms``: telemetry received -> setpoint sent, against ``sitl run --realtime``;
 * ``lockstep_realtime_factor``: the full mission against ``sitl run --lockstep`` at 250 Hz (each
   setpoint acts on the next frame: the processes take turns), and ``lockstep_lag1_realtime_factor``
@@ -72,9 +73,32 @@ def _flight(clock: str, work: Path, companion_timeout: float,
     return comp, sim, t_start
 
 
+def estimator_update_us(vehicle: VehicleModel, kind: str, samples: int = 2500, blocks: int = 7) -> float:
+    """One per-rotor estimator update (a 250 Hz IMU sample), median over blocks of a hover with the
+    motors and rates moving (every 5th sample of box_ls also runs its QP and CUSUM)."""
+    import math
+
+    from companion.estimation.rotor_fault import make_estimator
+
+    hover = vehicle.rotors.signal_from_thrust(vehicle.hover_thrust_per_rotor_n)
+    g = vehicle.gravity_m_s2
+    data = [([hover + 0.05 * math.sin(0.03 * k + i) for i in range(4)], (0.1 * math.sin(0.02 * k), 0.0, g),
+             (0.2 * math.sin(0.05 * k), 0.1 * math.cos(0.04 * k), 0.0)) for k in range(samples)]
+    out = []
+    for b in range(blocks):
+        est = make_estimator(kind, vehicle)
+        t0 = time.perf_counter()
+        for k, (s, f, w) in enumerate(data):
+            est.update((b * samples + k) * 4e-3, s, f, w)
+        out.append((time.perf_counter() - t0) / samples * 1e6)
+    return statistics.median(out)
+
+
 def run_bench(vehicle: VehicleModel) -> dict[str, Any]:
     work = Path(tempfile.mkdtemp(prefix="am_cbench_"))
     out: dict[str, Any] = {"controller_step_us": round(controller_step_us(vehicle), 2)}
+    for kind in ("box_ls", "rls"):
+        out[f"estimator_update_us_{kind}"] = round(estimator_update_us(vehicle, kind), 2)
     comp, _, t_start = _flight("--realtime", work, companion_timeout=8.0)
     out["latency_ms"] = {k: round(v, 3) if v is not None else None for k, v in comp["latency_ms"].items()}
     first = comp.get("first_setpoint_unix_s")

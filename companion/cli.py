@@ -93,9 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mission", type=Path, default=MISSIONS_DIR / "helix.toml")
     p.add_argument("--vehicle", type=Path, default=DEFAULT_VEHICLE)
     p.add_argument("--rate", type=float, default=250.0, help="control and telemetry rate [Hz]")
-    p.add_argument("--estimator", choices=("rls", "box_ls"), default="rls",
-                   help="per-rotor fault estimator: rls (ESO + recursive least squares, level-and-hold alarm) or "
-                        "box_ls (CONTROL_SPEC 2.7: filtered box-constrained LS, CUSUM alarm)")
+    p.add_argument("--estimator", choices=("rls", "box_ls"), default="box_ls",
+                   help="per-rotor fault estimator: box_ls (default; CONTROL_SPEC 2.7: filtered box-constrained LS, "
+                        "CUSUM alarm) or rls (issue #5's ESO + recursive least squares, level-and-hold alarm)")
     p.add_argument("--arm", action="store_true", help="allow the companion to arm the vehicle")
     p.add_argument("--stale-ms", type=float, default=100.0, help="telemetry watchdog [ms]")
     p.add_argument("--resume-s", type=float, default=10.0,

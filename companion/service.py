@@ -92,7 +92,8 @@ class ServiceConfig:
     tlog: Path | None = None
     output: str = "rates"  # "rates" (SET_ATTITUDE_TARGET) or "torque" (SET_ACTUATOR_CONTROL_TARGET)
     baud: int = 921600
-    estimator: str = "rls"  # the per-rotor estimator: "rls" (issue #5) or "box_ls" (CONTROL_SPEC 2.7)
+    # the per-rotor estimator: "box_ls" (CONTROL_SPEC 2.7, the default since issue #9's campaigns) or "rls"
+    estimator: str = "box_ls"
 
 
 @dataclass

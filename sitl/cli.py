@@ -301,7 +301,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--transport", choices=("inprocess", "mavlink"), default="inprocess",
                    help="mavlink: each run through sitl run --lockstep + companion run (slow; for a subset)")
     p.add_argument("--estimator", choices=("rls", "box_ls"), default=None,
-                   help="the per-rotor estimator the runs carry (default: the spec's, else rls)")
+                   help="the per-rotor estimator the runs carry (default: the spec's, else box_ls)")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no table")
     p.set_defaults(func=cmd_campaign_run)
     p = csub.add_parser("report", help="the table (and figures) of a campaign directory")

@@ -36,15 +36,16 @@ def test_lockstep_flight_completes_and_ftc_beats_pid(tmp_path) -> None:
     # lockstep is reproducible: the same flight twice gives the same numbers, to the bit
     assert again["rmse_m"] == ftc["rmse_m"] and again["rho_hat"] == ftc["rho_hat"]
     assert again["alarms"] == ftc["alarms"]
-    # a 30 % loss on rotor 1: measured FTC 17.3/15.0/19.6 mm, PID 19.4/23.0/89.2 mm (PID sags)
+    # a 30 % loss on rotor 1: measured FTC 16.2/13.3/20.5 mm, PID 19.4/23.0/89.2 mm (PID sags)
     assert all(f < p for f, p in zip(ftc["rmse_m"], pid["rmse_m"], strict=True))
     assert ftc["rmse_m"][2] < 0.4 * pid["rmse_m"][2]
-    # the per-rotor estimator finds the faulty rotor from telemetry alone, after the onset
+    # the per-rotor estimator (box_ls) finds the faulty rotor from telemetry alone: measured 0.96-0.98 s
+    # after the onset, final estimates 0.694-0.701 (truth 0.70), the others >= 0.988
     for r in (ftc, pid):
         rho = r["rho_hat"]
-        assert rho[0] < 0.85 and min(rho[1:]) > 0.85, rho
+        assert abs(rho[0] - 0.7) < 0.03 and min(rho[1:]) > 0.97, rho
         assert r["alarms"] and r["alarms"][0]["rotor"] == 1
-        assert r["alarms"][0]["t_s"] > r["fault"]["t_s"]
+        assert 0.0 < r["alarms"][0]["t_s"] - r["fault"]["t_s"] < 1.3
 
 
 def test_lockstep_with_one_frame_of_lag_is_reproducible_too(tmp_path) -> None:
@@ -58,8 +59,9 @@ def test_lockstep_with_one_frame_of_lag_is_reproducible_too(tmp_path) -> None:
     a, b = runs
     assert a["exit_code"] == 0 and a["tracking_samples"] > 1500 and a["sitl_lockstep_timeouts"] <= 1
     assert a["rmse_m"] == b["rmse_m"] and a["alarms"] == b["alarms"]
-    # the extra 4 ms of delay costs tracking: measured 22.0/19.7/35.9 mm (lag 0: 17.3/15.0/19.6)
-    assert max(a["rmse_m"]) < 0.05
+    # the extra 4 ms of delay costs tracking: measured 23.1/21.1/41.5 mm (lag 0: 16.2/13.3/20.5; with
+    # the rls estimator 22.0/19.7/35.9)
+    assert max(a["rmse_m"]) < 0.046
 
 
 def test_torque_path_with_a_rotor_fault_ftc_beats_pid(tmp_path) -> None:
@@ -69,7 +71,7 @@ def test_torque_path_with_a_rotor_fault_ftc_beats_pid(tmp_path) -> None:
     for r in (ftc, pid):
         assert r["exit_code"] == 0 and r["phase"] == "done" and r["fault"]["confirmed"]
         assert r["output"] == "torque" and r["tracking_samples"] > 1500
-    # measured: FTC 18.9/19.4/46.5 mm against PID 301/461/2433 mm: the paper-gain PID's torque
+    # measured: FTC 19.3/18.9/47.7 mm against PID 301/461/2433 mm: the paper-gain PID's torque
     # loops are faster than the 30 ms motors (CONTROL_SPEC 5.2 item 8) and it only just stays
     # airborne (pid_rotor.toml, re-tuned for the motors: 30.1/28.2/83.2 mm)
     assert max(ftc["rmse_m"]) < 0.07, ftc["rmse_m"]

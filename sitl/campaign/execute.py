@@ -59,7 +59,7 @@ def open_dir(out: Path, spec: CampaignSpec, opts: CampaignOptions) -> None:
     if marker.exists():
         old = json.loads(marker.read_text())
         diff = [k for k in ("spec_sha256", "seed", "path", "transport", "estimator")
-                if old.get(k, "rls") != ident[k]]
+                if old.get(k, "rls") != ident[k]]  # directories from before the key flew rls
         if diff:
             what = ", ".join(f"{k}: {old.get(k)!r} here, {ident[k]!r} asked" for k in diff)
             raise CampaignError(f"{out} holds another campaign ({what}); use another --out directory")

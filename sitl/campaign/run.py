@@ -60,7 +60,7 @@ class RunTask:
     ground_clearance_m: float
     controller_vehicle: str
     seed: int
-    estimator: str = "rls"  # companion/estimation: "rls" or "box_ls"
+    estimator: str = "box_ls"  # companion/estimation: "box_ls" or "rls"
 
 
 @functools.lru_cache(maxsize=32)

@@ -292,7 +292,7 @@ def load_spec(path: str | Path) -> CampaignSpec:
         controllers_rates=_paths(ct, "controllers_rates", base) if ct.has("controllers_rates") else controllers,
         controller_vehicle=ct.string("controller_vehicle", "sampled", choices=("sampled", "base")),
         ground_clearance_m=ct.number("ground_clearance_m", 1.0, positive=True),
-        estimator=ct.string("estimator", "rls", choices=("rls", "box_ls")),
+        estimator=ct.string("estimator", "box_ls", choices=("rls", "box_ls")),
         distributions=dists,
     )
     _check_spec(spec, root)

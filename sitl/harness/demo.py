@@ -25,7 +25,8 @@ from companion.vehicle import FIRMWARE_PARAMS
 
 def fly(controller: str, motor: int = 1, effectiveness: float = 0.7, fault_after_helix_s: float = 1.0,
         workdir: Path | None = None, timeout_s: float = 90.0, output: str = "rates",
-        gains: Path | None = None, lockstep_lag: int = 0, realtime_speed: float | None = None) -> dict[str, Any]:
+        gains: Path | None = None, lockstep_lag: int = 0, realtime_speed: float | None = None,
+        estimator: str | None = None) -> dict[str, Any]:
     """One MAVLink flight; returns the companion's summary plus what the SITL applied.
     ``output="torque"`` enables the SITL's torque input (SIM_TORQUE_EN) and flies `--output torque`;
     ``realtime_speed`` flies on the wall clock (``sitl run --realtime --speed``) instead of lockstep."""
@@ -60,7 +61,8 @@ def fly(controller: str, motor: int = 1, effectiveness: float = 0.7, fault_after
             [py, "-m", "companion.cli", "run", "--controller", controller, "--connect", f"udpin:127.0.0.1:{ob_remote}",
              "--arm", "--stale-ms", "1000", "--timeout", str(timeout_s), "--output", output,
              "--summary-json", str(work / f"companion_{controller}.json"),
-             *(["--gains", str(gains)] if gains is not None else [])],
+             *(["--gains", str(gains)] if gains is not None else []),
+             *(["--estimator", estimator] if estimator is not None else [])],
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         assert comp.stderr is not None
         for line in comp.stderr:
