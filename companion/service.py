@@ -44,7 +44,7 @@ from typing import Any
 from companion.control.common import measure
 from companion.control.factory import make_controller
 from companion.control.gains import load_gains
-from companion.control.rates import FTC_RATES, PID_RATES, RatesCascade
+from companion.control.rates import RatesCascade, rates_stage_for
 from companion.estimation.rotor_fault import make_estimator
 from companion.link.autopilot import PX4_MAIN_OFFBOARD, AutopilotLink, decode_odometry
 from companion.mission import Mission, MissionPlan
@@ -109,7 +109,7 @@ class CompanionService:
         gains = load_gains(gains_path)
         ctrl = make_controller(gains, vehicle)
         self.controller_name = gains.name
-        self.cascade = RatesCascade(ctrl, vehicle, PID_RATES if gains.kind == "pid" else FTC_RATES)
+        self.cascade = RatesCascade(ctrl, vehicle, rates_stage_for(gains))
         self.estimator = make_estimator(cfg.estimator, vehicle)
         self.torque_ctrl = make_controller(gains, vehicle) if cfg.output == "torque" else None
         if self.torque_ctrl is not None and hasattr(self.torque_ctrl, "set_actuator_model"):

@@ -59,6 +59,7 @@ class BacksteppingNtsmController:
         pe, ae = gains.position_eso, gains.attitude_eso
         self._eso_p = (pe.kappa1, pe.kappa2, pe.kappa3, pe.zeta1, pe.zeta2, pe.v,
                        pe.v ** (1.0 - pe.zeta1), pe.v ** (1.0 - pe.zeta2))
+        self.thrust_axis = pe.form == "thrust_axis"
         self._eso_a = (ae.kappa1, ae.kappa2, ae.kappa3, ae.zeta1, ae.zeta2, ae.v,
                        ae.v ** (1.0 - ae.zeta1), ae.v ** (1.0 - ae.zeta2))
         self.reset()
@@ -70,6 +71,9 @@ class BacksteppingNtsmController:
         self.rho_p = [1.0, 1.0, 1.0]  # Variant A: per world axis
         self.b_p = [0.0, 0.0, 0.0]
         self.eso_position = [[0.0, 0.0, 0.0] for _ in range(3)]  # [axis] -> [z1, z2, z3]
+        self.ta_z1 = [0.0, 0.0, 0.0]  # thrust-axis ESO (spec 2.6.1): position, velocity estimates
+        self.ta_z2 = [0.0, 0.0, 0.0]
+        self.dT_hat = 0.0  # thrust error along b3 [N], negative after a loss
         self.eso_attitude = [[0.0, 0.0, 0.0] for _ in range(3)]
         self.s_position = [0.0, 0.0, 0.0]
         self.s_attitude = [0.0, 0.0, 0.0]
@@ -117,6 +121,7 @@ class BacksteppingNtsmController:
             for i in range(3):
                 self.eso_position[i] = [pos[i], vel[i], 0.0]
                 self.eso_attitude[i] = [eta[i], x2[i], 0.0]
+            self.ta_z1, self.ta_z2 = list(pos), list(vel)
             self._started = True
         use_eso, adaptive = self.use_eso, self.adaptive
         rho, bh = self.rho_hat, self.b_hat
@@ -133,7 +138,9 @@ class BacksteppingNtsmController:
         varA = self.variant == "A"
 
         # 1. position ESO (previous applied thrust, current R b3)
-        if use_eso:
+        if use_eso and self.thrust_axis:
+            self._thrust_axis_eso(pos, bz, rho[0] * applied[0], dt)
+        elif use_eso:
             k1, k2, k3, z1e, z2e, v, v1, v2 = self._eso_p
             U1a = applied[0]
             for i in range(3):
@@ -168,10 +175,16 @@ class BacksteppingNtsmController:
             vp = ra[i] - gi / mu * sig_2mu - gp.b1[i] * s - gp.b2[i] * sig_lam
             if i == 2:
                 vp += g
-            if use_eso:
+            if use_eso and not self.thrust_axis:
                 vp -= self.eso_position[i][2]
             up[i] = m * vp
-        if adaptive:
+        if self.thrust_axis:
+            # the thrust error acts along b3: cancel it there; rho_hat1 (the estimator's collective
+            # effectiveness, set by the companion after an alarm) scales what the rotors deliver
+            dT = self.dT_hat if use_eso else 0.0
+            for i in range(3):
+                up[i] = (up[i] - dT * bz[i]) / rho[0]
+        elif adaptive:
             if varA:
                 for i in range(3):
                     up[i] = (up[i] - self.b_p[i]) / self.rho_p[i]
@@ -193,6 +206,25 @@ class BacksteppingNtsmController:
         x1d_ddot = (acc0, acc1, 0.0)
         advance_command_filter(xi, xid, phi_d, theta_d, self._wf, self.gains.filter_zeta, dt)
         return U1, phi_d, theta_d, x1d, x1d_dot, x1d_ddot
+
+    def _thrust_axis_eso(self, pos: tuple[float, float, float], bz: tuple[float, float, float],
+                         thrust_n: float, dt: float) -> None:
+        """CONTROL_SPEC 2.6.1: z1' = z2 - k1 e, z2' = (U1a + dT) b3 / m - g e_z - k2 fal(e),
+        dT' = -m k3 fal(e . b3), with e = z1 - p; one scalar extended state, no world-frame one."""
+        k1, k2, k3, z1e, z2e, v, v1, v2 = self._eso_p
+        K1, K2, K3 = k1[0], k2[0], k3[0]
+        z1, z2, m = self.ta_z1, self.ta_z2, self.m
+        e = (z1[0] - pos[0], z1[1] - pos[1], z1[2] - pos[2])
+        eT = e[0] * bz[0] + e[1] * bz[1] + e[2] * bz[2]
+        f = (thrust_n + self.dT_hat) / m
+        for i in range(3):
+            ei = e[i]
+            fe = ei**z1e if ei > v else (-((-ei) ** z1e) if ei < -v else ei / v1)
+            acc = f * bz[i] - (self.g if i == 2 else 0.0)
+            z1[i] += dt * (z2[i] - K1 * ei)
+            z2[i] += dt * (acc - K2 * fe)
+        feT = eT**z2e if eT > v else (-((-eT) ** z2e) if eT < -v else eT / v2)
+        self.dT_hat -= dt * m * K3 * feT
 
     def attitude_stage(self, meas: Measurement, x1d: tuple[float, float, float],
                        x1d_dot: tuple[float, float, float], x1d_ddot: tuple[float, float, float],

@@ -20,6 +20,15 @@ V3 = tuple[float, float, float]
 
 
 @dataclass(frozen=True)
+class RatesStage:
+    """The rates cascade's kinematic attitude stage (companion/control/rates.py): eta_dot_cmd =
+    eta_d_dot - c1 e1 - k1 sig^lambda(e1); c1 [1/s] per roll/pitch/yaw, bounded by the rate loop."""
+
+    c1: V3
+    k1: V3
+
+
+@dataclass(frozen=True)
 class NtsmAxisGains:
     """Sliding surface s = e + gamma^-1 sig^mu(e_dot) and reaching law b1 s + b2 sig^lambda(s)."""
 
@@ -51,6 +60,9 @@ class EsoGains:
     zeta1: float
     zeta2: float
     v: float
+    # position only: "world" (Eqs. 33-40: one ESO per world axis) or "thrust_axis" (CONTROL_SPEC
+    # 2.6.1: one scalar thrust error along the measured body z axis; kappa*[0] are its gains)
+    form: str = "world"
 
 
 @dataclass(frozen=True)
@@ -71,6 +83,7 @@ class FtcGains:
     filter_zeta: float
     tilt_max_deg: float
     kind: str = "ftc"
+    rates: RatesStage | None = None  # [rates]: the rates cascade's attitude stage (None: the default)
     # yaw used to turn the force vector into roll/pitch (Eqs. 44-45): "reference" (psi_d, the
     # spec) or "measured" (psi: the tilt then points the thrust right while yaw lags, as PX4's
     # tilt-prioritized attitude control does)
@@ -92,6 +105,7 @@ class PidGains:
     tilt_max_deg: float
     kind: str = "pid"
     extraction_yaw: str = "reference"
+    rates: RatesStage | None = None
 
 
 Gains = FtcGains | PidGains
@@ -128,8 +142,8 @@ def _adaptation(t: Table, position: bool) -> AdaptationGains:
     )
 
 
-def _eso(t: Table) -> EsoGains:
-    t.unknown_keys(["kappa1", "kappa2", "kappa3", "zeta1", "zeta2", "v"])
+def _eso(t: Table, position: bool = False) -> EsoGains:
+    t.unknown_keys(["kappa1", "kappa2", "kappa3", "zeta1", "zeta2", "v", *(["form"] if position else [])])
     k1 = _v3(t, "kappa1", positive=True)
     k2 = _v3(t, "kappa2", positive=True)
     k3 = _v3(t, "kappa3", positive=True)
@@ -147,7 +161,16 @@ def _eso(t: Table) -> EsoGains:
                 f"(axis {i}: {a2 * a1:.4g} <= {a0:.4g})",
                 k3,
             )
-    return EsoGains(k1, k2, k3, z1, z2, v)
+    form = t.string("form", "world", choices=("world", "thrust_axis")) if position else "world"
+    return EsoGains(k1, k2, k3, z1, z2, v, form)
+
+
+def _rates(root: Table) -> RatesStage | None:
+    if not root.has("rates"):
+        return None
+    rt = root.table("rates")
+    rt.unknown_keys(["c1", "k1"])
+    return RatesStage(_v3(rt, "c1", positive=True, hi=40.0), _v3(rt, "k1", 0.0, nonnegative=True))
 
 
 def _common(root: Table) -> tuple[float, float, float, str]:
@@ -172,7 +195,7 @@ def load_gains(path: str | Path) -> Gains:
     name = ct.string("name", Path(path).stem)
     wf, zf, tilt, ext_yaw = _common(root)
     if kind == "pid":
-        root.unknown_keys(["controller", "command_filter", "limits", "position", "attitude"])
+        root.unknown_keys(["controller", "command_filter", "limits", "position", "attitude", "rates"])
         pt, at = root.table("position"), root.table("attitude")
         pt.unknown_keys(["kp", "kd", "ki"])
         at.unknown_keys(["kp", "kd", "ki"])
@@ -180,9 +203,9 @@ def load_gains(path: str | Path) -> Gains:
             name, str(path),
             _v3(pt, "kp", positive=True), _v3(pt, "kd", positive=True), _v3(pt, "ki", nonnegative=True),
             _v3(at, "kp", positive=True), _v3(at, "kd", positive=True), _v3(at, "ki", nonnegative=True),
-            wf, zf, tilt, extraction_yaw=ext_yaw,
+            wf, zf, tilt, extraction_yaw=ext_yaw, rates=_rates(root),
         )
-    root.unknown_keys(["controller", "command_filter", "limits", "position", "attitude"])
+    root.unknown_keys(["controller", "command_filter", "limits", "position", "attitude", "rates"])
     pt, at = root.table("position"), root.table("attitude")
     sections = ["gamma", "mu", "lambda", "b1", "b2"]
     if kind == "ftc":
@@ -191,12 +214,12 @@ def load_gains(path: str | Path) -> Gains:
     at.unknown_keys(sections)
     if kind == "ftc":
         pa, aa = _adaptation(pt.table("adaptation"), True), _adaptation(at.table("adaptation"), False)
-        pe, ae = _eso(pt.table("eso")), _eso(at.table("eso"))
+        pe, ae = _eso(pt.table("eso"), position=True), _eso(at.table("eso"))
     else:  # NTSM baseline: no adaptation, no ESO (these values are never used)
         pa = aa = AdaptationGains(1.0, 1.0, 0.3, 1.0)
         pe = ae = EsoGains((1.0,) * 3, (1.0,) * 3, (0.1,) * 3, 0.5, 0.25, 1.0)
     return FtcGains(name, str(path), _ntsm(pt), _ntsm(at), pa, aa, pe, ae, kind == "ftc",
-                    kind == "ftc", wf, zf, tilt, kind, extraction_yaw=ext_yaw)
+                    kind == "ftc", wf, zf, tilt, kind, rates=_rates(root), extraction_yaw=ext_yaw)
 
 
 def default_gains_path(kind: str, gains_dir: Path = CONTROLLERS_DIR) -> Path:

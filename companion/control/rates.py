@@ -24,9 +24,10 @@ Every output is finite and within its limits; a non-finite measurement gives no 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from companion.control.common import Measurement, wrap_pi
 from companion.control.factory import Controller
@@ -51,6 +52,15 @@ class RatesStageGains:
 # fault runs. Kept at 16 for the estimator; at 16 the PID's x/y is not at its best (README).
 FTC_RATES = RatesStageGains(c1=(16.0, 16.0, 2.8), eso_bandwidth_rad_s=0.0)
 PID_RATES = RatesStageGains(c1=(16.0, 16.0, 2.8), k1=(0.0, 0.0, 0.0), eso_bandwidth_rad_s=0.0)
+
+
+def rates_stage_for(gains: Any) -> RatesStageGains:
+    """The attitude stage a gain file asks for (its ``[rates]`` table), else the shipped one per kind."""
+    base = PID_RATES if gains.kind == "pid" else FTC_RATES
+    r = getattr(gains, "rates", None)
+    if r is None:
+        return base
+    return dataclasses.replace(base, c1=r.c1, k1=(0.0, 0.0, 0.0) if gains.kind == "pid" else r.k1)
 
 
 class RatesSetpoint(NamedTuple):

@@ -26,7 +26,7 @@ from typing import Any
 from companion.control.common import measure
 from companion.control.factory import make_controller
 from companion.control.gains import Gains, load_gains
-from companion.control.rates import FTC_RATES, PID_RATES, RatesCascade
+from companion.control.rates import RatesCascade, rates_stage_for
 from companion.estimation.rotor_fault import RotorEstimatorBase, make_estimator
 from companion.vehicle import FIRMWARE_PARAMS, VehicleModel, load_vehicle
 from sitl.campaign.conditions import (
@@ -221,7 +221,7 @@ def fly_rates(g: Gains, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleModel,
     core = AutopilotCore(veh, px4_params(veh))
     core.armed = True
     core.nav_state = core.user_mode = "OFFBOARD"
-    stage = PID_RATES if g.kind == "pid" else FTC_RATES
+    stage = rates_stage_for(g)
     rm = core.rate_max
     stage = dataclasses.replace(stage, rate_max_rad_s=(rm[0], rm[1], rm[2]))  # as the service reads MC_*RATE_MAX
     cascade = RatesCascade(make_controller(g, ctrl_vehicle), ctrl_vehicle, stage)

@@ -1,0 +1,75 @@
+"""CONTROL_SPEC 2.6.1's thrust-axis ESO (``[position.eso] form = "thrust_axis"``) and the gain files'
+``[rates]`` attitude stage."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from companion.config import ConfigError
+from companion.control.ftc import BacksteppingNtsmController
+from companion.control.gains import CONTROLLERS_DIR, load_gains
+from companion.control.rates import FTC_RATES, PID_RATES, rates_stage_for
+from companion.vehicle import VehicleModel
+
+
+def test_estimates_a_thrust_loss_along_a_turning_tilted_body_axis(vehicle: VehicleModel) -> None:
+    """A point mass whose thrust axis is tilted 22 deg and turns at pi rad/s (the helix): the rotors
+    give 3 N less than commanded. The scalar estimate must find -3 N; a world-frame ESO would see a
+    0.5 m/s^2 sinusoid on each horizontal axis instead."""
+    g = load_gains(CONTROLLERS_DIR / "ftc_rates_ta.toml")
+    ctrl = BacksteppingNtsmController(g, vehicle)
+    assert ctrl.thrust_axis
+    m, grav, dt = vehicle.total_mass_kg, vehicle.gravity_m_s2, 0.004
+    tilt = math.radians(22.0)
+    p, v = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+    ctrl.ta_z1, ctrl.ta_z2 = list(p), list(v)
+    commanded = m * grav / math.cos(tilt)
+    est = []
+    for k in range(1500):  # 6 s
+        psi = math.pi * k * dt
+        bz = (math.sin(tilt) * math.cos(psi), math.sin(tilt) * math.sin(psi), math.cos(tilt))
+        ctrl._thrust_axis_eso((p[0], p[1], p[2]), bz, commanded, dt)
+        a = [(commanded - 3.0) / m * bz[i] - (grav if i == 2 else 0.0) for i in range(3)]
+        for i in range(3):
+            p[i] += dt * v[i] + 0.5 * dt * dt * a[i]
+            v[i] += dt * a[i]
+        est.append(ctrl.dT_hat)
+    # measured: -2.93 N at 1 s, within 0.013 N of -3 N from 1.5 s on
+    assert max(abs(x + 3.0) for x in est[375:]) < 0.02
+
+
+def test_the_gain_files_rates_table_sets_the_attitude_stage() -> None:
+    ta = load_gains(CONTROLLERS_DIR / "ftc_rates_ta.toml")
+    assert rates_stage_for(ta).c1 == (8.0, 8.0, 2.8) and rates_stage_for(ta).k1 == (0.5, 0.5, 0.2)
+    pid8 = load_gains(CONTROLLERS_DIR / "pid_c8.toml")
+    assert rates_stage_for(pid8).c1 == (8.0, 8.0, 2.8) and rates_stage_for(pid8).k1 == (0.0, 0.0, 0.0)
+    # without the table: the shipped stages (c1 = 16)
+    assert rates_stage_for(load_gains(CONTROLLERS_DIR / "ftc_rates.toml")) == FTC_RATES
+    assert rates_stage_for(load_gains(CONTROLLERS_DIR / "pid.toml")) == PID_RATES
+
+
+@pytest.mark.parametrize(("edit", "key"), [
+    (('c1 = [8.0, 8.0, 2.8] # 1/s roll, pitch, yaw', 'c1 = [80.0, 8.0, 2.8]'), "rates.c1[0]"),
+    (('form = "thrust_axis"', 'form = "body"'), "position.eso.form"),
+    (('k1 = [0.5, 0.5, 0.2]\n', 'k1 = [0.5, 0.5, 0.2]\nlambda = 0.7\n'), "rates.lambda"),
+])
+def test_bad_rates_or_eso_form_names_the_key(tmp_path: Path, edit: tuple[str, str], key: str) -> None:
+    text = (CONTROLLERS_DIR / "ftc_rates_ta.toml").read_text()
+    assert edit[0] in text
+    p = tmp_path / "g.toml"
+    p.write_text(text.replace(edit[0], edit[1]))
+    with pytest.raises(ConfigError) as exc:
+        load_gains(p)
+    assert exc.value.key == key
+
+
+def test_attitude_eso_has_no_form_key(tmp_path: Path) -> None:
+    text = (CONTROLLERS_DIR / "ftc_rates_ta.toml").read_text()
+    p = tmp_path / "g.toml"
+    p.write_text(text.replace("[attitude.eso]\n", '[attitude.eso]\nform = "thrust_axis"\n'))
+    with pytest.raises(ConfigError, match="unknown key") as exc:
+        load_gains(p)
+    assert exc.value.key == "attitude.eso.form"
