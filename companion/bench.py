@@ -24,8 +24,8 @@ from typing import Any
 
 from companion.control.common import measure
 from companion.control.factory import make_controller
-from companion.control.gains import CONTROLLERS_DIR
-from companion.control.rates import FTC_RATES, RatesCascade
+from companion.control.gains import CONTROLLERS_DIR, load_gains
+from companion.control.rates import RatesCascade, rates_stage_for
 from companion.link.ports import free_udp_ports
 from companion.rotation import euler_to_quat
 from companion.trajectory import Helix
@@ -33,7 +33,8 @@ from companion.vehicle import FIRMWARE_PARAMS, VehicleModel
 
 
 def controller_step_us(vehicle: VehicleModel, steps: int = 1000, blocks: int = 15) -> float:
-    casc = RatesCascade(make_controller(CONTROLLERS_DIR / "ftc_rates.toml", vehicle), vehicle, FTC_RATES)
+    gains = load_gains(CONTROLLERS_DIR / "ftc_rates_ta.toml")  # the companion's default FTC
+    casc = RatesCascade(make_controller(gains, vehicle), vehicle, rates_stage_for(gains))
     traj = Helix()
     q = euler_to_quat(0.02, -0.01, 0.005)
     ms = [measure(k * 4e-3, (0.01, -0.02, 0.03), (1.2, 0.1, 0.25), q, (0.1, -0.05, 0.02)) for k in range(steps)]

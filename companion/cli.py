@@ -13,7 +13,9 @@ from companion.control.gains import CONTROLLERS_DIR
 from companion.mission import MISSIONS_DIR, load_mission
 from companion.vehicle import DEFAULT_VEHICLE, load_vehicle
 
-CONTROLLERS = {"ftc": CONTROLLERS_DIR / "ftc_rates.toml", "pid": CONTROLLERS_DIR / "pid.toml"}
+# ftc: the thrust-axis FTC (CONTROL_SPEC 2.6.1) at c1 = 8, the default since issue #10's campaigns
+# (ftc_rates.toml, the world-frame ESO at c1 = 16, stays for --gains); pid: the paper-gain PID at c1 = 16
+CONTROLLERS = {"ftc": CONTROLLERS_DIR / "ftc_rates_ta.toml", "pid": CONTROLLERS_DIR / "pid.toml"}
 # the torque path is the full paper scheme on real rotors: ftc_rates.toml is a rates-cascade gain
 # set, and ftc_tuned.toml's 4x ESO diverges with a 30 ms motor (see ftc_rotor.toml's header)
 CONTROLLERS_TORQUE = {"ftc": CONTROLLERS_DIR / "ftc_rotor.toml", "pid": CONTROLLERS_DIR / "pid.toml"}

@@ -41,7 +41,7 @@ duration_s = 2.0
 scenario = "{FP / 'scenarios' / 'nofault.toml'}"
 vehicle = "{FP / 'vehicles' / 'aerial_manipulator.toml'}"
 controllers = [{ctrl}]
-controllers_rates = ["{FP / 'controllers' / 'ftc_rates.toml'}", "{FP / 'controllers' / 'pid.toml'}"]
+controllers_rates = ["{FP / 'controllers' / 'ftc_rates_ta.toml'}", "{FP / 'controllers' / 'pid_c8.toml'}"]
 {campaign}
 {body}
 """

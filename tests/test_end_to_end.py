@@ -36,9 +36,10 @@ def test_lockstep_flight_completes_and_ftc_beats_pid(tmp_path) -> None:
     # lockstep is reproducible: the same flight twice gives the same numbers, to the bit
     assert again["rmse_m"] == ftc["rmse_m"] and again["rho_hat"] == ftc["rho_hat"]
     assert again["alarms"] == ftc["alarms"]
-    # a 30 % loss on rotor 1: measured FTC 16.2/13.3/20.5 mm, PID 19.4/23.0/89.2 mm (PID sags)
-    assert all(f < p for f, p in zip(ftc["rmse_m"], pid["rmse_m"], strict=True))
-    assert ftc["rmse_m"][2] < 0.4 * pid["rmse_m"][2]
+    # a 30 % loss on rotor 1: measured FTC (ftc_rates_ta, the default) 8.1/7.4/15.4 mm, PID (pid.toml,
+    # c1 = 16) 19.4/23.0/89.2 mm (PID sags)
+    assert all(f < 0.5 * p for f, p in zip(ftc["rmse_m"], pid["rmse_m"], strict=True))
+    assert max(ftc["rmse_m"]) < 0.018
     # the per-rotor estimator (box_ls) finds the faulty rotor from telemetry alone: measured 0.96-0.98 s
     # after the onset, final estimates 0.694-0.701 (truth 0.70), the others >= 0.988
     for r in (ftc, pid):
@@ -59,9 +60,9 @@ def test_lockstep_with_one_frame_of_lag_is_reproducible_too(tmp_path) -> None:
     a, b = runs
     assert a["exit_code"] == 0 and a["tracking_samples"] > 1500 and a["sitl_lockstep_timeouts"] <= 1
     assert a["rmse_m"] == b["rmse_m"] and a["alarms"] == b["alarms"]
-    # the extra 4 ms of delay costs tracking: measured 23.1/21.1/41.5 mm (lag 0: 16.2/13.3/20.5; with
-    # the rls estimator 22.0/19.7/35.9)
-    assert max(a["rmse_m"]) < 0.046
+    # the thrust-axis FTC hardly notices the extra 4 ms: measured 8.0/7.4/15.5 mm (lag 0: 8.1/7.4/15.4;
+    # ftc_rates.toml's world-frame ESO went from 16.2/13.3/20.5 to 23.1/21.1/41.5)
+    assert max(a["rmse_m"]) < 0.018
 
 
 def test_torque_path_with_a_rotor_fault_ftc_beats_pid(tmp_path) -> None:

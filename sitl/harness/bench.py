@@ -203,7 +203,7 @@ def lockstep_benchmarks(sim_seconds: float = 6.0, setpoint_hz: float = 250.0) ->
 
 def campaign_benchmarks(runs: int = 3) -> dict[str, float]:
     """What a campaign costs per vehicle-step (one worker, in process): median over ``runs`` runs of
-    ``sitl.campaign.run.run_task`` flying ftc_rotor + pid_rotor on the torque path and ftc_rates + pid
+    ``sitl.campaign.run.run_task`` flying ftc_rotor + pid_rotor on the torque path and ftc_rates_ta + pid_c8
     on the rates path, 4 s of a 30 % loss on rotor 1 with the arm swinging (estimator included)."""
     import time
 
@@ -213,7 +213,7 @@ def campaign_benchmarks(runs: int = 3) -> dict[str, float]:
     fp = FIRMWARE_PARAMS
     cond = {"fault.kind": "loe", "fault.rotor": 1, "fault.effectiveness": 0.7, "fault.onset_s": 1.0}
     out: dict[str, float] = {}
-    for path, ctrls in (("torque", ("ftc_rotor", "pid_rotor")), ("rates", ("ftc_rates", "pid"))):
+    for path, ctrls in (("torque", ("ftc_rotor", "pid_rotor")), ("rates", ("ftc_rates_ta", "pid_c8"))):
         task = RunTask(0, cond, str(fp / "scenarios" / "nofault.toml"),
                        str(fp / "vehicles" / "aerial_manipulator.toml"),
                        tuple(str(fp / "controllers" / f"{c}.toml") for c in ctrls), "rotor", path, 4.0, 1.0,

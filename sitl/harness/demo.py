@@ -127,7 +127,7 @@ def flight_result(r: dict[str, Any]) -> str:
 
 
 def _print_table(results: dict[str, dict[str, Any]]) -> None:
-    print(f"{'controller':<11} {'RMSE x/y/z [mm]':<19} {'max|e| x/y/z [mm]':<19} {'rho_hat rotors 1-4':<24} "
+    print(f"{'controller':<13} {'RMSE x/y/z [mm]':<19} {'max|e| x/y/z [mm]':<19} {'rho_hat rotors 1-4':<24} "
           f"{'alarm':<18} {'latency med/p99 [ms]':<21} result")
     for r in results.values():
         lat = r["latency_ms"]
@@ -137,7 +137,7 @@ def _print_table(results: dict[str, dict[str, Any]]) -> None:
         al = r["alarms"][0] if r["alarms"] else None
         fault_t = r["fault"].get("t_s")
         al_s = "none" if al is None else f"rotor {al['rotor']} +{al['t_s'] - fault_t:.2f} s" if fault_t else "-"
-        print(f"{r['controller']:<11} {_mm(r['rmse_m']):<19} {_mm(r['mae_m']):<19} {rho:<24} {al_s:<18} "
+        print(f"{r['controller']:<13} {_mm(r['rmse_m']):<19} {_mm(r['mae_m']):<19} {rho:<24} {al_s:<18} "
               f"{lat_s:<21} {ok} ({r['wall_s']:.1f} s wall)")
     f = results["ftc"]
     for key in [k for k in results if k != "ftc"]:
@@ -155,7 +155,9 @@ def _print_table(results: dict[str, dict[str, Any]]) -> None:
 def run_demo(realtime_speed: float | None = None) -> int:
     clock = "--lockstep" if realtime_speed is None else f"--realtime --speed {realtime_speed:g}"
     print(f"make demo: sitl run {clock} flying companion run over MAVLink (127.0.0.1), the paper's helix")
-    print("with the arm swinging; 30 % loss of effectiveness on rotor 1 from 1 s into the helix.\n")
+    print("with the arm swinging; 30 % loss of effectiveness on rotor 1 from 1 s into the helix.")
+    print("Rates path: FTC ftc_rates_ta.toml (thrust-axis ESO, attitude stage c1 = 8 1/s); PID pid.toml (c1 = 16)")
+    print("and pid_c8.toml (c1 = 8, the FTC's attitude stage):\n")
     for output in ("rates", "torque"):
         if output == "torque":
             print("The same flight on the torque path (--output torque: U1 and body torques through PX4's mix,")
@@ -164,6 +166,8 @@ def run_demo(realtime_speed: float | None = None) -> int:
             print("pid_rotor.toml (attitude gains re-tuned for the motors):")
         results = {}
         runs: list[tuple[str, str, Path | None]] = [("ftc", "ftc", None), ("pid", "pid", None)]
+        if output == "rates":  # the PID at the FTC's attitude stage (c1 = 8) as well as at the shipped 16
+            runs.append(("pid_c8", "pid", FIRMWARE_PARAMS / "controllers" / "pid_c8.toml"))
         if output == "torque":
             runs.append(("pid_rotor", "pid", FIRMWARE_PARAMS / "controllers" / "pid_rotor.toml"))
         for key, ctrl, gains in runs:
@@ -174,7 +178,8 @@ def run_demo(realtime_speed: float | None = None) -> int:
         _print_table(results)
     print("max|e|: the largest absolute tracking error per axis (the tables' MAE).")
     print("rho_hat: the companion's per-rotor effectiveness estimate from telemetry alone (truth 0.70/1/1/1);")
-    print("alarm: the first rotor it flagged (lowest estimate, < 0.8 for 1 s) and how long after the onset.\n")
+    print("alarm: the first rotor it flagged (box_ls: the lowest estimate, below 0.85, its CUSUM of the loss past "
+          "0.05 s) and how long after the onset.\n")
     from sitl.cli import main as sitl_main
 
     print("In-process reproduction of the paper (no MAVLink), Case 1:")
