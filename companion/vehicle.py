@@ -148,6 +148,13 @@ class VehicleModel:
         M = self.total_mass_kg
         return (Jxx - Sz * Sz / M, Jyy - (Sx * Sx + Sz * Sz) / M, Jzz - Sx * Sx / M)
 
+    def allocation_rows(self) -> list[list[float]]:
+        """B: rotor thrusts [N] -> (U1 [N], roll, pitch, yaw moment [N*m]) in FLU; rows U1, tau_x, tau_y,
+        tau_z, columns rotors 1..4 (thrust, r x thrust with rotors in the body x-y plane, yaw reaction)."""
+        rs = self.rotors
+        return [[1.0] * len(rs.rotors), [r.position_m[1] for r in rs.rotors], [-r.position_m[0] for r in rs.rotors],
+                [r.yaw_sign * rs.yaw_moment_per_thrust_m for r in rs.rotors]]
+
     @property
     def hover_thrust_per_rotor_n(self) -> float:
         return self.total_mass_kg * self.gravity_m_s2 / len(self.rotors.rotors)

@@ -18,10 +18,7 @@ class QuadXAllocator:
         self.t_max = rs.max_thrust_n
         self.rotors = rs.rotors
         # B rows: U1, tau_x, tau_y, tau_z ; columns: rotors
-        B = [[1.0] * 4,
-             [r.position_m[1] for r in rs.rotors],
-             [-r.position_m[0] for r in rs.rotors],
-             [r.yaw_sign * rs.yaw_moment_per_thrust_m for r in rs.rotors]]
+        B = vehicle.allocation_rows()
         self.B = B
         Binv = _inv4(B)
         # columns of B^-1: the rotor-thrust direction of each generalized input

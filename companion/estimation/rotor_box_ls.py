@@ -56,8 +56,7 @@ class BoxLsRotorEstimator(RotorEstimatorBase):
         self.J = v.composite_inertia_diag_kg_m2()
         J = self.J
         self.Jg = (J[1] - J[2], J[2] - J[0], J[0] - J[1])
-        self.A = [[1.0] * 4, [r.position_m[1] for r in rs.rotors], [-r.position_m[0] for r in rs.rotors],
-                  [r.yaw_sign * rs.yaw_moment_per_thrust_m for r in rs.rotors]]
+        self.A = v.allocation_rows()
         W = self.cfg.weights
         A = self.A
         self.H = [[sum(W[r] * A[r][i] * A[r][j] for r in range(4)) for j in range(4)] for i in range(4)]

@@ -91,8 +91,7 @@ class RotorFaultEstimator(RotorEstimatorBase):
         self.J = v.composite_inertia_diag_kg_m2()
         self.Jf = (v.inertia_kg_m2[1][1] - v.inertia_kg_m2[2][2], v.inertia_kg_m2[2][2] - v.inertia_kg_m2[0][0],
                    v.inertia_kg_m2[0][0] - v.inertia_kg_m2[1][1])
-        self.rows = [[1.0] * 4, [r.position_m[1] for r in rs.rotors], [-r.position_m[0] for r in rs.rotors],
-                     [r.yaw_sign * rs.yaw_moment_per_thrust_m for r in rs.rotors]]
+        self.rows = v.allocation_rows()
         self.tau_m = rs.motor_time_constant_s
         self.reset()
 
