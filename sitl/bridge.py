@@ -151,7 +151,6 @@ class Bridge:
         self.t = 0.0
         self.pinned_steps = 0
         self.nav_at_release: str | None = None  # with --start reference: who flies at the release
-        self.dt = 1.0 / cfg.physics_hz
         self.steps_per_frame = max(1, round(cfg.physics_hz / cfg.frame_hz))
         self.tlog = TlogWriter(cfg.tlog) if cfg.tlog else None
         key = load_signing_key(cfg.signing_key) if cfg.signing_key else None
@@ -187,15 +186,7 @@ class Bridge:
         self.hb_next = 0.0
 
     def _start_in_air(self) -> None:
-        """Armed and flying (as after a pilot's take-off), in Hold; the land detector agrees."""
-        core = self.core
-        core.step(0.0, self.state, self.dt)  # the core sees the state before it arms
-        core.arm(0.0, True, force=True)
-        land = core.land
-        land.landed = land.maybe_landed = land.ground_contact = False
-        core.taken_off = True
-        core._capture_hold()
-        core.motor_signal = list(self.state.motor_signal)
+        self.core.start_airborne(0.0, self.state, self.dt)
 
     # -- lifecycle -------------------------------------------------------------------------------
 

@@ -187,6 +187,18 @@ class AutopilotCore:
         self._disarm("external command" + (" (forced)" if force else ""))
         return True, "disarmed"
 
+    def start_airborne(self, t: float, state: Any, dt: float) -> None:
+        """A sim-only start (``sitl run --start reference``): armed and flying, as after a pilot's
+        take-off, holding where the vehicle is, the land detector saying 'in air', the motor outputs
+        at the vehicle's trim."""
+        self.step(t, state, dt)  # the core sees the state before it arms
+        self.arm(t, True, force=True)
+        land = self.land
+        land.landed = land.maybe_landed = land.ground_contact = False
+        self.taken_off = True
+        self._capture_hold()
+        self.motor_signal = list(state.motor_signal)
+
     def _deny(self, text: str) -> tuple[bool, str]:
         self._say(MAV_SEVERITY_CRITICAL, text)
         self._event("denied", text)
