@@ -50,18 +50,11 @@ class BoxLsRotorEstimator(RotorEstimatorBase):
     cfg: BoxLsConfig = field(default_factory=BoxLsConfig)
 
     def __post_init__(self) -> None:
-        v = self.vehicle
-        rs = v.rotors
-        self.m = v.total_mass_kg
-        self.J = v.composite_inertia_diag_kg_m2()
-        J = self.J
-        self.Jg = (J[1] - J[2], J[2] - J[0], J[0] - J[1])
-        self.A = v.allocation_rows()
-        W = self.cfg.weights
-        A = self.A
+        self._model(self.vehicle)
+        J, A, W = self.J, self.rows, self.cfg.weights
+        self.Jg = (J[1] - J[2], J[2] - J[0], J[0] - J[1])  # gyroscopic terms with Jc too (spec 2.7)
         self.H = [[sum(W[r] * A[r][i] * A[r][j] for r in range(4)) for j in range(4)] for i in range(4)]
         self.AtW = [[W[r] * A[r][i] for r in range(4)] for i in range(4)]
-        self.tau_m = rs.motor_time_constant_s
         self.reset()
 
     def reset(self) -> None:
@@ -154,7 +147,7 @@ class BoxLsRotorEstimator(RotorEstimatorBase):
             g[0] += a_g * (T[i] - g[0])
             g[1] += a_g * (g[0] - g[1])
             tf[i] = g[1]
-        A, J, Jg = self.A, self.J, self.Jg
+        A, J, Jg = self.rows, self.J, self.Jg
         gyro = (Jg[0] * w[1] * w[2], Jg[1] * w[2] * w[0], Jg[2] * w[0] * w[1])
         r = [0.0] * 4
         for k in range(3):

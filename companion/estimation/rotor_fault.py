@@ -50,6 +50,15 @@ class RotorEstimatorBase(ABC):
 
     alarms: list[tuple[int, float, float]]
 
+    def _model(self, v: VehicleModel) -> None:
+        """What both estimators take from the vehicle file: mass, the rotor-to-wrench rows, the motor
+        lag, and the inertia. The arm's joints are not in the telemetry: the composite inertia with the
+        arm hanging (27 % above the body's in roll/pitch; the body's alone reads as a lost rotor)."""
+        self.m = v.total_mass_kg
+        self.J = v.composite_inertia_diag_kg_m2()
+        self.rows = v.allocation_rows()
+        self.tau_m = v.rotors.motor_time_constant_s
+
     @property
     @abstractmethod
     def rho_hat(self) -> list[float]: ...
@@ -84,15 +93,10 @@ class RotorFaultEstimator(RotorEstimatorBase):
 
     def __post_init__(self) -> None:
         v = self.vehicle
-        rs = v.rotors
-        self.m = v.total_mass_kg
-        # the arm's joints are not in the telemetry: use the composite inertia with it hanging
-        # (27 % above the body's in roll/pitch; the body's alone reads as a loss of effectiveness)
-        self.J = v.composite_inertia_diag_kg_m2()
+        self._model(v)
+        # gyroscopic terms with the body's own inertia (CONTROL_SPEC 2.7 uses the composite one)
         self.Jf = (v.inertia_kg_m2[1][1] - v.inertia_kg_m2[2][2], v.inertia_kg_m2[2][2] - v.inertia_kg_m2[0][0],
                    v.inertia_kg_m2[0][0] - v.inertia_kg_m2[1][1])
-        self.rows = v.allocation_rows()
-        self.tau_m = rs.motor_time_constant_s
         self.reset()
 
     def reset(self) -> None:
