@@ -87,8 +87,7 @@ class BoxLsRotorEstimator(RotorEstimatorBase):
 
     def update(self, t: float, motor_signals: list[float], specific_force_flu: tuple[float, float, float],
                body_rates_flu: tuple[float, float, float]) -> list[tuple[int, float, float]]:
-        vals = [*motor_signals, *specific_force_flu, *body_rates_flu]
-        if len(motor_signals) != 4 or not all(math.isfinite(x) for x in vals):
+        if not self.valid_sample(motor_signals, specific_force_flu, body_rates_flu):
             return []
         if self.t_last is None:
             self._start(t, motor_signals, body_rates_flu)

@@ -59,6 +59,11 @@ class RotorEstimatorBase(ABC):
         self.rows = v.allocation_rows()
         self.tau_m = v.rotors.motor_time_constant_s
 
+    @staticmethod
+    def valid_sample(s: list[float], f: tuple[float, float, float], w: tuple[float, float, float]) -> bool:
+        """Four motor signals and finite numbers throughout: anything else is dropped, changing nothing."""
+        return len(s) == 4 and all(math.isfinite(x) for x in (*s, *f, *w))
+
     @property
     @abstractmethod
     def rho_hat(self) -> list[float]: ...
@@ -124,8 +129,7 @@ class RotorFaultEstimator(RotorEstimatorBase):
     def update(self, t: float, motor_signals: list[float], specific_force_flu: tuple[float, float, float],
                body_rates_flu: tuple[float, float, float]) -> list[tuple[int, float, float]]:
         """One sample; returns the alarms raised by it (rotor number 1..4, t, rho_hat)."""
-        vals = [*motor_signals, *specific_force_flu, *body_rates_flu]
-        if len(motor_signals) != 4 or not all(math.isfinite(x) for x in vals):
+        if not self.valid_sample(motor_signals, specific_force_flu, body_rates_flu):
             return []
         if self.t_last is None:
             self.t_last = t
