@@ -22,6 +22,16 @@ def quat_to_matrix(q: Sequence[float]) -> tuple[tuple[float, float, float], ...]
     )
 
 
+def world_to_body(q: Sequence[float], v: Sequence[float]) -> tuple[float, float, float]:
+    """R^T v: a world-frame vector (z up) in the body frame (FLU), for the body-to-world quaternion q.
+    Written out: it runs for every telemetry sample (the SITL's ODOMETRY and HIGHRES_IMU, and the
+    campaigns' estimator input, which must be the same numbers)."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    return ((1 - 2 * (y * y + z * z)) * v[0] + 2 * (x * y + w * z) * v[1] + 2 * (x * z - w * y) * v[2],
+            2 * (x * y - w * z) * v[0] + (1 - 2 * (x * x + z * z)) * v[1] + 2 * (y * z + w * x) * v[2],
+            2 * (x * z + w * y) * v[0] + 2 * (y * z - w * x) * v[1] + (1 - 2 * (x * x + y * y)) * v[2])
+
+
 def quat_to_euler(q: Sequence[float]) -> tuple[float, float, float]:
     """(roll, pitch, yaw) [rad] of a unit quaternion, ZYX convention."""
     w, x, y, z = q[0], q[1], q[2], q[3]

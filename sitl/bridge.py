@@ -40,7 +40,7 @@ from typing import Any
 
 from companion.link import frames
 from companion.link.signing import load_signing_key
-from companion.rotation import quat_to_euler
+from companion.rotation import quat_to_euler, world_to_body
 from companion.vehicle import DEFAULT_VEHICLE, VehicleModel, load_vehicle
 from sitl.autopilot.core import AutopilotCore, Setpoint, decode_custom_mode
 from sitl.autopilot.params import INT32, ParamError, ParamStore, load_qgc_params, vehicle_params
@@ -377,11 +377,7 @@ class Bridge:
             return mavlink.MAVLink_local_position_ned_message(self._t_ms(), *pos, *vel)
         if name == "ODOMETRY":
             # pose in MAV_FRAME_LOCAL_NED, twist in the body (MAV_FRAME_BODY_FRD) as PX4 sends it
-            w, x, y, z = s.attitude_q
-            Rt = ((1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)),
-                  (2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)),
-                  (2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)))
-            vb = frames.flu_to_frd([sum(Rt[i][k] * s.velocity_m_s[k] for k in range(3)) for i in range(3)])
+            vb = frames.flu_to_frd(world_to_body(s.attitude_q, s.velocity_m_s))
             nan21 = [math.nan] * 21
             return mavlink.MAVLink_odometry_message(self._t_us(), mavlink.MAV_FRAME_LOCAL_NED,
                                                     mavlink.MAV_FRAME_BODY_FRD, *pos, q, *vb, *rates, nan21, nan21,
@@ -390,12 +386,7 @@ class Bridge:
             g = self.vehicle.gravity_m_s2
             a = self._accel_world
             f_world = (a[0], a[1], a[2] + g)  # specific force (what an accelerometer reads)
-            w, x, y, z = s.attitude_q
-            Rt = ((1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)),
-                  (2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)),
-                  (2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)))
-            fb = [sum(Rt[i][k] * f_world[k] for k in range(3)) for i in range(3)]
-            acc = list(frames.flu_to_frd(fb))
+            acc = list(frames.flu_to_frd(world_to_body(s.attitude_q, f_world)))
             gyr = list(rates)
             if self.params.get("SIM_IMU_NOISE"):
                 for i, sd in enumerate((0.05, 0.05, 0.05)):

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -145,12 +146,6 @@ def cmd_campaign_run(args: argparse.Namespace) -> int:
 
     spec = load_spec(args.spec)
     path = args.path or spec.path
-    if path == "rates" and spec.fault_model != "rotor":
-        print(f"sitl campaign: {spec.source}: the rates path needs fault_model = 'rotor' (PX4's mixer drives "
-              "rotors; the paper's Eq. 8 model acts on U1..U4, which only the torque path has)", file=sys.stderr)
-        return 2
-    import os
-
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     opts = CampaignOptions(runs=args.runs or spec.runs, seed=spec.seed if args.seed is None else args.seed,
                            path=path, transport=args.transport, workers=workers, dask=args.dask, quiet=args.quiet,
@@ -171,7 +166,7 @@ def cmd_campaign_run(args: argparse.Namespace) -> int:
 
 
 def cmd_campaign_report(args: argparse.Namespace) -> int:
-    from sitl.campaign.execute import read_records, write_summary
+    from sitl.campaign.execute import SPEED_KEYS, read_records, write_summary
     from sitl.campaign.report import summary_table, write_plots
     from sitl.campaign.stats import summarize
 
@@ -182,8 +177,7 @@ def cmd_campaign_report(args: argparse.Namespace) -> int:
     ident = json.loads(marker.read_text())
     records = read_records(args.dir / "runs.jsonl")
     old = json.loads((args.dir / "summary.json").read_text()) if (args.dir / "summary.json").exists() else {}
-    speed = {k: old[k] for k in ("wall_s", "runs_flown", "runs_per_s", "vehicle_steps_per_s", "workers", "executor")
-             if k in old}  # the speed of the last `run` into this directory
+    speed = {k: old[k] for k in SPEED_KEYS if k in old}  # the speed of the last `run` into this directory
     summary = summarize(records, ident, speed)
     write_summary(args.dir, summary)
     if args.json:

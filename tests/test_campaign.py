@@ -251,6 +251,17 @@ def test_a_flight_that_raises_is_recorded_and_the_campaign_goes_on(tmp_path: Pat
     assert summary["controllers"]["pid_rotor"]["errors"] == 2 and summary["controllers"]["pid_rotor"]["flown"] == 0
 
 
+def test_paths_and_transports_that_cannot_fly_are_refused_before_anything_flies(tmp_path: Path) -> None:
+    spec = load_spec(write_spec(tmp_path, FAULTS))
+    with pytest.raises(CampaignError, match="--transport mavlink confirms the rates path"):
+        run_campaign(spec, tmp_path / "m", CampaignOptions(1, 7, "torque", transport="mavlink", quiet=True))
+    p = write_spec(tmp_path, "[sample.fault]\nkind = 'scenario'", name="paper.toml")
+    p.write_text(p.read_text().replace('fault_model = "rotor"', 'fault_model = "paper"'))
+    with pytest.raises(CampaignError, match="the rates path needs fault_model = 'rotor'"):
+        run_campaign(load_spec(p), tmp_path / "p", CampaignOptions(1, 7, "rates", quiet=True))
+    assert not (tmp_path / "m").exists() and not (tmp_path / "p").exists()
+
+
 def test_another_campaign_in_the_same_directory_is_refused(tmp_path: Path) -> None:
     spec = load_spec(write_spec(tmp_path, FAULTS))
     run_campaign(spec, tmp_path / "d", CampaignOptions(1, 7, "torque", quiet=True))

@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -25,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from sitl.campaign.run import RunTask, run_task
+from sitl.campaign.run import RunTask, cached_gains, run_task
 from sitl.campaign.spec import CampaignSpec
 
 
@@ -43,6 +44,20 @@ class CampaignOptions:
     dask: str | None = None  # scheduler address, or "local"
     quiet: bool = False
     estimator: str | None = None  # None: the spec's
+
+
+# what a run into a directory measured about itself; `report` keeps them from the last run
+SPEED_KEYS = ("wall_s", "runs_flown", "runs_per_s", "vehicle_steps_per_s", "workers", "executor")
+
+
+def check_options(spec: CampaignSpec, opts: CampaignOptions) -> None:
+    """Refuse, before anything flies, what a path or transport cannot do."""
+    if opts.path == "rates" and spec.fault_model != "rotor":
+        raise CampaignError(f"{spec.source}: the rates path needs fault_model = 'rotor' (PX4's mixer drives rotors; "
+                            "the paper's Eq. 8 model acts on U1..U4, which only the torque path has)")
+    if opts.transport == "mavlink" and opts.path != "rates":
+        raise CampaignError("--transport mavlink confirms the rates path (--path rates): the companion's torque "
+                            "output runs at 250 Hz, not at the in-process torque path's 1 kHz")
 
 
 def identity(spec: CampaignSpec, opts: CampaignOptions) -> dict[str, Any]:
@@ -90,12 +105,10 @@ def read_records(path: Path, repair: bool = False) -> list[dict[str, Any]]:
 
 def tasks_to_fly(spec: CampaignSpec, opts: CampaignOptions, done: set[tuple[int, str]]) -> list[RunTask]:
     """One task per run that still misses a controller, with only the missing controllers."""
-    from sitl.campaign.run import cached_gains
-
     controllers = [str(p) for p in spec.controllers_for(opts.path)]
     names = {c: cached_gains(c).name for c in controllers}
     tasks = []
-    sample_spec = spec if opts.seed == spec.seed else _with_seed(spec, opts.seed)
+    sample_spec = dataclasses.replace(spec, seed=opts.seed)  # --seed overrides the spec's
     for run in range(opts.runs):
         missing = tuple(c for c in controllers if (run, names[c]) not in done)
         if not missing:
@@ -105,12 +118,6 @@ def tasks_to_fly(spec: CampaignSpec, opts: CampaignOptions, done: set[tuple[int,
                              opts.path, spec.duration_s, spec.ground_clearance_m, spec.controller_vehicle,
                              opts.seed, opts.estimator or spec.estimator))
     return tasks
-
-
-def _with_seed(spec: CampaignSpec, seed: int) -> CampaignSpec:
-    import dataclasses
-
-    return dataclasses.replace(spec, seed=seed)
 
 
 def _raise_interrupt(signum: int, frame: object) -> None:
@@ -130,6 +137,7 @@ def run_campaign(spec: CampaignSpec, out: Path, opts: CampaignOptions,
     KeyboardInterrupt (after the file is left whole) when interrupted."""
     from sitl.campaign.stats import summarize
 
+    check_options(spec, opts)
     open_dir(out, spec, opts)
     jsonl = out / "runs.jsonl"
     done = {(r["run"], r["controller"]) for r in read_records(jsonl, repair=True)}

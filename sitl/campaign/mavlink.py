@@ -42,10 +42,7 @@ FLIGHT_TIMEOUT_S = 120.0
 
 
 def fly_task_mavlink(task: RunTask) -> list[dict[str, Any]]:
-    if task.path != "rates" or task.fault_model != "rotor":
-        raise ValueError("the MAVLink transport confirms the rates path on the rotor fault model "
-                         "(--path rates; the companion's torque output runs at 250 Hz, not at the in-process 1 kHz)")
-    pr = prepare(task)
+    pr = prepare(task)  # run_campaign has refused other paths (execute.check_options)
     plant_vehicle, ctrl_vehicle, scen = pr.plant_vehicle, pr.ctrl_vehicle, pr.scenario
     duration = scen.duration_s
     out = []

@@ -49,12 +49,13 @@ def summary_table(s: dict[str, Any]) -> str:
 
 
 def write_plots(records: list[dict[str, Any]], directory: Path) -> list[Path]:
+    from sitl.campaign.stats import controller_order
     from sitl.harness.report import pyplot
 
     plt = pyplot()
     directory.mkdir(parents=True, exist_ok=True)
     feas = [r for r in records if r.get("feasible") and "error" not in r]
-    names = list(dict.fromkeys(r["controller"] for r in sorted(feas, key=lambda r: r["run"])))
+    names = controller_order(feas)
     paths = [_cdf(plt, feas, names, directory), _magnitude(plt, feas, names, directory),
              _delays(plt, feas, names, directory), _worst(plt, feas, names, directory)]
     return [p for p in paths if p is not None]

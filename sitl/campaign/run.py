@@ -28,6 +28,7 @@ from companion.control.factory import make_controller
 from companion.control.gains import Gains, load_gains
 from companion.control.rates import RatesCascade, rates_stage_for
 from companion.estimation.rotor_fault import RotorEstimatorBase, make_estimator
+from companion.rotation import world_to_body
 from companion.vehicle import FIRMWARE_PARAMS, VehicleModel, load_vehicle
 from sitl.campaign.conditions import (
     FEASIBLE_THRUST_TO_WEIGHT,
@@ -198,10 +199,7 @@ class EstimatorTap:
         dt = new.t_s - state.t_s
         v0, v1 = state.velocity_m_s, new.velocity_m_s
         f = ((v1[0] - v0[0]) / dt, (v1[1] - v0[1]) / dt, (v1[2] - v0[2]) / dt + self.g)
-        w, x, y, z = new.attitude_q  # world -> body: R^T f (as the bridge's HIGHRES_IMU)
-        fb = ((1 - 2 * (y * y + z * z)) * f[0] + 2 * (x * y + w * z) * f[1] + 2 * (x * z - w * y) * f[2],
-              2 * (x * y - w * z) * f[0] + (1 - 2 * (x * x + z * z)) * f[1] + 2 * (y * z + w * x) * f[2],
-              2 * (x * z + w * y) * f[0] + 2 * (y * z - w * x) * f[1] + (1 - 2 * (x * x + y * y)) * f[2])
+        fb = world_to_body(new.attitude_q, f)  # as the bridge's HIGHRES_IMU
         t = new.t_s
         self.estimator.update(t, list(signals), fb, new.body_rates_rad_s)
         if self.t_rho is not None and self.rho_after_onset is None and t >= self.t_rho - 1e-9:

@@ -38,7 +38,7 @@ def summarize(records: list[dict[str, Any]], ident: dict[str, Any], speed: dict[
         by_run[r["run"]][r["controller"]] = r
     runs = sorted(by_run)
     feasible = [k for k in runs if any(r.get("feasible") for r in by_run[k].values())]
-    names = _controller_order(records)
+    names = controller_order(records)
     out: dict[str, Any] = {**ident, "runs": len(runs), "feasible_runs": len(feasible),
                            "infeasible_runs": len(runs) - len(feasible)}
     out["controllers"] = {n: controller_stats([by_run[k][n] for k in feasible if n in by_run[k]]) for n in names}
@@ -50,7 +50,8 @@ def summarize(records: list[dict[str, Any]], ident: dict[str, Any], speed: dict[
     return out
 
 
-def _controller_order(records: list[dict[str, Any]]) -> list[str]:
+def controller_order(records: list[dict[str, Any]]) -> list[str]:
+    """The controllers in the order the spec lists them (as they appear in the lowest runs)."""
     seen: list[str] = []
     for r in sorted(records, key=lambda r: r["run"]):
         if r["controller"] not in seen:

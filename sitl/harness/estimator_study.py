@@ -13,6 +13,7 @@ from companion.control.factory import make_controller
 from companion.control.gains import CONTROLLERS_DIR
 from companion.control.rates import PID_RATES, RatesCascade
 from companion.estimation.rotor_fault import EstimatorConfig, RotorFaultEstimator
+from companion.rotation import world_to_body
 from companion.trajectory import Helix
 from companion.vehicle import FIRMWARE_PARAMS, VehicleModel
 from sitl.autopilot.core import AutopilotCore, Setpoint
@@ -59,13 +60,7 @@ def run_trial(vehicle: VehicleModel, rotor: int, effectiveness: float = 0.7, ons
         s = plant.step_rotor(s, u, 1e-3)
         if k % 4 == 3:
             a = [(b - c) / 1e-3 for b, c in zip(s.velocity_m_s, v0, strict=True)]
-            w, x, y, z = s.attitude_q
-            Rt = ((1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)),
-                  (2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)),
-                  (2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)))
-            f = (a[0], a[1], a[2] + g)
-            fb = (sum(Rt[0][j] * f[j] for j in range(3)), sum(Rt[1][j] * f[j] for j in range(3)),
-                  sum(Rt[2][j] * f[j] for j in range(3)))
+            fb = world_to_body(s.attitude_q, (a[0], a[1], a[2] + g))
             est.update(t - t0, list(core.motor_signal), fb, s.body_rates_rad_s)
     first = est.alarms[0] if est.alarms else None
     delay = first[1] - onset_s if first and first[0] == rotor and first[1] > onset_s else None
