@@ -32,7 +32,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                         profile=args.profile,
                         summary_json=args.summary_json,
                         signing_key=args.signing_key, tlog=args.tlog, output=args.output, baud=args.baud,
-                        estimator=args.estimator)
+                        estimator=args.estimator, motor_outputs=args.motor_outputs)
     res = CompanionService(cfg, vehicle, gains, mission).run()
     if args.json:
         print(json.dumps(res.summary))
@@ -98,6 +98,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--estimator", choices=("rls", "box_ls"), default="box_ls",
                    help="per-rotor fault estimator: box_ls (default; CONTROL_SPEC 2.7: filtered box-constrained LS, "
                         "CUSUM alarm) or rls (issue #5's ESO + recursive least squares, level-and-hold alarm)")
+    p.add_argument("--motor-outputs", choices=("auto", "pwm", "dshot", "normalized"), default="auto",
+                   help="units of ACTUATOR_OUTPUT_STATUS: auto (from PWM_MAIN_FUNCn/MINn/MAXn/TIMn and DSHOT_MIN, read "
+                        "at start), pwm or dshot (the protocol forced, ranges still read), normalized (0..1: the "
+                        "bundled SITL with SIM_ACT_NORM = 1)")
     p.add_argument("--arm", action="store_true", help="allow the companion to arm the vehicle")
     p.add_argument("--stale-ms", type=float, default=100.0, help="telemetry watchdog [ms]")
     p.add_argument("--resume-s", type=float, default=10.0,

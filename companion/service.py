@@ -47,6 +47,8 @@ from companion.control.gains import load_gains
 from companion.control.rates import RatesCascade, rates_stage_for
 from companion.estimation.rotor_fault import make_estimator
 from companion.link.autopilot import PX4_MAIN_OFFBOARD, AutopilotLink, decode_odometry
+from companion.link.dialect import ESC_STATUS_ID
+from companion.link.motor_outputs import MotorOutputReader, motor_output_param_names
 from companion.mission import Mission, MissionPlan
 from companion.trajectory import Reference
 from companion.vehicle import VehicleModel
@@ -94,6 +96,9 @@ class ServiceConfig:
     baud: int = 921600
     # the per-rotor estimator: "box_ls" (CONTROL_SPEC 2.7, the default since issue #9's campaigns) or "rls"
     estimator: str = "box_ls"
+    # how ACTUATOR_OUTPUT_STATUS is read: "auto" (from PWM_MAIN_FUNCn/MINn/MAXn/TIMn), "pwm", "dshot" or
+    # "normalized" (0..1, the SITL with SIM_ACT_NORM = 1); companion/link/motor_outputs.py
+    motor_outputs: str = "auto"
 
 
 @dataclass
@@ -111,6 +116,7 @@ class CompanionService:
         self.controller_name = gains.name
         self.cascade = RatesCascade(ctrl, vehicle, rates_stage_for(gains))
         self.estimator = make_estimator(cfg.estimator, vehicle)
+        self.outputs = MotorOutputReader(vehicle.rotors, cfg.motor_outputs)
         self.torque_ctrl = make_controller(gains, vehicle) if cfg.output == "torque" else None
         if self.torque_ctrl is not None and hasattr(self.torque_ctrl, "set_actuator_model"):
             self.torque_ctrl.set_actuator_model(vehicle.rotors.motor_time_constant_s)
@@ -232,6 +238,8 @@ class CompanionService:
                 for name, mid, hz in (("ODOMETRY", ODOMETRY_ID, cfg.control_hz),
                                       ("HIGHRES_IMU", HIGHRES_IMU_ID, cfg.control_hz),
                                       ("ACTUATOR_OUTPUT_STATUS", ACTUATOR_OUTPUT_STATUS_ID, cfg.control_hz),
+                                      *((("ESC_STATUS", ESC_STATUS_ID, cfg.control_hz),)
+                                        if self.vehicle.rotors.max_rpm is not None else ()),
                                       *((n, i, 0.0) for n, i in UNUSED_STREAMS)):
                     link.request_interval(mid, hz)
                     pending_intervals.append((name, hz))
@@ -266,7 +274,8 @@ class CompanionService:
                     if link.profile == "ardupilot":
                         link.conn.mav.param_request_read_send(cfg.sysid, 1, b"GUID_OPTIONS", -1)
                     else:
-                        for pid in (b"MAV_FWDEXTSP", b"MC_ROLLRATE_MAX", b"MC_PITCHRATE_MAX", b"MC_YAWRATE_MAX"):
+                        for pid in (b"MAV_FWDEXTSP", b"MC_ROLLRATE_MAX", b"MC_PITCHRATE_MAX", b"MC_YAWRATE_MAX",
+                                    *(n.encode() for n in motor_output_param_names())):
                             link.conn.mav.param_request_read_send(cfg.sysid, 1, pid, -1)
                 # the offboard mode, in the profile's terms: PX4 main mode 6, ArduPilot GUIDED_NOGPS 20
                 main = ((m.custom_mode >> 16) & 0xFF if link.profile == "px4"
@@ -319,8 +328,14 @@ class CompanionService:
                     return 2
                 self.guid_options_ok = True
                 continue
+            if typ == "PARAM_VALUE" and self.outputs.on_param(m.param_id, m.param_value, m.param_type,
+                                                              bytewise=link.profile == "px4"):
+                continue
             if typ == "EXTENDED_SYS_STATE":
                 self.landed_state = m.landed_state
+                continue
+            if typ == "ESC_STATUS":
+                self.outputs.on_esc_status(m.index, m.time_usec, m.rpm)
                 continue
             if typ in ("ACTUATOR_OUTPUT_STATUS", "HIGHRES_IMU"):
                 self._estimator_sample(link, typ, m)
@@ -359,6 +374,7 @@ class CompanionService:
                     streams_checked = True
                     if not self._check_streams(t - prestream_from, counts_from):
                         return 1
+                    self._decide_motor_outputs(link)
                 if t - prestream_from >= cfg.prestream_s:
                     if self.mode_main == PX4_MAIN_OFFBOARD:
                         self.log(t, "OFFBOARD confirmed")
@@ -514,6 +530,15 @@ class CompanionService:
             if hasattr(self.torque_ctrl, "set_actuator_model"):
                 self.torque_ctrl.set_actuator_model(self.vehicle.rotors.motor_time_constant_s)
 
+    def _decide_motor_outputs(self, link: AutopilotLink) -> None:
+        """Fix how the motor outputs are read, once, from the parameters that arrived by the end of
+        the prestream (PX4 does not answer a read of a parameter it lacks)."""
+        if link.profile == "ardupilot" and self.cfg.motor_outputs == "auto":
+            self.outputs.refused = "ArduPilot sends SERVO_OUTPUT_RAW, not ACTUATOR_OUTPUT_STATUS (issue #13)"
+            self.log(self.t_last, f"rotor-fault estimator off: {self.outputs.refused}")
+            return
+        self.log(self.t_last, self.outputs.decide())
+
     def _check_streams(self, window_s: float, counts_from: dict[str, int]) -> bool:
         """Do the requested streams arrive? Rates over the prestream window (autopilot time). The
         control loop needs ODOMETRY at half the requested rate at least (a slow serial link cannot
@@ -577,7 +602,12 @@ class CompanionService:
         as before, paired this frame's IMU with the last frame's commands on the bundled SITL (it sends
         ACTUATOR_OUTPUT_STATUS after HIGHRES_IMU)."""
         if typ == "ACTUATOR_OUTPUT_STATUS":
-            self.motor_signals = list(m.actuator[:4])
+            u, note = self.outputs.signals(m.actuator)
+            if note is not None:
+                self.log(self.t_last, note)
+            if u is None:
+                return
+            self.motor_signals = u
             self.motor_signals_us = m.time_usec
             if self._pending_imu is not None and m.time_usec >= self._pending_imu.time_usec:
                 self._estimate(link, self._pending_imu)
@@ -601,7 +631,9 @@ class CompanionService:
         t = m.time_usec * 1e-6
         f = frames.frd_to_flu((m.xacc, m.yacc, m.zacc))
         w = frames.frd_to_flu((m.xgyro, m.ygyro, m.zgyro))
-        for rotor, ta, rho in self.estimator.update(t, self.motor_signals, f, w):
+        speeds = self.outputs.measured(m.time_usec)  # ESC rpm of this instant: the rotors as they are
+        signals = self.motor_signals if speeds is None else speeds
+        for rotor, ta, rho in self.estimator.update(t, signals, f, w, measured=speeds is not None):
             text = f"rotor {rotor} effectiveness {rho:.2f}: fault suspected"
             link.statustext(MAV_SEVERITY_WARNING, text)
             self.log(ta, text)
@@ -632,6 +664,7 @@ class CompanionService:
             "helix_start_s": getattr(self.plan, "t_helix", None),
             "watchdog_stops": self.watchdog_stops,
             "stream_rates_hz": self.stream_rates_hz,
+            "motor_outputs": self.outputs.summary(),
             "first_setpoint_unix_s": self.first_setpoint_unix_s,
             "timesync": {"rtt_ms_median": statistics.median(self.timesync_rtt_ms) if self.timesync_rtt_ms else None,
                          "autopilot_minus_companion_s": self.timesync_offset_s},

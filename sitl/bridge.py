@@ -39,12 +39,14 @@ from pathlib import Path
 from typing import Any
 
 from companion.link import frames
+from companion.link.dialect import ESC_STATUS_ID
 from companion.link.signing import load_signing_key
 from companion.rotation import quat_to_euler, world_to_body
 from companion.vehicle import DEFAULT_VEHICLE, VehicleModel, load_vehicle
 from sitl.autopilot.core import AutopilotCore, Setpoint, decode_custom_mode
+from sitl.autopilot.outputs import esc_rpm, output_values
 from sitl.autopilot.params import INT32, ParamError, ParamStore, load_qgc_params, vehicle_params
-from sitl.mavlink_io import TlogWriter, UdpLink, mavlink
+from sitl.mavlink_io import ESC_STATUS, TlogWriter, UdpLink, mavlink
 from sitl.plant.faults import Profile, RotorFault
 from sitl.plant.jsbsim_engine import make_plant
 from sitl.plant.wind import Wind
@@ -60,7 +62,7 @@ MAV_RESULT_UNSUPPORTED, MAV_RESULT_FAILED = 3, 4
 # default stream rates [Hz]: PX4 onboard mode for the offboard-API link, a small set for a GCS
 ONBOARD_RATES = {"ATTITUDE": 100.0, "HIGHRES_IMU": 50.0, "ATTITUDE_QUATERNION": 50.0, "LOCAL_POSITION_NED": 30.0,
                  "ODOMETRY": 30.0, "TIMESYNC": 10.0, "ATTITUDE_TARGET": 10.0, "EXTENDED_SYS_STATE": 5.0,
-                 "SYS_STATUS": 5.0}
+                 "SYS_STATUS": 5.0, "ESC_STATUS": 10.0}
 GCS_RATES = {"ATTITUDE": 20.0, "ATTITUDE_QUATERNION": 10.0, "LOCAL_POSITION_NED": 10.0, "SYS_STATUS": 1.0,
              "EXTENDED_SYS_STATE": 1.0, "ATTITUDE_TARGET": 5.0}
 STREAMABLE = {"ATTITUDE": mavlink.MAVLINK_MSG_ID_ATTITUDE,
@@ -70,7 +72,8 @@ STREAMABLE = {"ATTITUDE": mavlink.MAVLINK_MSG_ID_ATTITUDE,
               "SYS_STATUS": mavlink.MAVLINK_MSG_ID_SYS_STATUS,
               "EXTENDED_SYS_STATE": mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
               "ACTUATOR_OUTPUT_STATUS": mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS,
-              "ATTITUDE_TARGET": mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET, "TIMESYNC": mavlink.MAVLINK_MSG_ID_TIMESYNC}
+              "ATTITUDE_TARGET": mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET, "TIMESYNC": mavlink.MAVLINK_MSG_ID_TIMESYNC,
+              "ESC_STATUS": ESC_STATUS_ID}
 ID_TO_NAME = {v: k for k, v in STREAMABLE.items()}
 
 
@@ -229,9 +232,14 @@ class Bridge:
         for link in self.links:
             link.send(self._heartbeat())
             for name, hz in self.streams[link.name].items():
-                if hz > 0:
+                if hz > 0 and self._publishes(name):
                     link.send(self.build(name))
         self._send_params()
+
+    def _publishes(self, name: str) -> bool:
+        """PX4 sends nothing on a stream whose topic nobody publishes (``get_size()`` 0): here ESC_STATUS
+        without ESC telemetry (no ``max_rpm`` in the vehicle file)."""
+        return name != "ESC_STATUS" or self.vehicle.rotors.max_rpm is not None
 
     def _select(self, timeout: float) -> None:
         r, _, _ = select.select([lk.sock for lk in self.links], [], [], max(0.0, timeout))
@@ -331,7 +339,7 @@ class Bridge:
             streams = self.streams[link.name]
             order = (("ODOMETRY", streams["ODOMETRY"]),) if "ODOMETRY" in streams else ()
             for name, hz in (*order, *((n, h) for n, h in streams.items() if n != "ODOMETRY")):
-                if hz <= 0:
+                if hz <= 0 or not self._publishes(name):
                     continue
                 key = (link.name, name)
                 due = self.next_due.get(key, 0.0)
@@ -407,8 +415,11 @@ class Bridge:
             landed = mavlink.MAV_LANDED_STATE_ON_GROUND if self.core.land.landed else mavlink.MAV_LANDED_STATE_IN_AIR
             return mavlink.MAVLink_extended_sys_state_message(mavlink.MAV_VTOL_STATE_UNDEFINED, landed)
         if name == "ACTUATOR_OUTPUT_STATUS":
-            act = list(self.core.motor_signal) + [0.0] * 28
-            return mavlink.MAVLink_actuator_output_status_message(self._t_us(), 0b1111, act)
+            act = output_values(self.core.motor_signal, self.core.armed, self.params)
+            return mavlink.MAVLink_actuator_output_status_message(self._t_us(), len(act), act + [0.0] * (32 - len(act)))
+        if name == "ESC_STATUS":
+            rpm = esc_rpm(self.state.motor_signal, self.vehicle.rotors, self.core.armed)
+            return ESC_STATUS(0, self._t_us(), rpm, [16.8] * 4, [0.0] * 4)
         if name == "ATTITUDE_TARGET":
             sp_rates = frames.flu_to_frd(self.core.rates_sp)
             return mavlink.MAVLink_attitude_target_message(self._t_ms(), 0, frames.quat_internal_to_ned(self.core.q_sp),
@@ -598,6 +609,8 @@ class Bridge:
         name = ID_TO_NAME.get(mid)
         if name is None:
             return MAV_RESULT_UNSUPPORTED
+        if not self._publishes(name):
+            return MAV_RESULT_FAILED  # PX4's MAV_CMD_REQUEST_MESSAGE when the stream has nothing to send
         link.send(self.build(name))
         return MAV_RESULT_ACCEPTED
 

@@ -21,7 +21,10 @@ from typing import Any, BinaryIO
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink
 
+from companion.link.dialect import register_esc_status
 from companion.link.signing import signing_timestamp_now
+
+ESC_STATUS = register_esc_status(mavlink)  # pymavlink's dialect lacks it
 
 ALWAYS_UNSIGNED_OK = {mavlink.MAVLINK_MSG_ID_RADIO_STATUS}
 

@@ -190,9 +190,11 @@ def test_failure_injection_denied_then_effective() -> None:
         # motor 1 (front-right) off: the vehicle rolls right and pitches nose-down (FRD: roll > 0, pitch < 0)
         assert abs(last.roll) > 0.05 or abs(last.pitch) > 0.05
         out = c.wait_type("ACTUATOR_OUTPUT_STATUS")
-        assert out is not None and out.active == 0b1111
-        # the rate controller fights it: the dead motor's neighbours differ strongly
-        assert max(out.actuator[:4]) - min(out.actuator[:4]) > 0.2
+        assert out is not None and out.active == 8  # PX4 puts its output count there
+        # PWM microseconds (PX4 SITL: 1000..2000); the rate controller fights the dead motor: its
+        # neighbours' commands differ by more than 20 % of the range
+        assert all(1000 <= x <= 2000 for x in out.actuator[:4])
+        assert max(out.actuator[:4]) - min(out.actuator[:4]) > 200
         summary = rb.stop()
     assert summary["faults_applied"] and summary["faults_applied"][0]["motor"] == 1
 

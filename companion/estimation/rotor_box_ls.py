@@ -86,7 +86,7 @@ class BoxLsRotorEstimator(RotorEstimatorBase):
         return list(self.rho)
 
     def update(self, t: float, motor_signals: list[float], specific_force_flu: tuple[float, float, float],
-               body_rates_flu: tuple[float, float, float]) -> list[tuple[int, float, float]]:
+               body_rates_flu: tuple[float, float, float], measured: bool = False) -> list[tuple[int, float, float]]:
         if not self.valid_sample(motor_signals, specific_force_flu, body_rates_flu):
             return []
         if self.t_last is None:
@@ -96,7 +96,7 @@ class BoxLsRotorEstimator(RotorEstimatorBase):
         if not dt > 0.0:
             return []
         self.t_last = t
-        r, tf = self._residuals(dt, motor_signals, specific_force_flu, body_rates_flu)
+        r, tf = self._residuals(dt, motor_signals, specific_force_flu, body_rates_flu, measured)
         rl, tl = self._arm_filter(dt, r, tf)
         informative = min(tl) >= self.cfg.min_thrust_n
         if self.t_first is None:
@@ -130,10 +130,11 @@ class BoxLsRotorEstimator(RotorEstimatorBase):
         self.z = [[w[i], 0.0] for i in range(3)]
 
     def _residuals(self, dt: float, s: list[float], f: tuple[float, float, float],
-                   w: tuple[float, float, float]) -> tuple[list[float], list[float]]:
-        """r = [G[m f_z] - sum Tf, Jc z2] and the thrusts through G (steps 1-3)."""
+                   w: tuple[float, float, float], measured: bool) -> tuple[list[float], list[float]]:
+        """r = [G[m f_z] - sum Tf, Jc z2] and the thrusts through G (steps 1-3); measured rotor
+        states (ESC rpm) skip the motor-lag model of step 1."""
         rs = self.vehicle.rotors
-        a_m = 1.0 - math.exp(-dt / self.tau_m)
+        a_m = 1.0 if measured else 1.0 - math.exp(-dt / self.tau_m)
         wo = self.cfg.eso_bandwidth_rad_s
         a_g = 1.0 - math.exp(-wo * dt)
         T = [0.0] * 4

@@ -70,7 +70,9 @@ class RotorEstimatorBase(ABC):
 
     @abstractmethod
     def update(self, t: float, motor_signals: list[float], specific_force_flu: tuple[float, float, float],
-               body_rates_flu: tuple[float, float, float]) -> list[tuple[int, float, float]]: ...
+               body_rates_flu: tuple[float, float, float], measured: bool = False) -> list[tuple[int, float, float]]:
+        """One sample; returns the alarms raised by it (rotor number 1..4, t, rho_hat). ``measured``:
+        the signals are the rotors' state after the motor lag (from ESC rpm), not commands."""
 
     @abstractmethod
     def reset(self) -> None: ...
@@ -127,8 +129,7 @@ class RotorFaultEstimator(RotorEstimatorBase):
         return [min(1.0, max(0.0, 1.0 + x)) for x in self.theta]
 
     def update(self, t: float, motor_signals: list[float], specific_force_flu: tuple[float, float, float],
-               body_rates_flu: tuple[float, float, float]) -> list[tuple[int, float, float]]:
-        """One sample; returns the alarms raised by it (rotor number 1..4, t, rho_hat)."""
+               body_rates_flu: tuple[float, float, float], measured: bool = False) -> list[tuple[int, float, float]]:
         if not self.valid_sample(motor_signals, specific_force_flu, body_rates_flu):
             return []
         if self.t_last is None:
@@ -142,7 +143,7 @@ class RotorFaultEstimator(RotorEstimatorBase):
             return []
         self.t_last = t
         rs = self.vehicle.rotors
-        a = 1.0 - math.exp(-dt / self.tau_m)
+        a = 1.0 if measured else 1.0 - math.exp(-dt / self.tau_m)
         T = []
         for i in range(4):
             self.u_lag[i] += a * (min(max(motor_signals[i], 0.0), 1.0) - self.u_lag[i])

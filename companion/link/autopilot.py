@@ -20,6 +20,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
 from companion.link import frames
+from companion.link.dialect import register_esc_status
 from companion.link.signing import load_signing_key, signing_timestamp_now
 
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
@@ -59,6 +60,9 @@ def decode_odometry(m: Any) -> VehicleState | None:
         vel = frames.ned_to_internal((m.vx, m.vy, m.vz))
     rates = frames.frd_to_flu((m.rollspeed, m.pitchspeed, m.yawspeed))
     return VehicleState(m.time_usec * 1e-6, pos, (vel[0], vel[1], vel[2]), q, rates)
+
+
+register_esc_status(mavutil.mavlink)  # ESC_STATUS, which pymavlink's dialect lacks
 
 
 class AutopilotLink:

@@ -108,6 +108,15 @@ _DEFS: list[tuple[str, int, float, float, float, str]] = [
     ("SIM_WIND_E", REAL32, 0.0, -50.0, 50.0, "wind force east [N]"),
     ("SIM_WIND_D", REAL32, 0.0, -50.0, 50.0, "wind force down [N]"),
     ("SIM_IMU_NOISE", INT32, 0, 0, 1, "seeded noise on HIGHRES_IMU"),
+    ("SIM_ACT_NORM", INT32, 0, 0, 1, "ACTUATOR_OUTPUT_STATUS in 0..1 (1, the old behaviour) instead of PWM us"),
+    # output channels: src/modules/simulation/pwm_out_sim/module_sim.yaml (PX4 SITL: disarmed 900 us,
+    # min 1000, max 2000); functions as the SIH quad-X airframe sets them (Motor1..4 = 101..104 on 1..4)
+    *((f"PWM_MAIN_FUNC{n}", INT32, 100 + n if n <= 4 else 0, 0, 2100,
+       f"output {n} function (0 disabled, 101..112 Motor1..12)") for n in range(1, 9)),
+    *((f"PWM_MAIN_MIN{n}", INT32, 1000, 800, 1400, f"output {n} PWM at zero command [us]") for n in range(1, 9)),
+    *((f"PWM_MAIN_MAX{n}", INT32, 2000, 1600, 2200, f"output {n} PWM at full command [us]") for n in range(1, 9)),
+    *((f"PWM_MAIN_DIS{n}", INT32, 900, 800, 2200, f"output {n} PWM while disarmed [us]") for n in range(1, 9)),
+    ("PWM_MAIN_REV", INT32, 0, 0, 255, "reversed outputs (bitmask, bit n-1 for output n)"),
 ]
 
 DEFINITIONS: dict[str, ParamDef] = {d[0]: ParamDef(*d) for d in _DEFS}

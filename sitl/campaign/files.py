@@ -26,6 +26,8 @@ def vehicle_toml(v: VehicleModel) -> str:
              "[rotors]", f"max_thrust_n = {rs.max_thrust_n!r}",
              f"yaw_moment_per_thrust_m = {rs.yaw_moment_per_thrust_m!r}",
              f"motor_time_constant_s = {rs.motor_time_constant_s!r}", f"thr_mdl_fac = {rs.thr_mdl_fac!r}"]
+    if rs.max_rpm is not None:
+        lines.append(f"max_rpm = {rs.max_rpm!r}")
     for r in rs.rotors:
         lines += ["[[rotors.rotor]]", f"number = {r.number}", f"position_m = {_v(r.position_m)}", f'spin = "{r.spin}"']
     lines += ["", "[arm]", f"enabled = {str(arm.enabled).lower()}", f"mount_point_m = {_v(arm.mount_point_m)}",

@@ -28,8 +28,9 @@ from companion.control.factory import make_controller
 from companion.control.gains import Gains, load_gains
 from companion.control.rates import RatesCascade, rates_stage_for
 from companion.estimation.rotor_fault import RotorEstimatorBase, make_estimator
+from companion.link.motor_outputs import rpm_from_signal, signals_from_rpm
 from companion.rotation import world_to_body
-from companion.vehicle import FIRMWARE_PARAMS, VehicleModel, load_vehicle
+from companion.vehicle import FIRMWARE_PARAMS, RotorSet, VehicleModel, load_vehicle
 from sitl.campaign.conditions import (
     FEASIBLE_THRUST_TO_WEIGHT,
     fault_onset_s,
@@ -133,8 +134,9 @@ def fly(g: Gains, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleModel, scen:
     z0 = scen.initial_position_m[2]
     limits = Limits(SURVIVAL_ERROR_M, SURVIVAL_TILT_DEG, z0 - task.ground_clearance_m)
     onset = fault_onset_s(scen, task.fault_model)
+    esc = ctrl_vehicle.rotors if plant_vehicle.rotors.max_rpm and ctrl_vehicle.rotors.max_rpm else None
     est = EstimatorTap(make_estimator(task.estimator, ctrl_vehicle), ctrl_vehicle.gravity_m_s2, onset,
-                       faulted_rotor(task.conditions, scen)) if task.fault_model == "rotor" else None
+                       faulted_rotor(task.conditions, scen), esc) if task.fault_model == "rotor" else None
     if task.path == "rates":
         if task.fault_model != "rotor":
             raise ValueError("the rates path needs the rotor fault model (PX4's mixer drives rotors)")
@@ -172,11 +174,14 @@ def record(res: RunResult, est: EstimatorTap | None) -> dict[str, Any]:
 
 class EstimatorTap:
     """Feeds the per-rotor estimator what the companion would read, every 4th 1 ms step (250 Hz), and
-    notes the faulted rotor's estimate ``RHO_AFTER_ONSET_S`` after the onset."""
+    notes the faulted rotor's estimate ``RHO_AFTER_ONSET_S`` after the onset. With ``esc`` (the
+    companion's rotors, when both vehicle files give ``max_rpm``) it gets the rotors' lagged state
+    through ESC_STATUS's whole rpm, as the companion does over MAVLink."""
 
     def __init__(self, estimator: RotorEstimatorBase, gravity_m_s2: float, onset_s: float | None,
-                 rotor: int | None) -> None:
+                 rotor: int | None, esc: RotorSet | None = None) -> None:
         self.estimator = estimator
+        self.esc = esc
         self.g = gravity_m_s2
         self.t_rho = None if onset_s is None or rotor is None else onset_s + RHO_AFTER_ONSET_S
         self.rotor = rotor
@@ -201,7 +206,14 @@ class EstimatorTap:
         f = ((v1[0] - v0[0]) / dt, (v1[1] - v0[1]) / dt, (v1[2] - v0[2]) / dt + self.g)
         fb = world_to_body(new.attitude_q, f)  # as the bridge's HIGHRES_IMU
         t = new.t_s
-        self.estimator.update(t, list(signals), fb, new.body_rates_rad_s)
+        rs = self.esc
+        if rs is not None and rs.max_rpm is not None:
+            rpm = [round(rpm_from_signal(u, rs, rs.max_rpm)) for u in new.motor_signal]
+            speeds = signals_from_rpm(rpm, rs, rs.max_rpm)
+            assert speeds is not None
+            self.estimator.update(t, speeds, fb, new.body_rates_rad_s, measured=True)
+        else:
+            self.estimator.update(t, list(signals), fb, new.body_rates_rad_s)
         if self.t_rho is not None and self.rho_after_onset is None and t >= self.t_rho - 1e-9:
             assert self.rotor is not None
             self.rho_after_onset = round(self.estimator.rho_hat[self.rotor - 1], 4)

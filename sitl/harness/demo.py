@@ -26,7 +26,7 @@ from companion.vehicle import FIRMWARE_PARAMS
 def fly(controller: str, motor: int = 1, effectiveness: float = 0.7, fault_after_helix_s: float = 1.0,
         workdir: Path | None = None, timeout_s: float = 90.0, output: str = "rates",
         gains: Path | None = None, lockstep_lag: int = 0, realtime_speed: float | None = None,
-        estimator: str | None = None) -> dict[str, Any]:
+        estimator: str | None = None, vehicle: Path | None = None) -> dict[str, Any]:
     """One MAVLink flight; returns the companion's summary plus what the SITL applied.
     ``output="torque"`` enables the SITL's torque input (SIM_TORQUE_EN) and flies `--output torque`;
     ``realtime_speed`` flies on the wall clock (``sitl run --realtime --speed``) instead of lockstep."""
@@ -40,6 +40,7 @@ def fly(controller: str, motor: int = 1, effectiveness: float = 0.7, fault_after
          *(["--lockstep", "--lockstep-timeout", "0.5", "--lockstep-lag", str(lockstep_lag)] if realtime_speed is None
            else ["--realtime", "--speed", str(realtime_speed)]),
          "--params", str(FIRMWARE_PARAMS / "px4" / "companion_offboard.params"),
+         *(["--vehicle", str(vehicle)] if vehicle is not None else []),
          "--offboard-port", str(ob), "--offboard-remote-port", str(ob_remote), "--gcs-port", str(gcs),
          "--gcs-remote-port", str(gcs_remote), "--summary-json", str(work / f"sitl_{controller}.json")],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -62,7 +63,8 @@ def fly(controller: str, motor: int = 1, effectiveness: float = 0.7, fault_after
              "--arm", "--stale-ms", "1000", "--timeout", str(timeout_s), "--output", output,
              "--summary-json", str(work / f"companion_{controller}.json"),
              *(["--gains", str(gains)] if gains is not None else []),
-             *(["--estimator", estimator] if estimator is not None else [])],
+             *(["--estimator", estimator] if estimator is not None else []),
+             *(["--vehicle", str(vehicle)] if vehicle is not None else [])],
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         assert comp.stderr is not None
         for line in comp.stderr:
