@@ -34,7 +34,7 @@ from companion.vehicle import FIRMWARE_PARAMS, VehicleModel
 
 def controller_step_us(vehicle: VehicleModel, steps: int = 1000, blocks: int = 15) -> float:
     gains = load_gains(CONTROLLERS_DIR / "ftc_rates_ta.toml")  # the companion's default FTC
-    casc = RatesCascade(make_controller(gains, vehicle), vehicle, rates_stage_for(gains))
+    casc = RatesCascade(make_controller(gains, vehicle), vehicle, rates_stage_for(gains, vehicle))
     traj = Helix()
     q = euler_to_quat(0.02, -0.01, 0.005)
     ms = [measure(k * 4e-3, (0.01, -0.02, 0.03), (1.2, 0.1, 0.25), q, (0.1, -0.05, 0.02)) for k in range(steps)]

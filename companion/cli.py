@@ -79,6 +79,33 @@ def cmd_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_gains_show(args: argparse.Namespace) -> int:
+    """The gains a gain file gives on a vehicle: derived where the file states them airframe-free."""
+    from companion.control.derive import derived_rows, rate_loop_from_params, shipped_rate_loop, warnings_for
+    from companion.control.gains import load_gains
+    from companion.params import ParamFileError
+
+    g = load_gains(args.gains)
+    v = load_vehicle(args.vehicle)
+    try:
+        loop = rate_loop_from_params(args.px4_params) if args.px4_params else shipped_rate_loop()
+    except ParamFileError as exc:
+        print(f"companion gains: {exc}", file=sys.stderr)
+        return 2
+    rows = derived_rows(g, v, loop)
+    warn = [f"[{path} path] {w}" for path in ("rates", "torque") for w in warnings_for(g, v, loop, path)]
+    if args.json:
+        print(json.dumps({"gains": str(args.gains), "vehicle": str(args.vehicle),
+                          "rows": [{"key": k, "value": val, "from": how} for k, val, how in rows], "warnings": warn}))
+        return 0
+    print(f"{g.name} ({g.kind}) on {v.name}:")
+    for k, val, how in rows:
+        print(f"  {k:30s} {val:40s} {how}")
+    for w in warn:
+        print(f"warning: {w}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="companion", description="fault-tolerant companion controller")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -122,6 +149,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file", type=Path)
     p.add_argument("--connect", default="udpin:0.0.0.0:14550", help="pymavlink connection string")
     p.set_defaults(func=cmd_params)
+    p = sub.add_parser("gains", help="gain files: show the gains derived for a vehicle")
+    p.add_argument("action", choices=("show",))
+    p.add_argument("--gains", type=Path, required=True, help="gain file")
+    p.add_argument("--vehicle", type=Path, default=DEFAULT_VEHICLE)
+    p.add_argument("--px4-params", type=Path, default=None,
+                   help="PX4 parameter file with the rate-loop gains "
+                        "(default: firmware_params/px4/companion_offboard.params)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_gains_show)
     p = sub.add_parser("check-vehicle", help="load and validate a vehicle file")
     p.add_argument("--vehicle", type=Path, default=DEFAULT_VEHICLE)
     p.set_defaults(func=cmd_check)

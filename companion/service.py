@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any
 
 from companion.control.common import measure
+from companion.control.derive import RateLoop, for_vehicle, rate_loop_crossover_rad_s, warnings_for
 from companion.control.factory import make_controller
 from companion.control.gains import load_gains
 from companion.control.rates import RatesCascade, rates_stage_for
@@ -59,6 +60,7 @@ HIGHRES_IMU_ID = 105
 ACTUATOR_OUTPUT_STATUS_ID = 375
 MAV_SEVERITY_WARNING = 4
 MAV_LANDED_STATES_AIRBORNE = (2, 3, 4)  # IN_AIR, TAKEOFF, LANDING
+RATE_AXES = ("MC_ROLLRATE", "MC_PITCHRATE", "MC_YAWRATE")
 TORQUE_MIN_RATE_HZ = 250.0  # the torque output's control loop needs at least this rate
 # PX4 onboard-mode default streams the loop does not read (pose and rates come from ODOMETRY)
 UNUSED_STREAMS = (("ATTITUDE", 30), ("ATTITUDE_QUATERNION", 31), ("LOCAL_POSITION_NED", 32))
@@ -111,10 +113,14 @@ class CompanionService:
     def __init__(self, cfg: ServiceConfig, vehicle: VehicleModel, gains_path: Path, mission: Mission) -> None:
         self.cfg = cfg
         self.vehicle = vehicle
-        gains = load_gains(gains_path)
+        # the gain file as written, and its airframe-dependent gains derived for this vehicle (derive.py)
+        self.gains_file = load_gains(gains_path)
+        gains = for_vehicle(self.gains_file, vehicle)
+        self.gain_warnings = warnings_for(self.gains_file, vehicle, path=cfg.output)
+        self.rate_params: dict[str, float] = {}  # the autopilot's MC_*RATE_P / _K, for the rates stage's c1
         ctrl = make_controller(gains, vehicle)
         self.controller_name = gains.name
-        self.cascade = RatesCascade(ctrl, vehicle, rates_stage_for(gains))
+        self.cascade = RatesCascade(ctrl, vehicle, rates_stage_for(gains, vehicle))
         self.estimator = make_estimator(cfg.estimator, vehicle)
         self.outputs = MotorOutputReader(vehicle.rotors, cfg.motor_outputs)
         self.torque_ctrl = make_controller(gains, vehicle) if cfg.output == "torque" else None
@@ -173,6 +179,9 @@ class CompanionService:
         if cfg.output == "torque":
             self.log(None, "torque output: SET_ACTUATOR_CONTROL_TARGET group 0. PX4 >= 1.14 removed this input "
                            "(actuator_controls); the bundled SITL takes it with SIM_TORQUE_EN = 1")
+        if cfg.output == "torque":  # (on the rates path the rule is checked on the autopilot's own loop)
+            for text in self.gain_warnings:
+                self.log(None, text)
         wall0 = time.monotonic()
         code = 1
         try:
@@ -275,6 +284,7 @@ class CompanionService:
                         link.conn.mav.param_request_read_send(cfg.sysid, 1, b"GUID_OPTIONS", -1)
                     else:
                         for pid in (b"MAV_FWDEXTSP", b"MC_ROLLRATE_MAX", b"MC_PITCHRATE_MAX", b"MC_YAWRATE_MAX",
+                                    *(f"{n}_{g}".encode() for n in RATE_AXES for g in ("P", "K")),
                                     *(n.encode() for n in motor_output_param_names())):
                             link.conn.mav.param_request_read_send(cfg.sysid, 1, pid, -1)
                 # the offboard mode, in the profile's terms: PX4 main mode 6, ArduPilot GUIDED_NOGPS 20
@@ -328,6 +338,10 @@ class CompanionService:
                     return 2
                 self.guid_options_ok = True
                 continue
+            if typ == "PARAM_VALUE" and m.param_id[:-2] in RATE_AXES and m.param_id[-2:] in ("_P", "_K"):
+                if math.isfinite(m.param_value) and m.param_value > 0:
+                    self.rate_params[m.param_id] = float(m.param_value)
+                continue
             if typ == "PARAM_VALUE" and self.outputs.on_param(m.param_id, m.param_value, m.param_type,
                                                               bytewise=link.profile == "px4"):
                 continue
@@ -375,6 +389,8 @@ class CompanionService:
                     if not self._check_streams(t - prestream_from, counts_from):
                         return 1
                     self._decide_motor_outputs(link)
+                    if cfg.output == "rates":
+                        self._rates_from_autopilot()
                 if t - prestream_from >= cfg.prestream_s:
                     if self.mode_main == PX4_MAIN_OFFBOARD:
                         self.log(t, "OFFBOARD confirmed")
@@ -529,6 +545,28 @@ class CompanionService:
             self.torque_ctrl.reset()
             if hasattr(self.torque_ctrl, "set_actuator_model"):
                 self.torque_ctrl.set_actuator_model(self.vehicle.rotors.motor_time_constant_s)
+
+    def _rates_from_autopilot(self) -> None:
+        """The rates stage's roll/pitch c1 from the autopilot's own rate-loop gains, when the gain file
+        gives c1 as a fraction of the loop's crossover (derive.py); for an absolute c1 the rule
+        c1 <= 0.4 w_L is checked against them and a violation said. Once, before OFFBOARD."""
+        names = [f"{n}_{g}" for n in RATE_AXES for g in ("P", "K")]
+        if not all(n in self.rate_params for n in names):
+            for text in warnings_for(self.gains_file, self.vehicle):
+                self.log(self.t_last, text + " (the autopilot's rate gains were not read: the shipped ones)")
+            return
+        v = [self.rate_params[n] for n in names]
+        loop = RateLoop((v[0], v[2], v[4]), (v[1], v[3], v[5]), "the autopilot's MC_*RATE_P/K")
+        w_l = rate_loop_crossover_rad_s(self.vehicle, loop)
+        r = self.gains_file.rates
+        if r is not None and r.c1_fraction is not None:
+            stage = rates_stage_for(self.gains_file, self.vehicle, loop)
+            self.cascade.gains = dataclasses.replace(self.cascade.gains, c1=stage.c1)
+            self.log(self.t_last, f"rates stage: c1 = {stage.c1[0]:.3g}/{stage.c1[1]:.3g} 1/s = {r.c1_fraction:g} x "
+                                  f"w_L ({w_l[0]:.3g}/{w_l[1]:.3g} rad/s from {loop.source})")
+            return
+        for text in warnings_for(self.gains_file, self.vehicle, loop):
+            self.log(self.t_last, text)
 
     def _decide_motor_outputs(self, link: AutopilotLink) -> None:
         """Fix how the motor outputs are read, once, from the parameters that arrived by the end of

@@ -165,6 +165,28 @@ def cmd_campaign_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_campaign_tune(args: argparse.Namespace) -> int:
+    from sitl.campaign.execute import CampaignError, CampaignOptions
+    from sitl.campaign.spec import load_spec
+    from sitl.campaign.tune import TuneError, parse_grid, tune, tune_table
+
+    spec = load_spec(args.spec)
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    opts = CampaignOptions(runs=args.runs or spec.runs, seed=spec.seed if args.seed is None else args.seed,
+                           path=args.path or spec.path, workers=workers, quiet=args.quiet)
+    try:
+        result = tune(spec, args.gains, parse_grid(args.grid), args.out, opts)
+    except (TuneError, CampaignError) as exc:
+        print(f"sitl campaign tune: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("sitl campaign tune: interrupted; the same command resumes", file=sys.stderr)
+        return 130
+    print(tune_table(result))
+    print(f"results: {args.out / 'tune.json'}, best: {args.out / 'best.toml'}", file=sys.stderr)
+    return 0
+
+
 def cmd_campaign_report(args: argparse.Namespace) -> int:
     from sitl.campaign.execute import SPEED_KEYS, read_records, write_summary
     from sitl.campaign.report import summary_table, write_plots
@@ -298,6 +320,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the per-rotor estimator the runs carry (default: the spec's, else box_ls)")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no table")
     p.set_defaults(func=cmd_campaign_run)
+    p = csub.add_parser("tune", help="grid-search a gain file's keys on a campaign (same search for every controller)")
+    p.add_argument("spec", type=Path, help="campaign spec TOML (e.g. firmware_params/campaigns/nofault.toml)")
+    p.add_argument("--gains", type=Path, required=True, help="the gain file to tune")
+    p.add_argument("--grid", action="append", required=True, metavar="KEY=v1,v2,...",
+                   help="a dotted key of the gain file and its values (repeat for a product grid); lists as [a;b;c]")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="candidates, campaign, tune.json, best.toml")
+    p.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
+    p.add_argument("--runs", type=int, default=None, help="sampled conditions (default: the spec's)")
+    p.add_argument("--seed", type=int, default=None, help="campaign seed (default: the spec's)")
+    p.add_argument("--path", choices=("torque", "rates"), default=None, help="default: the spec's")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_campaign_tune)
     p = csub.add_parser("report", help="the table (and figures) of a campaign directory")
     p.add_argument("dir", type=Path)
     p.add_argument("--plot", action="store_true", help="write figures into DIR/figures (needs the plot extra)")

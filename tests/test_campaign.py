@@ -338,3 +338,25 @@ def test_rates_path_over_mavlink_agrees_with_in_process_within_1_percent(tmp_pat
         assert [al["rotor"] for al in r["alarms"]] == [al["rotor"] for al in m["alarms"]]
         for al, am in zip(r["alarms"], m["alarms"], strict=True):
             assert abs(al["t_s"] - am["t_s"]) <= 0.012
+
+
+def test_tune_flies_every_grid_point_on_the_same_runs_and_ranks_them(tmp_path: Path) -> None:
+    from companion.control.gains import CONTROLLERS_DIR, load_gains
+    from sitl.campaign.tune import parse_grid, tune
+
+    spec = load_spec(FP / "campaigns" / "nofault.toml")
+    grid = parse_grid(["rates.c1_fraction=0.2,0.35,0.6", "position.omega_n_rad_s=7"])
+    res = tune(spec, CONTROLLERS_DIR / "pid_c8.toml", grid, tmp_path, CampaignOptions(runs=3, seed=5, path="rates"))
+    flown = [p for p in res["points"] if "refused" not in p]
+    refused = [p for p in res["points"] if "refused" in p]
+    # c1_fraction 0.6 breaks CONTROL_SPEC 2.6's c1 <= 0.4 w_L: refused with the rule, never flown
+    assert len(flown) == 2 and len(refused) == 1 and "rates.c1_fraction" in refused[0]["refused"]
+    recs = read_records(tmp_path / "campaign" / "runs.jsonl")
+    assert sorted({(r["run"], r["controller"]) for r in recs}) == sorted(
+        (run, p["name"]) for run in range(3) for p in flown)  # paired: every point on every run
+    assert flown[0]["survival"] >= flown[1]["survival"]
+    assert flown[0]["rmse_norm_p50_m"] <= flown[1]["rmse_norm_p50_m"] or flown[0]["survival"] > flown[1]["survival"]
+    best = load_gains(tmp_path / "best.toml")
+    assert best.name == res["best"] == flown[0]["name"]
+    # measured on these 3 runs: c1 = 0.35 w_L (10 1/s) tracks better than 0.2 w_L (5.7 1/s)
+    assert flown[0]["values"]["rates.c1_fraction"] == 0.35

@@ -47,6 +47,11 @@ def test_lockstep_flight_completes_and_ftc_beats_pid(tmp_path) -> None:
         assert abs(rho[0] - 0.7) < 0.03 and min(rho[1:]) > 0.97, rho
         assert r["alarms"] and r["alarms"][0]["rotor"] == 1
         assert 0.0 < r["alarms"][0]["t_s"] - r["fault"]["t_s"] < 1.3
+    # ftc_rates_ta gives c1 as a fraction of the rate loop's crossover: derived from the SITL's own
+    # MC_*RATE_P/K (0.4, 1: w_L = 28.5 rad/s), 8.0 1/s; and the motor outputs were read as PWM
+    events = " ".join(e["event"] for e in ftc["events"])
+    assert "rates stage: c1 = 8/8 1/s = 0.280428 x w_L (28.5/28.5 rad/s" in events, events
+    assert ftc["motor_outputs"]["map"].startswith("PWM outputs") and ftc["motor_outputs"]["implausible"] == 0
 
 
 def test_lockstep_with_one_frame_of_lag_is_reproducible_too(tmp_path) -> None:

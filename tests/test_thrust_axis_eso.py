@@ -9,8 +9,9 @@ from pathlib import Path
 import pytest
 
 from companion.config import ConfigError
+from companion.control.derive import for_vehicle
 from companion.control.ftc import BacksteppingNtsmController
-from companion.control.gains import CONTROLLERS_DIR, load_gains
+from companion.control.gains import CONTROLLERS_DIR, FtcGains, load_gains
 from companion.control.rates import FTC_RATES, PID_RATES, rates_stage_for
 from companion.vehicle import VehicleModel
 
@@ -19,7 +20,8 @@ def test_estimates_a_thrust_loss_along_a_turning_tilted_body_axis(vehicle: Vehic
     """A point mass whose thrust axis is tilted 22 deg and turns at pi rad/s (the helix): the rotors
     give 3 N less than commanded. The scalar estimate must find -3 N; a world-frame ESO would see a
     0.5 m/s^2 sinusoid on each horizontal axis instead."""
-    g = load_gains(CONTROLLERS_DIR / "ftc_rates_ta.toml")
+    g = for_vehicle(load_gains(CONTROLLERS_DIR / "ftc_rates_ta.toml"), vehicle)
+    assert isinstance(g, FtcGains)
     ctrl = BacksteppingNtsmController(g, vehicle)
     assert ctrl.thrust_axis
     m, grav, dt = vehicle.total_mass_kg, vehicle.gravity_m_s2, 0.004
@@ -41,18 +43,22 @@ def test_estimates_a_thrust_loss_along_a_turning_tilted_body_axis(vehicle: Vehic
     assert max(abs(x + 3.0) for x in est[375:]) < 0.02
 
 
-def test_the_gain_files_rates_table_sets_the_attitude_stage() -> None:
-    ta = load_gains(CONTROLLERS_DIR / "ftc_rates_ta.toml")
-    assert rates_stage_for(ta).c1 == (8.0, 8.0, 2.8) and rates_stage_for(ta).k1 == (0.5, 0.5, 0.2)
+def test_the_gain_files_rates_table_sets_the_attitude_stage(vehicle: VehicleModel) -> None:
+    ta = load_gains(CONTROLLERS_DIR / "ftc_rates_ta.toml")  # c1 as 0.280428 w_L: 8.0 on this vehicle
+    assert rates_stage_for(ta, vehicle).c1 == pytest.approx((8.0, 8.0, 2.8), abs=1e-4)
+    assert rates_stage_for(ta, vehicle).k1 == (0.5, 0.5, 0.2)
     pid8 = load_gains(CONTROLLERS_DIR / "pid_c8.toml")
-    assert rates_stage_for(pid8).c1 == (8.0, 8.0, 2.8) and rates_stage_for(pid8).k1 == (0.0, 0.0, 0.0)
+    assert rates_stage_for(pid8, vehicle).c1 == pytest.approx((8.0, 8.0, 2.8), abs=1e-4)
+    assert rates_stage_for(pid8, vehicle).k1 == (0.0, 0.0, 0.0)
     # without the table: the shipped stages (c1 = 16)
     assert rates_stage_for(load_gains(CONTROLLERS_DIR / "ftc_rates.toml")) == FTC_RATES
     assert rates_stage_for(load_gains(CONTROLLERS_DIR / "pid.toml")) == PID_RATES
 
 
 @pytest.mark.parametrize(("edit", "key"), [
-    (('c1 = [8.0, 8.0, 2.8] # 1/s roll, pitch, yaw', 'c1 = [80.0, 8.0, 2.8]'), "rates.c1[0]"),
+    (('c1_fraction = 0.280428  # roll/pitch c1 = 0.28 w_L: 8.0 1/s on the default vehicle (spec 2.6: <= 0.4)\n'
+      'c1_yaw = 2.8            # 1/s', 'c1 = [80.0, 8.0, 2.8]'), "rates.c1[0]"),
+    (('c1_fraction = 0.280428', 'c1_fraction = 0.5'), "rates.c1_fraction"),
     (('form = "thrust_axis"', 'form = "body"'), "position.eso.form"),
     (('k1 = [0.5, 0.5, 0.2]\n', 'k1 = [0.5, 0.5, 0.2]\nlambda = 0.7\n'), "rates.lambda"),
 ])

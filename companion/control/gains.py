@@ -1,9 +1,17 @@
-"""Controller gain sets: ``firmware_params/controllers/{pid,ntsm,ftc,ftc_tuned}.toml``.
+"""Controller gain sets: ``firmware_params/controllers/*.toml``.
 
 Loaded into frozen dataclasses and validated against CONTROL_SPEC 5.1: 1 < mu < 2,
 0 < lambda < 1, positive gains, 0 < zeta1, zeta2 < 1, v > 0, rho_min in (0, 1), and an ESO whose
 linear-zone error polynomial s^3 + k1 s^2 + (k2 / v^(1-z1)) s + k3 / v^(1-z2) is Hurwitz. A
 violation raises :class:`~companion.config.ConfigError` naming the file, the key and the rule.
+
+A gain file states either absolute gains (the paper's files: kp [N/m], bias_max [N], c1 [1/s]) or
+what does not depend on the airframe, from which ``companion/control/derive.py`` computes the
+absolute ones for a vehicle (issue #10 item 2): a PID loop as ``omega_n_rad_s``, ``zeta`` and
+``ki_per_s3`` (kp = m w^2, kd = 2 zeta w m, ki = m ki_per_s3; J per axis for attitude), an
+adaptation bound as ``bias_max_fraction`` (of the hover weight m g, or of the roll/pitch torque at
+full thrust), the rates stage's roll/pitch c1 as ``c1_fraction`` of the autopilot's rate-loop
+crossover. Such gains carry ``needs_vehicle`` until derived; no controller takes them before.
 """
 
 from __future__ import annotations
@@ -22,10 +30,23 @@ V3 = tuple[float, float, float]
 @dataclass(frozen=True)
 class RatesStage:
     """The rates cascade's kinematic attitude stage (companion/control/rates.py): eta_dot_cmd =
-    eta_d_dot - c1 e1 - k1 sig^lambda(e1); c1 [1/s] per roll/pitch/yaw, bounded by the rate loop."""
+    eta_d_dot - c1 e1 - k1 sig^lambda(e1); c1 [1/s] per roll/pitch/yaw, bounded by the rate loop.
+    ``c1_fraction``: roll/pitch c1 = c1_fraction * w_L (the rate loop's crossover, derive.py); c1[2]
+    (yaw) stays absolute."""
 
     c1: V3
     k1: V3
+    c1_fraction: float | None = None
+
+
+@dataclass(frozen=True)
+class LoopShape:
+    """A PID loop by its closed-loop shape, per axis: natural frequency [rad/s], damping, and the
+    integral gain per unit mass or inertia [1/s^3]."""
+
+    omega_n_rad_s: V3
+    zeta: V3
+    ki_per_s3: V3
 
 
 @dataclass(frozen=True)
@@ -50,6 +71,7 @@ class AdaptationGains:
     leakage: float = 0.0  # -k_l (rho_hat - 1) and -k_l b_hat [1/s]
     dead_zone: float = 0.0  # adaptation frozen while |s_i| < dead_zone
     variant: str = "B"  # position only: "A" (3-vector rho_p) or "B" (scalar rho1, spec 1.10)
+    bias_max_fraction: float | None = None  # bias_max from the vehicle (derive.py); bias_max 0 until then
 
 
 @dataclass(frozen=True)
@@ -88,6 +110,14 @@ class FtcGains:
     # spec) or "measured" (psi: the tilt then points the thrust right while yaw lags, as PX4's
     # tilt-prioritized attitude control does)
     extraction_yaw: str = "reference"
+    derived_for: str | None = None  # the vehicle the airframe-dependent gains were derived for
+
+    @property
+    def needs_vehicle(self) -> bool:
+        relative = (self.position_adaptation.bias_max_fraction is not None
+                    or self.attitude_adaptation.bias_max_fraction is not None
+                    or (self.rates is not None and self.rates.c1_fraction is not None))
+        return relative and self.derived_for is None
 
 
 @dataclass(frozen=True)
@@ -106,6 +136,15 @@ class PidGains:
     kind: str = "pid"
     extraction_yaw: str = "reference"
     rates: RatesStage | None = None
+    position_shape: LoopShape | None = None  # kp/kd/ki_position from the vehicle (0 until derived)
+    attitude_shape: LoopShape | None = None
+    derived_for: str | None = None
+
+    @property
+    def needs_vehicle(self) -> bool:
+        relative = (self.position_shape is not None or self.attitude_shape is not None
+                    or (self.rates is not None and self.rates.c1_fraction is not None))
+        return relative and self.derived_for is None
 
 
 Gains = FtcGains | PidGains
@@ -127,15 +166,21 @@ def _ntsm(t: Table) -> NtsmAxisGains:
 
 
 def _adaptation(t: Table, position: bool) -> AdaptationGains:
-    allowed = ["delta", "sigma", "rho_min", "bias_max", "leakage", "dead_zone"]
+    allowed = ["delta", "sigma", "rho_min", "bias_max", "bias_max_fraction", "leakage", "dead_zone"]
     if position:
         allowed.append("variant")
     t.unknown_keys(allowed)
+    fraction = None
+    if t.has("bias_max_fraction"):
+        if t.has("bias_max"):
+            raise t.error("bias_max_fraction", "either bias_max [absolute] or bias_max_fraction, not both")
+        fraction = t.number("bias_max_fraction", lo=0.0, hi=1.0, lo_open=True)
     return AdaptationGains(
+        bias_max_fraction=fraction,
         delta=t.number("delta", positive=True),
         sigma=t.number("sigma", positive=True),
         rho_min=t.number("rho_min", 0.3, lo=0.0, hi=1.0, lo_open=True, hi_open=True),
-        bias_max=t.number("bias_max", positive=True),
+        bias_max=0.0 if fraction is not None else t.number("bias_max", positive=True),
         leakage=t.number("leakage", 0.0, nonnegative=True),
         dead_zone=t.number("dead_zone", 0.0, nonnegative=True),
         variant=t.string("variant", "B", choices=("A", "B")) if position else "B",
@@ -169,8 +214,27 @@ def _rates(root: Table) -> RatesStage | None:
     if not root.has("rates"):
         return None
     rt = root.table("rates")
+    rt.unknown_keys(["c1", "k1", "c1_fraction", "c1_yaw"])
+    k1 = _v3(rt, "k1", 0.0, nonnegative=True)
+    if rt.has("c1_fraction"):
+        if rt.has("c1"):
+            raise rt.error("c1_fraction", "either c1 [1/s] or c1_fraction (of the rate loop's crossover), not both")
+        # the rule of CONTROL_SPEC 2.6: c1 <= 0.4 w_L on roll/pitch
+        f = rt.number("c1_fraction", lo=0.0, hi=0.4, lo_open=True)
+        return RatesStage((0.0, 0.0, rt.number("c1_yaw", 2.8, positive=True, hi=40.0)), k1, f)
     rt.unknown_keys(["c1", "k1"])
-    return RatesStage(_v3(rt, "c1", positive=True, hi=40.0), _v3(rt, "k1", 0.0, nonnegative=True))
+    return RatesStage(_v3(rt, "c1", positive=True, hi=40.0), k1)
+
+
+def _pid_loop(t: Table) -> tuple[V3, V3, V3, LoopShape | None]:
+    """kp/kd/ki as written (force or torque per unit error), or the loop's shape (derive.py)."""
+    if t.has("omega_n_rad_s") or t.has("zeta") or t.has("ki_per_s3"):
+        t.unknown_keys(["omega_n_rad_s", "zeta", "ki_per_s3"])
+        shape = LoopShape(_v3(t, "omega_n_rad_s", positive=True), _v3(t, "zeta", positive=True),
+                          _v3(t, "ki_per_s3", 0.0, nonnegative=True))
+        return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), shape
+    t.unknown_keys(["kp", "kd", "ki"])
+    return _v3(t, "kp", positive=True), _v3(t, "kd", positive=True), _v3(t, "ki", nonnegative=True), None
 
 
 def _common(root: Table) -> tuple[float, float, float, str]:
@@ -196,15 +260,10 @@ def load_gains(path: str | Path) -> Gains:
     wf, zf, tilt, ext_yaw = _common(root)
     if kind == "pid":
         root.unknown_keys(["controller", "command_filter", "limits", "position", "attitude", "rates"])
-        pt, at = root.table("position"), root.table("attitude")
-        pt.unknown_keys(["kp", "kd", "ki"])
-        at.unknown_keys(["kp", "kd", "ki"])
-        return PidGains(
-            name, str(path),
-            _v3(pt, "kp", positive=True), _v3(pt, "kd", positive=True), _v3(pt, "ki", nonnegative=True),
-            _v3(at, "kp", positive=True), _v3(at, "kd", positive=True), _v3(at, "ki", nonnegative=True),
-            wf, zf, tilt, extraction_yaw=ext_yaw, rates=_rates(root),
-        )
+        pkp, pkd, pki, pshape = _pid_loop(root.table("position"))
+        akp, akd, aki, ashape = _pid_loop(root.table("attitude"))
+        return PidGains(name, str(path), pkp, pkd, pki, akp, akd, aki, wf, zf, tilt, extraction_yaw=ext_yaw,
+                        rates=_rates(root), position_shape=pshape, attitude_shape=ashape)
     root.unknown_keys(["controller", "command_filter", "limits", "position", "attitude", "rates"])
     pt, at = root.table("position"), root.table("attitude")
     sections = ["gamma", "mu", "lambda", "b1", "b2"]

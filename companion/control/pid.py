@@ -24,6 +24,8 @@ from companion.vehicle import VehicleModel
 
 class PidController:
     def __init__(self, gains: PidGains, vehicle: VehicleModel) -> None:
+        if gains.needs_vehicle:
+            raise ValueError(f"{gains.source}: gains not yet derived for a vehicle (make_controller does it)")
         self.gains = gains
         self.name = gains.name
         self.m = vehicle.total_mass_kg

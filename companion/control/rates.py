@@ -54,8 +54,15 @@ FTC_RATES = RatesStageGains(c1=(16.0, 16.0, 2.8), eso_bandwidth_rad_s=0.0)
 PID_RATES = RatesStageGains(c1=(16.0, 16.0, 2.8), k1=(0.0, 0.0, 0.0), eso_bandwidth_rad_s=0.0)
 
 
-def rates_stage_for(gains: Any) -> RatesStageGains:
-    """The attitude stage a gain file asks for (its ``[rates]`` table), else the shipped one per kind."""
+def rates_stage_for(gains: Any, vehicle: VehicleModel | None = None, loop: Any = None) -> RatesStageGains:
+    """The attitude stage a gain file asks for (its ``[rates]`` table), else the shipped one per kind.
+    A c1 given as a fraction of the rate loop's crossover needs the vehicle (derive.py)."""
+    if gains.needs_vehicle:
+        if vehicle is None:
+            raise ValueError(f"{gains.source}: its gains follow from the vehicle file; pass the vehicle")
+        from companion.control.derive import for_vehicle
+
+        gains = for_vehicle(gains, vehicle, loop)
     base = PID_RATES if gains.kind == "pid" else FTC_RATES
     r = getattr(gains, "rates", None)
     if r is None:

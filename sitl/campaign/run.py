@@ -231,7 +231,7 @@ def fly_rates(g: Gains, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleModel,
     core = AutopilotCore(veh, px4_params(veh))
     core.armed = True
     core.nav_state = core.user_mode = "OFFBOARD"
-    stage = rates_stage_for(g)
+    stage = rates_stage_for(g, ctrl_vehicle)
     rm = core.rate_max
     stage = dataclasses.replace(stage, rate_max_rad_s=(rm[0], rm[1], rm[2]))  # as the service reads MC_*RATE_MAX
     cascade = RatesCascade(make_controller(g, ctrl_vehicle), ctrl_vehicle, stage)
