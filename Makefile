@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-peers lint bench crosscheck clean
+.PHONY: demo test test-peers lint bench crosscheck tune clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -34,6 +34,24 @@ bench: $(STAMP)
 
 crosscheck: $(STAMP)
 	$(BIN)/sitl crosscheck
+
+# issue #10 item 3: the same search for the FTC and its PID baseline on each path (16 grid points,
+# the no-fault campaign's first TUNE_RUNS runs, seed 3); results in out/tune/*/tune.json, best.toml
+TUNE_RUNS ?= 60
+TUNE := $(BIN)/sitl campaign tune firmware_params/campaigns/nofault.toml --runs $(TUNE_RUNS) --quiet
+C := firmware_params/controllers
+tune: $(STAMP)
+	$(TUNE) --path rates --gains $(C)/pid_c8.toml --out out/tune/pid_c8 \
+	  --grid rates.c1_fraction=0.2,0.28,0.34,0.4 --grid position.omega_n_rad_s=5,6.3245553,8,10
+	$(TUNE) --path rates --gains $(C)/ftc_rates_ta.toml --out out/tune/ftc_rates_ta \
+	  --grid rates.c1_fraction=0.2,0.28,0.34,0.4 --grid position.b1=10,20,30,45
+	$(TUNE) --path torque --gains $(C)/pid_rotor.toml --out out/tune/pid_rotor \
+	  --grid "attitude.omega_n_rad_s=[9;9;11],[13.1186542;13.1186542;15.8113883],[18;18;22],[24;24;29]" \
+	  --grid "attitude.zeta=[1.5;1.5;2],[2.5;2.5;3.3],[3.5778148;3.5778148;4.7082801],[5;5;6.6]"
+	$(TUNE) --path torque --gains $(C)/ftc_rotor.toml --out out/tune/ftc_rotor \
+	  --grid attitude.b1=100,150,220,300 --grid attitude.gamma=8,12,18,25
+	$(TUNE) --path torque --gains $(C)/ftc_rotor_jc.toml --out out/tune/ftc_rotor_jc \
+	  --grid attitude.b1=100,150,220,300 --grid attitude.gamma=8,12,18,25
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache *.egg-info

@@ -98,7 +98,7 @@ def estimator_update_us(vehicle: VehicleModel, kind: str, samples: int = 2500, b
 def run_bench(vehicle: VehicleModel) -> dict[str, Any]:
     work = Path(tempfile.mkdtemp(prefix="am_cbench_"))
     out: dict[str, Any] = {"controller_step_us": round(controller_step_us(vehicle), 2)}
-    for kind in ("box_ls", "rls"):
+    for kind in ("box_ls_track", "box_ls", "rls"):
         out[f"estimator_update_us_{kind}"] = round(estimator_update_us(vehicle, kind), 2)
     comp, _, t_start = _flight("--realtime", work, companion_timeout=8.0)
     out["latency_ms"] = {k: round(v, 3) if v is not None else None for k, v in comp["latency_ms"].items()}

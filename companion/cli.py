@@ -10,6 +10,7 @@ from pathlib import Path
 
 from companion.config import ConfigError
 from companion.control.gains import CONTROLLERS_DIR
+from companion.estimation.rotor_fault import ESTIMATORS
 from companion.mission import MISSIONS_DIR, load_mission
 from companion.vehicle import DEFAULT_VEHICLE, load_vehicle
 
@@ -122,9 +123,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mission", type=Path, default=MISSIONS_DIR / "helix.toml")
     p.add_argument("--vehicle", type=Path, default=DEFAULT_VEHICLE)
     p.add_argument("--rate", type=float, default=250.0, help="control and telemetry rate [Hz]")
-    p.add_argument("--estimator", choices=("rls", "box_ls"), default="box_ls",
-                   help="per-rotor fault estimator: box_ls (default; CONTROL_SPEC 2.7: filtered box-constrained LS, "
-                        "CUSUM alarm) or rls (issue #5's ESO + recursive least squares, level-and-hold alarm)")
+    p.add_argument("--estimator", choices=ESTIMATORS, default="box_ls_track",
+                   help="per-rotor fault estimator: box_ls_track (default: CONTROL_SPEC 2.7's filtered box-constrained "
+                        "LS and CUSUM, with the common-mode scale tracked on a healthy rotor and an envelope gate), "
+                        "box_ls (2.7 as written: calibration window 1.5-3 s) or rls (issue #5's ESO + recursive least "
+                        "squares)")
     p.add_argument("--motor-outputs", choices=("auto", "pwm", "dshot", "normalized"), default="auto",
                    help="units of ACTUATOR_OUTPUT_STATUS: auto (from PWM_MAIN_FUNCn/MINn/MAXn/TIMn and DSHOT_MIN, read "
                         "at start), pwm or dshot (the protocol forced, ranges still read), normalized (0..1: the "

@@ -96,8 +96,9 @@ class ServiceConfig:
     tlog: Path | None = None
     output: str = "rates"  # "rates" (SET_ATTITUDE_TARGET) or "torque" (SET_ACTUATOR_CONTROL_TARGET)
     baud: int = 921600
-    # the per-rotor estimator: "box_ls" (CONTROL_SPEC 2.7, the default since issue #9's campaigns) or "rls"
-    estimator: str = "box_ls"
+    # the per-rotor estimator: "box_ls_track" (CONTROL_SPEC 2.7 with the common mode tracked, the default
+    # since issue #10's campaigns), "box_ls" (2.7 as written) or "rls" (companion/estimation)
+    estimator: str = "box_ls_track"
     # how ACTUATOR_OUTPUT_STATUS is read: "auto" (from PWM_MAIN_FUNCn/MINn/MAXn/TIMn), "pwm", "dshot" or
     # "normalized" (0..1, the SITL with SIM_ACT_NORM = 1); companion/link/motor_outputs.py
     motor_outputs: str = "auto"
@@ -444,6 +445,10 @@ class CompanionService:
                     start = (p0[0], p0[1], st.position_m[2])
                     self.plan = MissionPlan(self.mission, start, t)
                     self._reset_control()
+                    # the estimator too: on the ground its residuals held the ground's reaction (without
+                    # this, box_ls_track flagged rotors 1 and 2, at 0.49 and 0.54, 0.14-0.36 s after
+                    # take-off in the lockstep helix flight)
+                    self.estimator.reset()
                     self.phase = "mission"
                     self.log(t, f"airborne: take-off; helix from t = {self.plan.t_helix:.3f} s to "
                                 f"{self.plan.t_helix_end:.3f} s")

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from companion.config import ConfigError
+from companion.estimation.rotor_fault import ESTIMATORS
 from companion.vehicle import DEFAULT_VEHICLE, load_vehicle
 
 
@@ -99,7 +100,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
     """The main job: the SITL flying the companion over MAVLink with a rotor fault (demo.py)."""
     from sitl.harness.demo import run_demo
 
-    return run_demo(args.speed if args.realtime else None)
+    if not 0.0 <= args.effectiveness <= 1.0:
+        print(f"sitl demo: --effectiveness {args.effectiveness:g} is outside [0, 1]", file=sys.stderr)
+        return 2
+    return run_demo(args.speed if args.realtime else None, args.motor, args.effectiveness)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -316,8 +320,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--path", choices=("torque", "rates"), default=None, help="default: the spec's")
     p.add_argument("--transport", choices=("inprocess", "mavlink"), default="inprocess",
                    help="mavlink: each run through sitl run --lockstep + companion run (slow; for a subset)")
-    p.add_argument("--estimator", choices=("rls", "box_ls"), default=None,
-                   help="the per-rotor estimator the runs carry (default: the spec's, else box_ls)")
+    p.add_argument("--estimator", choices=ESTIMATORS, default=None,
+                   help="the per-rotor estimator the runs carry (default: the spec's, else box_ls_track)")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no table")
     p.set_defaults(func=cmd_campaign_run)
     p = csub.add_parser("tune", help="grid-search a gain file's keys on a campaign (same search for every controller)")
@@ -342,6 +346,8 @@ def build_parser() -> argparse.ArgumentParser:
     _vehicle_arg(p)
     p.add_argument("--realtime", action="store_true", help="fly on the wall clock (sitl run --realtime), not lockstep")
     p.add_argument("--speed", type=float, default=1.0, help="with --realtime: wall-clock speed-up")
+    p.add_argument("--motor", type=int, choices=(1, 2, 3, 4), default=1, help="the faulted rotor (PX4 numbering)")
+    p.add_argument("--effectiveness", type=float, default=0.7, help="what the faulted rotor keeps (0..1)")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("bench", help="benchmarks (medians of repeated blocks)")

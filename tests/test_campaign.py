@@ -3,6 +3,7 @@ resume after an interruption, executor equality, the rates path over MAVLink aga
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -163,21 +164,25 @@ def test_torque_path_record_the_paper_gain_pid_is_lost_on_rotors() -> None:
 def test_rates_path_finds_the_rotor() -> None:
     ftc, = run_task(_task("rates", ("ftc_rates.toml",), 7.0, **{"fault.kind": "loe", "fault.rotor": 2,
                                                                 "fault.effectiveness": 0.7, "fault.onset_s": 3.5}))
-    # measured (box_ls, the default): 19.1/17.0/20.3 mm, alarm on rotor 2 at 4.50 s (1.0 s after the
-    # onset), rotor 2 at 0.685 three seconds after the onset (truth 0.7)
+    # measured (box_ls_track, the default): alarm on rotor 2 about 1 s after the onset, rotor 2 at
+    # 0.673 three seconds after it (truth 0.7; box_ls: 0.685)
     assert ftc["survived"] and max(ftc["rmse_m"]) < 0.0225
     assert ftc["alarms"][0]["rotor"] == 2 and 3.5 < ftc["alarms"][0]["t_s"] < 4.8
-    assert ftc["rho_hat_after_onset"] == pytest.approx(0.7, abs=0.025)
+    assert ftc["rho_hat_after_onset"] == pytest.approx(0.7, abs=0.035)
 
 
-def test_a_fault_inside_the_calibration_window_is_partly_absorbed() -> None:
+def test_a_fault_inside_the_calibration_window_is_partly_absorbed_by_box_ls_only() -> None:
     """CONTROL_SPEC 2.7's stated limit: box_ls learns its common-mode scale 1.5-3 s into the flight, so
     a loss already present then is partly taken for a scale error (measured: 0.797 for truth 0.70,
-    alarm at 3.02 s, right after the warm-up); the rotor is still named."""
-    ftc, = run_task(_task("rates", ("ftc_rates.toml",), 7.0, **{"fault.kind": "loe", "fault.rotor": 2,
-                                                                "fault.effectiveness": 0.7, "fault.onset_s": 1.0}))
-    assert ftc["alarms"][0]["rotor"] == 2
-    assert 0.77 < ftc["rho_hat_after_onset"] < 0.83
+    alarm at 3.02 s, right after the warm-up); the rotor is still named. box_ls_track, which tracks
+    the common mode on a healthy rotor, reads 0.709 and alarms about 1 s after the onset."""
+    cond = {"fault.kind": "loe", "fault.rotor": 2, "fault.effectiveness": 0.7, "fault.onset_s": 1.0}
+    task = _task("rates", ("ftc_rates.toml",), 7.0, **cond)
+    window, = run_task(dataclasses.replace(task, estimator="box_ls"))
+    track, = run_task(dataclasses.replace(task, estimator="box_ls_track"))
+    assert window["alarms"][0]["rotor"] == 2 and track["alarms"][0]["rotor"] == 2
+    assert 0.77 < window["rho_hat_after_onset"] < 0.83 and window["alarms"][0]["t_s"] > 2.9
+    assert track["rho_hat_after_onset"] == pytest.approx(0.7, abs=0.025) and track["alarms"][0]["t_s"] < 2.3
 
 
 def _records(records: list[dict]) -> list[dict]:  # type: ignore[type-arg]

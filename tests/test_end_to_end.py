@@ -40,8 +40,8 @@ def test_lockstep_flight_completes_and_ftc_beats_pid(tmp_path) -> None:
     # c1 = 16) 19.4/23.0/89.2 mm (PID sags)
     assert all(f < 0.5 * p for f, p in zip(ftc["rmse_m"], pid["rmse_m"], strict=True))
     assert max(ftc["rmse_m"]) < 0.018
-    # the per-rotor estimator (box_ls) finds the faulty rotor from telemetry alone: measured 0.96-0.98 s
-    # after the onset, final estimates 0.694-0.701 (truth 0.70), the others >= 0.988
+    # the per-rotor estimator (box_ls_track) finds the faulty rotor from telemetry alone: measured 0.96 s
+    # after the onset, final estimate 0.695 (truth 0.70), the others >= 0.99
     for r in (ftc, pid):
         rho = r["rho_hat"]
         assert abs(rho[0] - 0.7) < 0.03 and min(rho[1:]) > 0.97, rho

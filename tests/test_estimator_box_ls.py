@@ -58,3 +58,32 @@ def test_bad_samples_change_nothing_and_restart_keeps_the_estimates(vehicle: Veh
     assert est.collective_effectiveness() == pytest.approx((1 + 0.7 + 1 + 1) / 4)
     with pytest.raises(ValueError, match="rls, box_ls"):
         make_estimator("kalman", vehicle)
+
+
+def _fly_ta(estimator: str, controller_vehicle: str = "sampled", duration_s: float = 7.0, **cond: object) -> dict:  # type: ignore[type-arg]
+    task = RunTask(0, dict(cond), str(FP / "scenarios" / "nofault.toml"),
+                   str(FP / "vehicles" / "aerial_manipulator.toml"), (str(FP / "controllers" / "ftc_rates_ta.toml"),),
+                   "rotor", "rates", duration_s, 1.0, controller_vehicle, 1, estimator=estimator)
+    rec, = run_task(task)
+    return rec
+
+
+@pytest.mark.parametrize("rotor", [1, 3])
+def test_tracking_the_common_mode_finds_a_fault_inside_the_old_calibration_window(rotor: int) -> None:
+    cond = {"fault.kind": "loe", "fault.rotor": rotor, "fault.effectiveness": 0.7, "fault.onset_s": 1.5}
+    window, track = _fly_ta("box_ls", **cond), _fly_ta("box_ls_track", **cond)
+    # measured (onset 1.5 s, truth 0.70): the window (1.5-3 s) waits for its end and absorbs a quarter
+    # of the loss: alarm 1.52 s after onset, 0.80/0.77 3 s after it; tracked: 0.94/0.84 s, 0.72/0.70
+    for r in (window, track):
+        assert r["alarms"][0]["rotor"] == rotor
+    assert window["alarms"][0]["t_s"] - 1.5 > 1.45 and window["rho_hat_after_onset"] > 0.76
+    assert track["alarms"][0]["t_s"] - 1.5 < 1.05
+    assert track["rho_hat_after_onset"] == pytest.approx(0.7, abs=0.03)
+
+
+@pytest.mark.parametrize("scale", [0.9, 1.05])
+def test_tracking_the_common_mode_absorbs_a_thrust_scale_error(scale: float) -> None:
+    # the plant's rotors 10 % weaker or 5 % stronger than the estimator's vehicle file says
+    r = _fly_ta("box_ls_track", "base", 8.0, **{"fault.kind": "none", "vehicle.max_thrust_scale": scale})
+    assert r["alarms"] == []
+    assert min(r["rho_hat_final"]) > 0.96  # measured: lowest 0.978 (x0.9), 1.0 (x1.05)

@@ -176,6 +176,9 @@ def derived_rows(g: Gains, vehicle: VehicleModel, loop: RateLoop | None = None) 
                 rows.append((f"{part}.{k}", f"{v3(getattr(d, f'{k}_{part}'))} {unit}", how))
     else:
         assert isinstance(g, FtcGains)
+        Ja = J if g.attitude_inertia == "composite" else vehicle.inertia_diag_kg_m2
+        rows.append(("attitude.inertia", f"[{Ja[0]:.4g}, {Ja[1]:.4g}, {Ja[2]:.4g}] kg m^2",
+                     f"{g.attitude_inertia} (the attitude law's J)"))
         for part in ("position", "attitude"):
             src = getattr(g, f"{part}_adaptation")
             val = getattr(d, f"{part}_adaptation").bias_max

@@ -14,8 +14,10 @@ Back-stepping cascade, per control tick (spec 2.5, forward Euler at the tick dt)
 With ``adaptive`` and ``eso`` off (``ntsm.toml``) this is the NTSM baseline: rho_hat = 1,
 u_b_hat = 0, z3 = 0. Errors are e = actual - desired (spec 5.2 item 10).
 
-Our additions (all off in the paper gain sets): leakage -k_l (rho_hat - 1) and -k_l u_b_hat, and a
-dead zone that freezes adaptation while |s_i| is small (spec 5.3).
+Our additions (all off in the paper gain sets): leakage -k_l (rho_hat - 1) and -k_l u_b_hat, a
+dead zone that freezes adaptation while |s_i| is small (spec 5.3), and ``[attitude] inertia =
+"composite"``: J is the body's with the arm hanging instead of the body's alone (Eq. 4), for arms
+that carry much of the vehicle's inertia.
 
 Every estimate is readable after each step: ``rho_hat``, ``b_hat`` (U1..U4), ``eso_position`` and
 ``eso_attitude`` (z1, z2, z3 per axis), ``s_position``, ``s_attitude``.
@@ -46,7 +48,8 @@ class BacksteppingNtsmController:
         self.name = gains.name
         self.m = vehicle.total_mass_kg
         self.g = vehicle.gravity_m_s2
-        self.J = vehicle.inertia_diag_kg_m2
+        self.J = (vehicle.composite_inertia_diag_kg_m2() if gains.attitude_inertia == "composite"
+                  else vehicle.inertia_diag_kg_m2)
         Ixx, Iyy, Izz = self.J
         # f1(x2) coefficients of spec Eq. (4)
         self._f1c = ((Iyy - Izz) / Ixx, (Izz - Ixx) / Iyy, (Ixx - Iyy) / Izz)

@@ -111,6 +111,9 @@ class FtcGains:
     # tilt-prioritized attitude control does)
     extraction_yaw: str = "reference"
     derived_for: str | None = None  # the vehicle the airframe-dependent gains were derived for
+    # the inertia the attitude law divides by and multiplies with: "body" (Eq. 4's J, the UAV alone:
+    # the paper's) or "composite" (the body with the arm hanging, J_c of CONTROL_SPEC 2.7)
+    attitude_inertia: str = "body"
 
     @property
     def needs_vehicle(self) -> bool:
@@ -270,7 +273,8 @@ def load_gains(path: str | Path) -> Gains:
     if kind == "ftc":
         sections += ["adaptation", "eso"]
     pt.unknown_keys(sections)
-    at.unknown_keys(sections)
+    at.unknown_keys([*sections, "inertia"])
+    inertia = at.string("inertia", "body", choices=("body", "composite"))
     if kind == "ftc":
         pa, aa = _adaptation(pt.table("adaptation"), True), _adaptation(at.table("adaptation"), False)
         pe, ae = _eso(pt.table("eso"), position=True), _eso(at.table("eso"))
@@ -278,7 +282,8 @@ def load_gains(path: str | Path) -> Gains:
         pa = aa = AdaptationGains(1.0, 1.0, 0.3, 1.0)
         pe = ae = EsoGains((1.0,) * 3, (1.0,) * 3, (0.1,) * 3, 0.5, 0.25, 1.0)
     return FtcGains(name, str(path), _ntsm(pt), _ntsm(at), pa, aa, pe, ae, kind == "ftc",
-                    kind == "ftc", wf, zf, tilt, kind, rates=_rates(root), extraction_yaw=ext_yaw)
+                    kind == "ftc", wf, zf, tilt, kind, rates=_rates(root), extraction_yaw=ext_yaw,
+                    attitude_inertia=inertia)
 
 
 def default_gains_path(kind: str, gains_dir: Path = CONTROLLERS_DIR) -> Path:

@@ -42,6 +42,17 @@ class BoxLsConfig:
     alarm_below: float = 0.85
     warmup_s: float = 3.0
     min_thrust_n: float = 0.5  # a rotor below this carries no information
+    # "window": step 5 as the spec has it (a healthy vehicle assumed 1.5-3 s after the first sample);
+    # "healthy_rotor": the common-mode scale tracked all along, on the assumption that at least one
+    # rotor is healthy (see _track_common_mode); no window, so alarms from filter_warmup_s on
+    common_mode: str = "window"
+    common_mode_time_s: float = 2.0  # healthy_rotor: time constant of the common-mode scale [s]
+    filter_warmup_s: float = 1.0  # healthy_rotor: the warm-up (L settles in about 1 s)
+    # no alarm while the roll/pitch rates' RMS over about 1 s exceeds this [rad/s] (0: no gate): the
+    # arm's reaction then dominates the residual and the rotor model no longer explains it.
+    # Measured on the campaigns (rates path): alarms of LoE <= 0.7 faults at <= 1.83 rad/s, the
+    # no-fault alarms of runs losing control to a violent arm at 3.3 rad/s
+    envelope_rate_rms_rad_s: float = 0.0
 
 
 @dataclass
@@ -71,6 +82,7 @@ class BoxLsRotorEstimator(RotorEstimatorBase):
         self.cal_n = 0
         self.c = 0.0
         self.n = 0
+        self.rate_ms = 0.0  # EWMA (1 s) of the squared roll/pitch rates [rad^2/s^2]
         self.t_last: float | None = None
         self.t_first: float | None = None
         self.alarms: list[tuple[int, float, float]] = []
@@ -96,6 +108,8 @@ class BoxLsRotorEstimator(RotorEstimatorBase):
         if not dt > 0.0:
             return []
         self.t_last = t
+        w = body_rates_flu
+        self.rate_ms += min(1.0, dt) * (w[0] * w[0] + w[1] * w[1] - self.rate_ms)
         r, tf = self._residuals(dt, motor_signals, specific_force_flu, body_rates_flu, measured)
         rl, tl = self._arm_filter(dt, r, tf)
         informative = min(tl) >= self.cfg.min_thrust_n
@@ -106,17 +120,37 @@ class BoxLsRotorEstimator(RotorEstimatorBase):
         since = t - self.t_first
         c0, c1 = self.cfg.calibration_s
         st = tl[0] + tl[1] + tl[2] + tl[3]
-        if c0 <= since < c1 and st > 0.0:
+        window = self.cfg.common_mode == "window"
+        if window and c0 <= since < c1 and st > 0.0:
             self.cal_sum += rl[0] / st
             self.cal_n += 1
-        elif since >= c1 and self.cal_n:
+        elif window and since >= c1 and self.cal_n:
             self.c = self.cal_sum / self.cal_n
         rl[0] -= self.c * st
         self.n += 1
         if self.n % self.cfg.decimation or not informative:
             return []
         self._solve(rl, tl)
-        return self._decide(t, since, dt * self.cfg.decimation)
+        step = dt * self.cfg.decimation
+        if not window:
+            self._track_common_mode(rl[0], st, step)
+        return self._decide(t, since, step)
+
+    def _track_common_mode(self, r_thrust: float, sum_t: float, step_s: float) -> None:
+        """The common-mode scale c, on the assumption that at least one rotor is healthy: when every
+        rotor reads a shortfall, the healthiest one's (x_max < 0) is common mode (each rotor is short
+        by about sum_t / 4 * c); when none does but the thrust row still has a surplus the box cannot
+        take (x_i <= 0), the surplus is. A one-rotor fault leaves x_max at 0 and does not move c."""
+        x = self.x
+        x_max = max(x)
+        surplus = r_thrust - (x[0] + x[1] + x[2] + x[3])
+        if x_max < 0.0:
+            kappa = 4.0 * x_max / sum_t
+        elif surplus > 0.0:
+            kappa = surplus / sum_t
+        else:
+            return
+        self.c += kappa * min(1.0, step_s / self.cfg.common_mode_time_s)
 
     def _start(self, t: float, s: list[float], w: tuple[float, float, float]) -> None:
         self.t_last = t
@@ -199,10 +233,13 @@ class BoxLsRotorEstimator(RotorEstimatorBase):
         nu = cfg.cusum_drift
         new: list[tuple[int, float, float]] = []
         raised = {a[0] for a in self.alarms}
+        warmup = cfg.warmup_s if cfg.common_mode == "window" else cfg.filter_warmup_s
+        env = cfg.envelope_rate_rms_rad_s
+        in_envelope = env <= 0.0 or self.rate_ms <= env * env
         for i in range(4):
             inc = (1.0 - rho[i] - nu) if i == low else -nu
             self.S[i] = max(0.0, self.S[i] + step_s * inc)
-            if (since >= cfg.warmup_s and self.S[i] > cfg.cusum_threshold_s and rho[i] < cfg.alarm_below
+            if (in_envelope and since >= warmup and self.S[i] > cfg.cusum_threshold_s and rho[i] < cfg.alarm_below
                     and (i + 1) not in raised):
                 alarm = (i + 1, t, rho[i])
                 self.alarms.append(alarm)

@@ -231,16 +231,21 @@ class RotorFaultEstimator(RotorEstimatorBase):
         return new
 
 
-ESTIMATORS = ("rls", "box_ls")
+ESTIMATORS = ("rls", "box_ls", "box_ls_track")
 
 
 def make_estimator(kind: str, vehicle: VehicleModel) -> RotorEstimatorBase:
     """'rls': this module's ESO + recursive least squares with a level-and-hold alarm (issue #5);
-    'box_ls': CONTROL_SPEC 2.7's filtered box-constrained LS with a CUSUM decision (rotor_box_ls.py)."""
+    'box_ls': CONTROL_SPEC 2.7's filtered box-constrained LS with a CUSUM decision (rotor_box_ls.py);
+    'box_ls_track': the same with the common-mode scale tracked on a healthy rotor, no window."""
     if kind == "rls":
         return RotorFaultEstimator(vehicle)
     if kind == "box_ls":
         from companion.estimation.rotor_box_ls import BoxLsRotorEstimator
 
         return BoxLsRotorEstimator(vehicle)
+    if kind == "box_ls_track":
+        from companion.estimation.rotor_box_ls import BoxLsConfig, BoxLsRotorEstimator
+
+        return BoxLsRotorEstimator(vehicle, BoxLsConfig(common_mode="healthy_rotor", envelope_rate_rms_rad_s=2.5))
     raise ValueError(f"estimator must be one of {', '.join(ESTIMATORS)}, got {kind!r}")

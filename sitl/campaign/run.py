@@ -62,7 +62,7 @@ class RunTask:
     ground_clearance_m: float
     controller_vehicle: str
     seed: int
-    estimator: str = "box_ls"  # companion/estimation: "box_ls" or "rls"
+    estimator: str = "box_ls_track"  # companion/estimation: ESTIMATORS
 
 
 @functools.lru_cache(maxsize=32)

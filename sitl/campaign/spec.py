@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from companion.config import ConfigError, Table
+from companion.estimation.rotor_fault import ESTIMATORS
 from companion.vehicle import VehicleModel, load_vehicle
 
 FAULT_KINDS = ("none", "loe", "bias", "stuck", "off", "intermittent", "scenario")
@@ -138,7 +139,7 @@ class CampaignSpec:
     controllers_rates: tuple[Path, ...]
     controller_vehicle: str  # "sampled" (the controller knows the sampled vehicle) or "base"
     ground_clearance_m: float
-    estimator: str  # the companion's per-rotor estimator the runs carry: "rls" or "box_ls"
+    estimator: str  # the companion's per-rotor estimator the runs carry (companion/estimation: ESTIMATORS)
     distributions: dict[str, Distribution] = field(default_factory=dict)
 
     def controllers_for(self, path: str) -> tuple[Path, ...]:
@@ -292,7 +293,7 @@ def load_spec(path: str | Path) -> CampaignSpec:
         controllers_rates=_paths(ct, "controllers_rates", base) if ct.has("controllers_rates") else controllers,
         controller_vehicle=ct.string("controller_vehicle", "sampled", choices=("sampled", "base")),
         ground_clearance_m=ct.number("ground_clearance_m", 1.0, positive=True),
-        estimator=ct.string("estimator", "box_ls", choices=("rls", "box_ls")),
+        estimator=ct.string("estimator", "box_ls_track", choices=ESTIMATORS),
         distributions=dists,
     )
     _check_spec(spec, root)

@@ -154,10 +154,11 @@ def _print_table(results: dict[str, dict[str, Any]]) -> None:
     print()
 
 
-def run_demo(realtime_speed: float | None = None) -> int:
+def run_demo(realtime_speed: float | None = None, motor: int = 1, effectiveness: float = 0.7) -> int:
     clock = "--lockstep" if realtime_speed is None else f"--realtime --speed {realtime_speed:g}"
     print(f"make demo: sitl run {clock} flying companion run over MAVLink (127.0.0.1), the paper's helix")
-    print("with the arm swinging; 30 % loss of effectiveness on rotor 1 from 1 s into the helix.")
+    print(f"with the arm swinging; {100 * (1 - effectiveness):.0f} % loss of effectiveness on rotor {motor} "
+          "from 1 s into the helix.")
     print("Rates path: FTC ftc_rates_ta.toml (thrust-axis ESO, attitude stage c1 = 8 1/s); PID pid.toml (c1 = 16)")
     print("and pid_c8.toml (c1 = 8, the FTC's attitude stage):\n")
     for output in ("rates", "torque"):
@@ -174,14 +175,16 @@ def run_demo(realtime_speed: float | None = None) -> int:
             runs.append(("pid_rotor", "pid", FIRMWARE_PARAMS / "controllers" / "pid_rotor.toml"))
         for key, ctrl, gains in runs:
             t0 = time.monotonic()
-            res = fly(ctrl, output=output, gains=gains, realtime_speed=realtime_speed)
+            res = fly(ctrl, motor=motor, effectiveness=effectiveness, output=output, gains=gains,
+                      realtime_speed=realtime_speed)
             res["wall_s"] = time.monotonic() - t0
             results[key] = res
         _print_table(results)
     print("max|e|: the largest absolute tracking error per axis (the tables' MAE).")
-    print("rho_hat: the companion's per-rotor effectiveness estimate from telemetry alone (truth 0.70/1/1/1);")
-    print("alarm: the first rotor it flagged (box_ls: the lowest estimate, below 0.85, its CUSUM of the loss past "
-          "0.05 s) and how long after the onset.\n")
+    truth = "/".join(f"{effectiveness:.2f}" if i == motor else "1" for i in range(1, 5))
+    print(f"rho_hat: the companion's per-rotor effectiveness estimate from telemetry alone (truth {truth});")
+    print("alarm: the first rotor it flagged (box_ls_track: the lowest estimate, below 0.85, its CUSUM of the "
+          "loss past 0.05 s) and how long after the onset.\n")
     from sitl.cli import main as sitl_main
 
     print("In-process reproduction of the paper (no MAVLink), Case 1:")
