@@ -77,7 +77,8 @@ def test_torque_path_with_a_rotor_fault_ftc_beats_pid(tmp_path) -> None:
     for r in (ftc, pid):
         assert r["exit_code"] == 0 and r["phase"] == "done" and r["fault"]["confirmed"]
         assert r["output"] == "torque" and r["tracking_samples"] > 1500
-    # measured: FTC 19.3/18.9/47.7 mm against PID 301/461/2433 mm: the paper-gain PID's torque
+    # measured: FTC (ftc_rotor_jc, the torque default since issue #10) 22.6/22.4/55.0 mm (ftc_rotor:
+    # 19.3/18.9/47.7) against PID 301/461/2433 mm: the paper-gain PID's torque
     # loops are faster than the 30 ms motors (CONTROL_SPEC 5.2 item 8) and it only just stays
     # airborne (pid_rotor.toml, re-tuned for the motors: 30.1/28.2/83.2 mm)
     assert max(ftc["rmse_m"]) < 0.07, ftc["rmse_m"]

@@ -164,7 +164,8 @@ def run_demo(realtime_speed: float | None = None, motor: int = 1, effectiveness:
     for output in ("rates", "torque"):
         if output == "torque":
             print("The same flight on the torque path (--output torque: U1 and body torques through PX4's mix,")
-            print("SET_ACTUATOR_CONTROL_TARGET; the bundled SITL only, PX4 >= 1.14 dropped it). FTC: ftc_rotor.toml;")
+            print("SET_ACTUATOR_CONTROL_TARGET; the bundled SITL only, PX4 >= 1.14 dropped it). "
+                  "FTC: ftc_rotor_jc.toml;")
             print("PID: the paper's gains (faster than the 30 ms motors: it does not fly the helix) and")
             print("pid_rotor.toml (attitude gains re-tuned for the motors):")
         results = {}
