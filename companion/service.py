@@ -37,6 +37,7 @@ import statistics
 import struct
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -48,6 +49,7 @@ from companion.control.gains import load_gains
 from companion.control.rates import RatesCascade, rates_stage_for
 from companion.estimation.rotor_fault import make_estimator
 from companion.link.autopilot import PX4_MAIN_OFFBOARD, AutopilotLink, decode_odometry
+from companion.link.commands import CommandWork
 from companion.link.dialect import ESC_STATUS_ID
 from companion.link.motor_outputs import MotorOutputReader, motor_output_param_names
 from companion.mission import Mission, MissionPlan
@@ -162,6 +164,13 @@ class CompanionService:
         self.watchdog_stops = 0
         self._restarted_at_helix = False
         self.stream_counts = {"ODOMETRY": 0, "HIGHRES_IMU": 0, "ACTUATOR_OUTPUT_STATUS": 0}
+        self._watchdog_armed = False  # once the autopilot confirmed (or never answered) the ODOMETRY rate
+        self._stop_code: int | None = None  # set by a command's answer that ends the run
+        self._requested_at = 0.0  # autopilot time of the last arm / hand-back request
+        # stream requests not yet answered, and (autopilot time, stream counts) once all are: the rates
+        # are measured from then (a lost request is resent first)
+        self._intervals_pending = 0
+        self._streams_settled: tuple[float, dict[str, int]] | None = None
         self.stream_rates_hz: dict[str, float] = {}
 
     def log(self, t: float | None, text: str) -> None:
@@ -203,23 +212,23 @@ class CompanionService:
         prestream_from: float | None = None
         liftoff: tuple[float, tuple[float, float, float]] = (0.0, (0.0, 0.0, 0.0))
         requested_streams = False
-        pending_intervals: list[tuple[str, float]] = []  # SET_MESSAGE_INTERVAL requests awaiting their ACK
-        watchdog_armed = False  # once the autopilot confirmed our telemetry rate
         lost_since = 0.0
         armed_at_loss = False
         streams_checked = False
-        counts_from: dict[str, int] = {}
         while True:
             now = time.monotonic()
             if now - wall0 > cfg.timeout_s:
                 self.log(self.t_last, f"timeout after {cfg.timeout_s:g} s: stopping")
                 return 1
+            link.commands.poll(now)  # resends what was not acknowledged in time (commands.py)
+            if self._stop_code is not None:
+                return self._stop_code
             if now >= next_hb:
                 link.heartbeat()
                 self._ts_sent = time.monotonic_ns()
                 link.conn.mav.timesync_send(0, self._ts_sent)  # TIMESYNC request: round trip, offset
                 next_hb = now + 1.0
-            if (watchdog_armed and last_tel_wall is not None and now - last_tel_wall > cfg.stale_s
+            if (self._watchdog_armed and last_tel_wall is not None and now - last_tel_wall > cfg.stale_s
                     and self.phase not in ("done", "lost")):
                 self.log(self.t_last, f"watchdog: telemetry older than {cfg.stale_s * 1000:.0f} ms: setpoints stopped")
                 self.watchdog_stops += 1
@@ -251,19 +260,12 @@ class CompanionService:
                                       *((("ESC_STATUS", ESC_STATUS_ID, cfg.control_hz),)
                                         if self.vehicle.rotors.max_rpm is not None else ()),
                                       *((n, i, 0.0) for n, i in UNUSED_STREAMS)):
-                    link.request_interval(mid, hz)
-                    pending_intervals.append((name, hz))
+                    link.request_interval(mid, hz, on_done=self._interval_answer(name, hz))
+                    self._intervals_pending += 1
                 requested_streams = True
-            if typ == "COMMAND_ACK" and m.command == 511:
-                name, hz = pending_intervals.pop(0) if pending_intervals else ("?", 0.0)
-                if m.result != 0:
-                    if name == "ODOMETRY":
-                        self.log(self.t_last, f"autopilot refused ODOMETRY at {hz:g} Hz (result {m.result})")
-                        return 1
-                    what = f"at {hz:g} Hz" if hz > 0 else "off"
-                    self.log(self.t_last, f"autopilot refused {name} {what} (result {m.result}): carrying on")
-                elif name == "ODOMETRY":
-                    watchdog_armed = True
+            if typ == "COMMAND_ACK":
+                # matched by command id (a lost ACK no longer shifts every later one onto the wrong request)
+                link.commands.on_ack(m.command, m.result, time.monotonic(), getattr(m, "progress", None))
                 continue
             if typ == "HEARTBEAT" and m.get_srcComponent() == 1:
                 if link.profile is None:
@@ -375,7 +377,6 @@ class CompanionService:
                     self.log(t, "telemetry up: streaming setpoints")
                 self.phase = "prestream"
                 prestream_from = t
-                counts_from = dict(self.stream_counts)
                 self.hold_point = st.position_m
                 mode_sent_t = -1e9
             # commands go out before the setpoint of the same sample: in a lockstep SITL the setpoint
@@ -385,14 +386,23 @@ class CompanionService:
                 if self._resumed and armed_at_loss and not self.armed:
                     self.log(t, "the vehicle was disarmed during the link loss: not re-arming, done")
                     return 3
-                if t - prestream_from >= cfg.prestream_s and not streams_checked:
+                if self._streams_settled is not None and self._streams_settled[0] < 0.0:
+                    # the last stream request was just answered: the rates count from here
+                    self._streams_settled = (t, dict(self.stream_counts))
+                settled = self._streams_settled
+                # at least the prestream, and half of it for the rates after the last stream request
+                # was answered (right away on a clean link, so the prestream stays its length)
+                ready = (t - prestream_from >= cfg.prestream_s and settled is not None
+                         and t - settled[0] >= 0.5 * cfg.prestream_s)
+                if ready and not streams_checked:
+                    assert settled is not None
                     streams_checked = True
-                    if not self._check_streams(t - prestream_from, counts_from):
+                    if not self._check_streams(t - settled[0], settled[1]):
                         return 1
                     self._decide_motor_outputs(link)
                     if cfg.output == "rates":
                         self._rates_from_autopilot()
-                if t - prestream_from >= cfg.prestream_s:
+                if ready:
                     if self.mode_main == PX4_MAIN_OFFBOARD:
                         self.log(t, "OFFBOARD confirmed")
                         if self._airborne():
@@ -415,6 +425,7 @@ class CompanionService:
                                 self.log(t, "not arming: the vehicle is disarmed and --arm was not given")
                                 return 2
                             link.arm()
+                            self._requested_at = t
                             self.log(t, "arm requested")
                         self.phase = "arming"
                     elif t - mode_sent_t > 0.5:
@@ -434,6 +445,11 @@ class CompanionService:
                     self.phase = "liftoff"
                     liftoff = (t, st.position_m)
                     self.log(t, "armed: lift-off")
+                elif t - self._requested_at > 1.0:
+                    # accepted (or lost) but the HEARTBEAT does not show it: ask again (the command
+                    # client drops a repeat while the first is still in flight)
+                    link.arm()
+                    self._requested_at = t
                 continue
             if self.phase == "liftoff":
                 # open-loop thrust ramp, level, until airborne: the controller must not integrate
@@ -461,6 +477,9 @@ class CompanionService:
                 self.phase = "done"
                 self.log(t, "handed to the autopilot: done")
                 return 0
+            if self.phase == "landing" and t - self._requested_at > 1.0:
+                self._hand_back(link)  # the HEARTBEAT does not show the new mode yet: ask again
+                self._requested_at = t
             if self.phase in ("mission", "landing"):
                 # while landing: keep holding the final point until the autopilot shows the new mode
                 # (offboard setpoints do nothing outside OFFBOARD; stopping first would stall a
@@ -469,18 +488,9 @@ class CompanionService:
                 assert plan is not None
                 ph = plan.phase(t)
                 if ph == "done" and self.phase == "mission":
-                    if link.profile == "ardupilot":
-                        link.set_mode_apm(9 if self.mission.end == "land" else 5)  # LAND / LOITER
-                        self.phase = "landing"
-                        self.log(t, "mission done: handing over (ArduPilot LAND/LOITER)")
-                    elif self.mission.end == "land":
-                        link.set_mode_px4(4, 6)
-                        self.phase = "landing"
-                        self.log(t, "mission done: landing (AUTO.LAND)")
-                    else:
-                        link.set_mode_px4(4, 3)
-                        self.phase = "landing"
-                        self.log(t, "mission done: handing back (Hold)")
+                    self.log(t, self._hand_back(link))
+                    self.phase = "landing"
+                    self._requested_at = t
                 if ph == "helix" and self.mission.helix_start_s is not None and not self._restarted_at_helix:
                     # a vehicle held until the helix's fixed start (the SITL's --start reference): what the
                     # observers and integrators saw while it could not move must not carry over
@@ -572,6 +582,41 @@ class CompanionService:
             return
         for text in warnings_for(self.gains_file, self.vehicle, loop):
             self.log(self.t_last, text)
+
+    def _hand_back(self, link: AutopilotLink) -> str:
+        """Ask for the mission's end mode (resent by the command client until its ACK, and again
+        by the landing phase until the HEARTBEAT shows it); returns what to log."""
+        if link.profile == "ardupilot":
+            link.set_mode_apm(9 if self.mission.end == "land" else 5)  # LAND / LOITER
+            return "mission done: handing over (ArduPilot LAND/LOITER)"
+        if self.mission.end == "land":
+            link.set_mode_px4(4, 6)
+            return "mission done: landing (AUTO.LAND)"
+        link.set_mode_px4(4, 3)
+        return "mission done: handing back (Hold)"
+
+    def _interval_answer(self, name: str, hz: float) -> Callable[[CommandWork], None]:
+        """What the SET_MESSAGE_INTERVAL of one stream's answer (or its last timeout) means."""
+        def done(work: CommandWork) -> None:
+            self._intervals_pending -= 1
+            if self._intervals_pending == 0:
+                self._streams_settled = (-1.0, {})  # the prestream measures the rates from the next sample
+            what = f"at {hz:g} Hz" if hz > 0 else "off"
+            if work.result is None:
+                self.log(self.t_last, f"no answer to SET_MESSAGE_INTERVAL for {name} {what} after {work.attempts} "
+                                      "transmissions: the stream check decides")
+                if name == "ODOMETRY":
+                    self._watchdog_armed = True  # the watchdog guards the stream that does come
+                return
+            if work.result != 0:
+                if name == "ODOMETRY":
+                    self.log(self.t_last, f"autopilot refused ODOMETRY at {hz:g} Hz (result {work.result})")
+                    self._stop_code = 1
+                    return
+                self.log(self.t_last, f"autopilot refused {name} {what} (result {work.result}): carrying on")
+            elif name == "ODOMETRY":
+                self._watchdog_armed = True
+        return done
 
     def _decide_motor_outputs(self, link: AutopilotLink) -> None:
         """Fix how the motor outputs are read, once, from the parameters that arrived by the end of
@@ -708,6 +753,7 @@ class CompanionService:
             "watchdog_stops": self.watchdog_stops,
             "stream_rates_hz": self.stream_rates_hz,
             "motor_outputs": self.outputs.summary(),
+            "commands": link.commands.summary(),
             "first_setpoint_unix_s": self.first_setpoint_unix_s,
             "timesync": {"rtt_ms_median": statistics.median(self.timesync_rtt_ms) if self.timesync_rtt_ms else None,
                          "autopilot_minus_companion_s": self.timesync_offset_s},

@@ -216,6 +216,28 @@ def cmd_campaign_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_relay(args: argparse.Namespace) -> int:
+    """A UDP relay that drops, delays and duplicates datagrams (sitl/relay.py)."""
+    import json
+
+    from sitl.relay import RelayConfig, run_relay
+
+    host, sep, port = args.forward.rpartition(":")
+    if not sep or not port.isdigit():
+        print(f"sitl relay: --forward {args.forward!r}: expected HOST:PORT", file=sys.stderr)
+        return 2
+    cfg = RelayConfig(args.listen, (host or "127.0.0.1", int(port)), host=args.host, loss=args.loss,
+                      jitter_ms=args.jitter_ms, dup=args.dup, drop_first_command=args.drop_first_command,
+                      seed=args.seed, duration_s=args.duration)
+    try:
+        counts = run_relay(cfg)
+    except (ValueError, OSError) as exc:
+        print(f"sitl relay: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps(counts))
+    return 0
+
+
 def cmd_inject(args: argparse.Namespace) -> int:
     from sitl.inject import run_inject
 
@@ -290,6 +312,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="frames between an ODOMETRY and the frame its answer acts on, beyond the next one: 0 "
                         "(no transport delay) or 1 (the companion computes while the sim runs; faster)")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("relay", help="a UDP relay that drops, delays and duplicates datagrams (link tests)")
+    p.add_argument("--listen", type=int, required=True, help="the port the client (autopilot or SITL) sends to")
+    p.add_argument("--forward", required=True, metavar="HOST:PORT", help="where its datagrams go (the companion)")
+    p.add_argument("--host", default="127.0.0.1", help="the address to bind (default 127.0.0.1)")
+    p.add_argument("--loss", type=float, default=0.0, help="drop probability per datagram, both ways")
+    p.add_argument("--jitter-ms", type=float, default=0.0, help="uniform 0..J ms delay per datagram (reorders)")
+    p.add_argument("--dup", type=float, default=0.0, help="duplicate probability per datagram")
+    p.add_argument("--drop-first-command", action="store_true",
+                   help="drop the first transmission of each COMMAND_LONG (tests command retries)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--duration", type=float, default=60.0, help="stop after this many seconds (wall)")
+    p.set_defaults(func=cmd_relay)
 
     p = sub.add_parser("inject", help="inject a motor fault into a running vehicle")
     p.add_argument("--connect", default="udpin:127.0.0.1:14550", help="pymavlink connection (the GCS link)")

@@ -402,6 +402,8 @@ def _fake_ardupilot(port_companion: int, port_self: int, guid_options: float, st
         seen.append(m)
         if m.get_type() == "PARAM_REQUEST_READ":
             link.mav.param_value_send(b"GUID_OPTIONS", guid_options, 9, 1, 0)
+        elif m.get_type() == "COMMAND_LONG":  # answered, as ArduPilot answers every command
+            link.mav.command_ack_send(m.command, mavlink.MAV_RESULT_ACCEPTED)
 
     try:
         while not stop.is_set():

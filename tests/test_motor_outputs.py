@@ -142,6 +142,8 @@ def _px4_peer(port_companion: int, port_self: int, stop: threading.Event, params
                 link.mav.param_value_send(name.encode(), wire, 6 if is_int else 9, len(params), 0)
             elif name == "MAV_FWDEXTSP":
                 link.mav.param_value_send(b"MAV_FWDEXTSP", struct.unpack("<f", struct.pack("<i", 1))[0], 6, 1, 0)
+        elif m.get_type() == "COMMAND_LONG":  # answered, as PX4 answers every command
+            link.mav.command_ack_send(m.command, mavlink.MAV_RESULT_ACCEPTED)
 
     try:
         while not stop.is_set():

@@ -13,6 +13,7 @@ import math
 import os
 import struct
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -20,6 +21,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
 from companion.link import frames
+from companion.link.commands import CommandClient, CommandWork
 from companion.link.dialect import register_esc_status
 from companion.link.signing import load_signing_key, signing_timestamp_now
 
@@ -74,6 +76,8 @@ class AutopilotLink:
         self.target_component = 1
         self.profile: str | None = None
         self.sent = 0
+        # every COMMAND_LONG goes through it: resent until its ACK (commands.py)
+        self.commands = CommandClient(self.send_command)
         self._ts_file: Path | None = None
         if signing_key is not None:
             # MAVLink 2 signing; the timestamp must never go backwards for our stream, so it is
@@ -134,27 +138,30 @@ class AutopilotLink:
             return "ardupilot"
         return None
 
-    def request_interval(self, msg_id: int, hz: float) -> None:
-        self.conn.mav.command_long_send(self.sysid, self.target_component, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
-                                        0, msg_id, 1e6 / hz if hz > 0 else -1, 0, 0, 0, 0, 0)
+    def send_command(self, command: int, confirmation: int, params: tuple[float, ...]) -> None:
+        """One COMMAND_LONG transmission (the command client, commands.py, owns the retries)."""
+        self.conn.mav.command_long_send(self.sysid, self.target_component, command, confirmation, *params[:7])
+
+    def _command(self, command: int, *params: float, on_done: Callable[[CommandWork], None] | None = None) -> None:
+        self.commands.submit(command, params, time.monotonic(), on_done)
+
+    def request_interval(self, msg_id: int, hz: float, on_done: Callable[[CommandWork], None] | None = None) -> None:
+        self._command(mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz if hz > 0 else -1,
+                      on_done=on_done)
 
     def set_mode_offboard(self) -> None:
-        self.conn.mav.command_long_send(self.sysid, self.target_component, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0,
-                                        mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN_OFFBOARD, 0,
-                                        0, 0, 0, 0)
+        self._command(mavutil.mavlink.MAV_CMD_DO_SET_MODE, mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                      PX4_MAIN_OFFBOARD)
 
     def set_mode_px4(self, main: int, sub: int) -> None:
-        self.conn.mav.command_long_send(self.sysid, self.target_component, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0,
-                                        mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub, 0, 0, 0, 0)
+        self._command(mavutil.mavlink.MAV_CMD_DO_SET_MODE, mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
 
     def set_mode_apm(self, mode: int) -> None:
         """ArduPilot: DO_SET_MODE with the Copter mode number as custom mode."""
-        self.conn.mav.command_long_send(self.sysid, self.target_component, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0,
-                                        mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode, 0, 0, 0, 0, 0)
+        self._command(mavutil.mavlink.MAV_CMD_DO_SET_MODE, mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode)
 
     def arm(self) -> None:
-        self.conn.mav.command_long_send(self.sysid, self.target_component,
-                                        mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        self._command(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
 
     def named_value(self, t_s: float, name: str, value: float) -> None:
         self.conn.mav.named_value_float_send(int(t_s * 1000) & 0xFFFFFFFF, name.encode(), value)

@@ -1,0 +1,61 @@
+"""``sitl relay`` (issue #11 item 5) and the command client through it: with the first transmission
+of every command lost, the companion still flies the mission and hands back (issue #11's table:
+before the command client it stopped before take-off)."""
+
+from __future__ import annotations
+
+import threading
+
+from mavclient import RunningBridge, free_udp_ports
+
+from companion.control.gains import CONTROLLERS_DIR
+from companion.mission import MISSIONS_DIR, load_mission
+from companion.service import CompanionService, ServiceConfig
+from companion.vehicle import load_vehicle
+from sitl.mavlink_io import mavlink
+from sitl.relay import Impairment, RelayConfig, command_key, run_relay
+
+
+def _command_frame(confirmation: int, seq: int = 0) -> bytes:
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
+    mav.seq = seq
+    msg = mavlink.MAVLink_command_long_message(1, 1, 400, confirmation, 1, 0, 0, 0, 0, 0, 0)
+    return bytes(msg.pack(mav))
+
+
+def test_impairment_is_seeded_and_drops_only_a_commands_first_transmission() -> None:
+    cfg = RelayConfig(0, ("127.0.0.1", 1), loss=0.3, dup=0.2, jitter_ms=5.0, drop_first_command=False, seed=4)
+    a, b = Impairment(cfg), Impairment(cfg)
+    data = [bytes([0xFD, 9, 0, 0, i % 256, 1, 1, 0, 0, 0]) + bytes(9) for i in range(500)]
+    assert [a.delays_s(d) for d in data] == [b.delays_s(d) for d in data]  # the same seed, the same link
+    assert 0.2 < a.counts["dropped"] / 500 < 0.4 and 0.1 < a.counts["duplicated"] / 350 < 0.3
+    first = Impairment(RelayConfig(0, ("127.0.0.1", 1), drop_first_command=True))
+    assert command_key(_command_frame(0)) == command_key(_command_frame(1, seq=7))  # confirmation skipped
+    assert first.delays_s(_command_frame(0)) == []  # first transmission: dropped
+    assert first.delays_s(_command_frame(1, seq=1)) == [0.0]  # the resend passes
+    assert first.counts["commands_dropped"] == 1
+
+
+def test_the_companion_flies_and_hands_back_with_every_commands_first_transmission_lost() -> None:
+    p_relay_unused, p_comp = free_udp_ports(2)
+    del p_relay_unused
+    with RunningBridge(lockstep=True) as rb:
+        relay_cfg = RelayConfig(rb.cfg.offboard_remote_port, ("127.0.0.1", p_comp), drop_first_command=True,
+                                duration_s=60.0)
+        counts: dict = {}
+        stop = threading.Event()
+        th = threading.Thread(target=lambda: counts.update(run_relay(relay_cfg, stop.is_set)), daemon=True)
+        th.start()
+        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{p_comp}", timeout_s=60.0, arm=True, stale_s=1.0)
+        res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates_ta.toml",
+                               load_mission(MISSIONS_DIR / "helix.toml")).run()
+        rb.stop()
+        stop.set()
+    th.join(timeout=10)
+    assert not th.is_alive()
+    s = res.summary
+    assert res.exit_code == 0 and s["phase"] == "done", [e["event"] for e in s["events"]]
+    # every distinct command lost once and resent: 6 stream intervals, OFFBOARD, arm, AUTO.LAND
+    assert counts["to_client"]["commands_dropped"] == 9
+    assert s["commands"]["resends"] >= counts["to_client"]["commands_dropped"] and s["commands"]["timeouts"] == 0
+    assert s["stream_rates_hz"]["ODOMETRY"] > 200 and max(s["rmse_m"]) < 0.02  # no fault: 10.9/4.2/10.8 mm
