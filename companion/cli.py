@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -35,7 +36,17 @@ def cmd_run(args: argparse.Namespace) -> int:
                         summary_json=args.summary_json,
                         signing_key=args.signing_key, tlog=args.tlog, output=args.output, baud=args.baud,
                         estimator=args.estimator, motor_outputs=args.motor_outputs)
-    res = CompanionService(cfg, vehicle, gains, mission).run()
+    svc = CompanionService(cfg, vehicle, gains, mission)
+
+    def stop(signum: int, frame: object) -> None:
+        # the first SIGTERM / Ctrl-C asks the run to hand over and end; a second one is not polite
+        svc.request_stop(signal.Signals(signum).name)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    res = svc.run()
     if args.json:
         print(json.dumps(res.summary))
     return res.exit_code

@@ -32,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import resource
 import statistics
 import struct
@@ -63,6 +64,7 @@ ACTUATOR_OUTPUT_STATUS_ID = 375
 MAV_SEVERITY_WARNING = 4
 MAV_LANDED_STATES_AIRBORNE = (2, 3, 4)  # IN_AIR, TAKEOFF, LANDING
 RATE_AXES = ("MC_ROLLRATE", "MC_PITCHRATE", "MC_YAWRATE")
+SHUTDOWN_WAIT_S = 5.0  # wall: how long a stop request waits for the autopilot to show the landing mode
 TORQUE_MIN_RATE_HZ = 250.0  # the torque output's control loop needs at least this rate
 # PX4 onboard-mode default streams the loop does not read (pose and rates come from ODOMETRY)
 UNUSED_STREAMS = (("ATTITUDE", 30), ("ATTITUDE_QUATERNION", 31), ("LOCAL_POSITION_NED", 32))
@@ -170,6 +172,9 @@ class CompanionService:
         # stream requests not yet answered, and (autopilot time, stream counts) once all are: the rates
         # are measured from then (a lost request is resent first)
         self._intervals_pending = 0
+        self._stop_reason: str | None = None  # SIGTERM / SIGINT asked the run to end
+        self._stop_deadline: float | None = None
+        self._end_override: str | None = None  # "land" after a stop request
         self._streams_settled: tuple[float, dict[str, int]] | None = None
         self.stream_rates_hz: dict[str, float] = {}
 
@@ -201,8 +206,42 @@ class CompanionService:
         summary = self.summary(link)
         summary["exit_code"] = code
         if cfg.summary_json:
-            Path(cfg.summary_json).write_text(json.dumps(summary, indent=2))
+            # atomically: a temporary file beside it, then a rename (a kill leaves the old or the new)
+            out = Path(cfg.summary_json)
+            tmp = out.with_name(out.name + ".tmp")
+            tmp.write_text(json.dumps(summary, indent=2))
+            os.replace(tmp, out)
         return ServiceResult(code, summary)
+
+    def request_stop(self, reason: str) -> None:
+        """SIGTERM or Ctrl-C (the shell's signal handler calls this): in flight, the autopilot is asked
+        to land (what a systemd stop of a companion should do) and the run ends once it shows the mode,
+        or after SHUTDOWN_WAIT_S; otherwise the run ends at once. The summary is written either way."""
+        self._stop_reason = reason
+
+    def _on_stop(self, link: AutopilotLink, now: float) -> int | None:
+        """None to keep running (handing over), else the exit code."""
+        if self._stop_deadline is None:
+            self._stop_deadline = now + SHUTDOWN_WAIT_S
+            if self.phase in ("mission", "arming", "liftoff") and self.armed:
+                self._end_override = "land"
+                if self.plan is None:  # before the mission: hold where the prestream was, while landing
+                    self.plan = HoldPlan(self.hold_point, self.t_last or 0.0, 3600.0)
+                self.log(self.t_last, f"{self._stop_reason}: asking the autopilot to land, then exiting")
+                self.log(self.t_last, self._hand_back(link))
+                self.phase = "landing"
+                self._requested_at = self.t_last or 0.0
+                return None
+            if self.phase == "landing":
+                self.log(self.t_last, f"{self._stop_reason}: already handing over; waiting for it")
+                return None
+            self.log(self.t_last, f"{self._stop_reason}: nothing in flight to hand over ({self.phase}): exiting")
+            return 0
+        if now > self._stop_deadline:
+            self.log(self.t_last, f"{self._stop_reason}: the autopilot did not show the new mode within "
+                                  f"{SHUTDOWN_WAIT_S:g} s: exiting")
+            return 1
+        return None
 
     def _loop(self, link: AutopilotLink, wall0: float) -> int:
         cfg = self.cfg
@@ -223,6 +262,10 @@ class CompanionService:
             link.commands.poll(now)  # resends what was not acknowledged in time (commands.py)
             if self._stop_code is not None:
                 return self._stop_code
+            if self._stop_reason is not None:
+                code = self._on_stop(link, now)
+                if code is not None:
+                    return code
             if now >= next_hb:
                 link.heartbeat()
                 self._ts_sent = time.monotonic_ns()
@@ -586,10 +629,11 @@ class CompanionService:
     def _hand_back(self, link: AutopilotLink) -> str:
         """Ask for the mission's end mode (resent by the command client until its ACK, and again
         by the landing phase until the HEARTBEAT shows it); returns what to log."""
+        end = self._end_override or self.mission.end
         if link.profile == "ardupilot":
-            link.set_mode_apm(9 if self.mission.end == "land" else 5)  # LAND / LOITER
+            link.set_mode_apm(9 if end == "land" else 5)  # LAND / LOITER
             return "mission done: handing over (ArduPilot LAND/LOITER)"
-        if self.mission.end == "land":
+        if end == "land":
             link.set_mode_px4(4, 6)
             return "mission done: landing (AUTO.LAND)"
         link.set_mode_px4(4, 3)

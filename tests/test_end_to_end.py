@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import threading
 import time
@@ -489,3 +490,49 @@ def test_refuses_when_px4_would_ignore_setpoints() -> None:
     assert res.exit_code == 2
     assert any("MAV_FWDEXTSP = 0" in e["event"] for e in res.summary["events"])
     assert not summary["final"]["armed"]
+
+
+def test_sigterm_in_flight_lands_and_exits_0_with_the_summary_and_tlog_readable(tmp_path) -> None:
+    """What a systemd stop of the companion service does (issue #11 item 4)."""
+    import signal
+    import subprocess
+    import sys
+
+    from pymavlink import mavutil
+
+    from companion.link.ports import free_udp_ports
+
+    ob, ob_remote, gcs, gcs_remote = free_udp_ports(4)
+    sitl = subprocess.Popen([sys.executable, "-m", "sitl.cli", "run", "--lockstep", "--lockstep-timeout", "0.5",
+                             "--duration", "60", "--params", str(FIRMWARE_PARAMS / "px4" / "companion_offboard.params"),
+                             "--offboard-port", str(ob), "--offboard-remote-port", str(ob_remote),
+                             "--gcs-port", str(gcs), "--gcs-remote-port", str(gcs_remote)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    summary, tlog = tmp_path / "s.json", tmp_path / "c.tlog"
+    comp = subprocess.Popen([sys.executable, "-m", "companion.cli", "run", "--arm", "--connect",
+                             f"udpin:127.0.0.1:{ob_remote}", "--stale-ms", "1000", "--timeout", "60",
+                             "--summary-json", str(summary), "--tlog", str(tlog)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        assert comp.stderr is not None
+        for line in comp.stderr:
+            if "airborne: take-off" in line:
+                comp.send_signal(signal.SIGTERM)
+                break
+        comp.stderr.read()
+        assert comp.wait(timeout=30) == 0
+    finally:
+        for p in (comp, sitl):
+            if p.poll() is None:
+                p.kill()
+                p.wait(timeout=10)
+    s = json.loads(summary.read_text())
+    events = [e["event"] for e in s["events"]]
+    assert s["exit_code"] == 0 and s["phase"] == "done", events
+    assert "SIGTERM: asking the autopilot to land, then exiting" in events
+    assert events[-1] == "handed to the autopilot: done" and not (tmp_path / "s.json.tmp").exists()
+    log = mavutil.mavlink_connection(str(tlog))
+    n = 0
+    while log.recv_match() is not None:
+        n += 1
+    assert n > 1000  # every record whole: mavlogdump-style replay reads them all

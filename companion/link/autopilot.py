@@ -93,7 +93,8 @@ class AutopilotLink:
             # both directions, 8-byte big-endian microseconds + frame (mavlogdump, MAVExplorer).
             # Not mavutil's setup_logfile: its UDP class overrides recv_msg without logging, so
             # received messages never reached the file; post_message sees every link's.
-            self._tlog = Path(tlog).open("wb")  # noqa: SIM115 (closed in close())
+            # unbuffered, one write per record: a kill at any moment leaves whole records on disk
+            self._tlog = Path(tlog).open("wb", buffering=0)  # noqa: SIM115 (closed in close())
             write, post = self.conn.write, self.conn.post_message
 
             def write_and_log(buf: bytes) -> None:
