@@ -53,6 +53,7 @@ from companion.link.autopilot import PX4_MAIN_OFFBOARD, AutopilotLink, decode_od
 from companion.link.commands import CommandWork
 from companion.link.dialect import ESC_STATUS_ID
 from companion.link.motor_outputs import MotorOutputReader, motor_output_param_names
+from companion.link.streams import LinkDelay, SampleStream, bounded_dt
 from companion.mission import Mission, MissionPlan
 from companion.trajectory import Reference
 from companion.vehicle import VehicleModel
@@ -64,6 +65,7 @@ ACTUATOR_OUTPUT_STATUS_ID = 375
 MAV_SEVERITY_WARNING = 4
 MAV_LANDED_STATES_AIRBORNE = (2, 3, 4)  # IN_AIR, TAKEOFF, LANDING
 RATE_AXES = ("MC_ROLLRATE", "MC_PITCHRATE", "MC_YAWRATE")
+MAX_STEP_S = 0.05  # the longest control step integrated at once [s] (a 250 Hz loop that lost 12 samples)
 SHUTDOWN_WAIT_S = 5.0  # wall: how long a stop request waits for the autopilot to show the landing mode
 TORQUE_MIN_RATE_HZ = 250.0  # the torque output's control loop needs at least this rate
 # PX4 onboard-mode default streams the loop does not read (pose and rates come from ODOMETRY)
@@ -167,6 +169,9 @@ class CompanionService:
         self._restarted_at_helix = False
         self.stream_counts = {"ODOMETRY": 0, "HIGHRES_IMU": 0, "ACTUATOR_OUTPUT_STATUS": 0}
         self._watchdog_armed = False  # once the autopilot confirmed (or never answered) the ODOMETRY rate
+        self.sample_streams = {n: SampleStream(n) for n in ("ODOMETRY", "HIGHRES_IMU", "ACTUATOR_OUTPUT_STATUS",
+                                                             "ESC_STATUS")}
+        self.link_delay = LinkDelay()
         self._stop_code: int | None = None  # set by a command's answer that ends the run
         self._requested_at = 0.0  # autopilot time of the last arm / hand-back request
         # stream requests not yet answered, and (autopilot time, stream counts) once all are: the rates
@@ -395,10 +400,12 @@ class CompanionService:
                 self.landed_state = m.landed_state
                 continue
             if typ == "ESC_STATUS":
-                self.outputs.on_esc_status(m.index, m.time_usec, m.rpm)
+                if self._take(typ, m.time_usec):
+                    self.outputs.on_esc_status(m.index, m.time_usec, m.rpm)
                 continue
             if typ in ("ACTUATOR_OUTPUT_STATUS", "HIGHRES_IMU"):
-                self._estimator_sample(link, typ, m)
+                if self._take(typ, m.time_usec):  # reordered or duplicated samples never reach the estimator
+                    self._estimator_sample(link, typ, m)
                 continue
             if typ != "ODOMETRY":
                 continue
@@ -406,12 +413,14 @@ class CompanionService:
             st = decode_odometry(m)
             if st is None:
                 continue  # malformed telemetry never produces a setpoint
+            if not self._take("ODOMETRY", m.time_usec):
+                continue  # not newer than the last: not a new measurement (counted)
             last_tel_wall = t_recv
             self.telemetry += 1
             t = st.t_s
-            dt = 1.0 / cfg.control_hz if self.t_last is None else t - self.t_last
-            if dt <= 0.0:
-                continue  # not newer than the last: not a new measurement
+            self.link_delay.note(t, t_recv, self.timesync_offset_s)
+            # from the sample times, bounded: a gap (lost samples) is not integrated over as one step
+            dt = bounded_dt(t, self.t_last, 1.0 / cfg.control_hz, MAX_STEP_S)
             self.t_last = t
             if self.phase in ("wait_telemetry", "lost"):
                 if self.phase == "lost":
@@ -626,6 +635,18 @@ class CompanionService:
         for text in warnings_for(self.gains_file, self.vehicle, loop):
             self.log(self.t_last, text)
 
+    def _take(self, name: str, time_usec: int) -> bool:
+        """Whether a sample is newer than the last of its stream (streams.py). A clock that went back
+        by more than a second is an autopilot that restarted: the stream starts again."""
+        s = self.sample_streams[name]
+        if s.last_us is not None and s.last_us - time_usec > 1_000_000:
+            self.log(self.t_last, f"{name}: the autopilot's clock went back {(s.last_us - time_usec) / 1e6:.1f} s "
+                                  "(a restart): taking its samples from here")
+            s.reset()
+            if name == "ODOMETRY":
+                self.t_last = None
+        return s.accept(time_usec)
+
     def _hand_back(self, link: AutopilotLink) -> str:
         """Ask for the mission's end mode (resent by the command client until its ACK, and again
         by the landing phase until the HEARTBEAT shows it); returns what to log."""
@@ -798,6 +819,9 @@ class CompanionService:
             "stream_rates_hz": self.stream_rates_hz,
             "motor_outputs": self.outputs.summary(),
             "commands": link.commands.summary(),
+            "samples": {n: {"taken": v.taken, "stale": v.stale, "duplicate": v.duplicate}
+                        for n, v in self.sample_streams.items() if v.taken or v.stale or v.duplicate},
+            "odometry_delay": self.link_delay.summary(),
             "first_setpoint_unix_s": self.first_setpoint_unix_s,
             "timesync": {"rtt_ms_median": statistics.median(self.timesync_rtt_ms) if self.timesync_rtt_ms else None,
                          "autopilot_minus_companion_s": self.timesync_offset_s},

@@ -59,3 +59,48 @@ def test_the_companion_flies_and_hands_back_with_every_commands_first_transmissi
     assert counts["to_client"]["commands_dropped"] == 9
     assert s["commands"]["resends"] >= counts["to_client"]["commands_dropped"] and s["commands"]["timeouts"] == 0
     assert s["stream_rates_hz"]["ODOMETRY"] > 200 and max(s["rmse_m"]) < 0.02  # no fault: 10.9/4.2/10.8 mm
+
+
+def test_sample_streams_drop_reordered_and_duplicated_samples_and_bound_dt() -> None:
+    from companion.link.streams import LinkDelay, SampleStream, bounded_dt
+
+    s = SampleStream("ODOMETRY")
+    assert [s.accept(t) for t in (4000, 8000, 8000, 6000, 12000)] == [True, True, False, False, True]
+    assert (s.taken, s.duplicate, s.stale) == (3, 1, 1)
+    assert bounded_dt(0.012, None, 0.004, 0.05) == 0.004
+    assert bounded_dt(0.3, 0.012, 0.004, 0.05) == 0.05  # a gap is not one long step
+    d = LinkDelay()
+    for k in range(100):
+        d.note(k * 0.004, k * 0.004 - 10.0 + 0.002 + (0.01 if k % 10 == 0 else 0.0), 10.0)
+    out = d.summary()
+    assert out["age_ms_p50"] == 2.0 and out["age_ms_p99"] == 12.0 and out["jitter_ms"] == 10.0
+
+
+def test_reordering_and_duplicating_link_neither_spoils_tracking_nor_raises_an_alarm() -> None:
+    """Issue #11's table: delay uniform 0-20 ms (reordering) gave 75/115/129 mm and a false alarm on
+    rotor 1. Now reordered and duplicated samples are dropped by time and counted, and dt comes from
+    the sample times. Measured (wall-clock SITL, 5 % duplicates): 12.8/7.8/12.4 mm, no alarm, about 40 %
+    of the samples arrive out of order, sample age p50 3.5 ms, p99 17.8 ms."""
+    from companion.vehicle import FIRMWARE_PARAMS
+
+    p_comp, = free_udp_ports(1)
+    with RunningBridge(lockstep=False, params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
+        relay_cfg = RelayConfig(rb.cfg.offboard_remote_port, ("127.0.0.1", p_comp), jitter_ms=20.0, dup=0.05,
+                                seed=1, duration_s=80.0)
+        counts: dict = {}
+        stop = threading.Event()
+        th = threading.Thread(target=lambda: counts.update(run_relay(relay_cfg, stop.is_set)), daemon=True)
+        th.start()
+        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{p_comp}", timeout_s=80.0, arm=True, stale_s=0.5)
+        res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates_ta.toml",
+                               load_mission(MISSIONS_DIR / "helix.toml")).run()
+        rb.stop()
+        stop.set()
+    th.join(timeout=10)
+    s = res.summary
+    assert res.exit_code == 0 and s["alarms"] == [], s["alarms"]
+    # a wall-clock flight on a shared machine: bound at twice the measured worst axis
+    assert max(s["rmse_m"]) < 0.026, s["rmse_m"]
+    odo = s["samples"]["ODOMETRY"]
+    assert odo["stale"] > 0.2 * odo["taken"] and odo["duplicate"] > 0
+    assert s["odometry_delay"]["jitter_ms"] > 5.0 and counts["to_forward"]["duplicated"] > 0
