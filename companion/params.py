@@ -17,6 +17,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from companion.link.param_client import ParamClient
+
 os.environ.setdefault("MAVLINK20", "1")
 
 INT_TYPES = {1, 2, 3, 4, 5, 6}  # MAV_PARAM_TYPE_*INT8..INT32
@@ -89,17 +91,33 @@ def _connect(url: str, timeout: float) -> tuple[Any, bool]:
     return conn, hb.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4
 
 
-def set_param(conn: Any, name: str, value: float, ptype: int, bytewise: bool, timeout: float) -> float | None:
-    """PARAM_SET one parameter and wait for its PARAM_VALUE echo; returns the value the autopilot
-    kept (decoded; ``bytewise``: PX4's byte-wise INT32 encoding), or None without an echo."""
-    conn.mav.param_set_send(conn.target_system, conn.target_component, name.encode(),
-                            _encode(value, ptype, bytewise), ptype)
+def _client(conn: Any) -> ParamClient:
+    """The parameter protocol with its retries (companion/link/param_client.py) on a connection."""
+    return ParamClient(
+        lambda name: conn.mav.param_request_read_send(conn.target_system, conn.target_component, name.encode(), -1),
+        lambda name, wire, ptype: conn.mav.param_set_send(conn.target_system, conn.target_component,
+                                                          name.encode(), wire, ptype))
+
+
+def _run(conn: Any, client: ParamClient, timeout: float) -> None:
+    """Feed PARAM_VALUEs to the client until it has nothing in flight, or ``timeout`` [s]."""
     deadline = time.monotonic() + timeout
-    while (rest := deadline - time.monotonic()) > 0:
-        m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=rest)
-        if m is not None and m.param_id == name:
-            return _decode(m.param_value, m.param_type, bytewise)
-    return None
+    while not client.idle and time.monotonic() < deadline:
+        m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.05)
+        if m is not None:
+            client.on_value(m.param_id, m.param_value, m.param_type)
+        client.poll(time.monotonic())
+
+
+def set_param(conn: Any, name: str, value: float, ptype: int, bytewise: bool, timeout: float) -> float | None:
+    """PARAM_SET one parameter, resent until its PARAM_VALUE echo (3 retries); returns the value the
+    autopilot kept (decoded; ``bytewise``: PX4's byte-wise INT32 encoding), or None without an echo."""
+    client = _client(conn)
+    work = client.set(name, _encode(value, ptype, bytewise), ptype, time.monotonic())
+    _run(conn, client, timeout)
+    if work.value is None or work.param_type is None:
+        return None
+    return _decode(work.value, work.param_type, bytewise)
 
 
 def push(path: str | Path, url: str, timeout: float = 3.0) -> tuple[list[str], list[str]]:
@@ -138,6 +156,15 @@ def diff(path: str | Path, url: str, timeout: float = 20.0) -> list[str]:
                 break
             count = m.param_count
             values[m.param_id] = _decode(m.param_value, m.param_type, bytewise)
+        # what the list did not bring (a lost PARAM_VALUE): asked for by name, with retries
+        missing = [e.name for e in entries if e.name not in values]
+        if missing:
+            client = _client(conn)
+            works = [client.read(name, time.monotonic()) for name in missing]
+            _run(conn, client, 5.0)
+            for w in works:
+                if w.value is not None and w.param_type is not None:
+                    values[w.name] = _decode(w.value, w.param_type, bytewise)
     finally:
         conn.close()
     out = []

@@ -265,6 +265,7 @@ class CompanionService:
                 self.log(self.t_last, f"timeout after {cfg.timeout_s:g} s: stopping")
                 return 1
             link.commands.poll(now)  # resends what was not acknowledged in time (commands.py)
+            link.params.poll(now)  # and the parameter reads not answered (param_client.py)
             if self._stop_code is not None:
                 return self._stop_code
             if self._stop_reason is not None:
@@ -331,13 +332,15 @@ class CompanionService:
                         return 1
                     self.log(None, f"{'PX4' if link.profile == 'px4' else 'ArduPilot'} autopilot "
                                    + ("detected" if cfg.profile == "auto" else "(--profile)"))
+                    # read with retries until the PARAM_VALUE of each name (param_client.py); a name the
+                    # autopilot lacks is given up after 3 retries (PX4 does not answer those)
                     if link.profile == "ardupilot":
-                        link.conn.mav.param_request_read_send(cfg.sysid, 1, b"GUID_OPTIONS", -1)
+                        link.params.read("GUID_OPTIONS", now)
                     else:
-                        for pid in (b"MAV_FWDEXTSP", b"MC_ROLLRATE_MAX", b"MC_PITCHRATE_MAX", b"MC_YAWRATE_MAX",
-                                    *(f"{n}_{g}".encode() for n in RATE_AXES for g in ("P", "K")),
-                                    *(n.encode() for n in motor_output_param_names())):
-                            link.conn.mav.param_request_read_send(cfg.sysid, 1, pid, -1)
+                        for pid in ("MAV_FWDEXTSP", "MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX",
+                                    *(f"{n}_{g}" for n in RATE_AXES for g in ("P", "K")),
+                                    *motor_output_param_names()):
+                            link.params.read(pid, now)
                 # the offboard mode, in the profile's terms: PX4 main mode 6, ArduPilot GUIDED_NOGPS 20
                 main = ((m.custom_mode >> 16) & 0xFF if link.profile == "px4"
                         else (PX4_MAIN_OFFBOARD if m.custom_mode == ARDUPILOT_GUIDED_NOGPS else -1))
@@ -358,6 +361,8 @@ class CompanionService:
             if typ == "STATUSTEXT":
                 self.log(self.t_last, f"autopilot: {m.text}")
                 continue
+            if typ == "PARAM_VALUE":
+                link.params.on_value(m.param_id, m.param_value, m.param_type)  # (the branches below read it)
             if typ == "PARAM_VALUE" and m.param_id == "MAV_FWDEXTSP":
                 if struct.unpack("<i", struct.pack("<f", m.param_value))[0] == 0 and m.param_value == 0.0:
                     self.log(self.t_last, "PX4: MAV_FWDEXTSP = 0, so PX4 ignores SET_ATTITUDE_TARGET: refusing to fly. "
@@ -819,6 +824,7 @@ class CompanionService:
             "stream_rates_hz": self.stream_rates_hz,
             "motor_outputs": self.outputs.summary(),
             "commands": link.commands.summary(),
+            "params": link.params.summary(),
             "samples": {n: {"taken": v.taken, "stale": v.stale, "duplicate": v.duplicate}
                         for n, v in self.sample_streams.items() if v.taken or v.stale or v.duplicate},
             "odometry_delay": self.link_delay.summary(),

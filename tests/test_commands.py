@@ -63,3 +63,25 @@ def test_a_repeat_of_a_command_in_flight_is_dropped() -> None:
     assert cc.submit(SET_MODE, (1, 6), 0.2) is None  # the state machine asking again: no pile-up
     assert cc.submit(SET_MODE, (1, 4, 6), 0.2) is not None  # another mode queues behind it
     assert len(sent) == 1
+
+
+def test_parameter_reads_and_sets_are_resent_until_their_param_value() -> None:
+    from companion.link.param_client import ParamClient, ParamWork
+
+    reads: list[str] = []
+    sets: list[tuple[str, float, int]] = []
+    pc = ParamClient(reads.append, lambda n, v, t: sets.append((n, v, t)))
+    done: list[ParamWork] = []
+    pc.read("MC_ROLLRATE_P", 0.0, done.append)
+    pc.read("PWM_MAIN_TIM0", 0.0, done.append)  # a name this autopilot lacks: never answered
+    pc.set("COM_OF_LOSS_T", 0.5, 9, 0.0, done.append)
+    pc.poll(0.5)  # the first transmissions were lost: all three go again
+    assert reads == ["MC_ROLLRATE_P", "PWM_MAIN_TIM0"] * 2 and len(sets) == 2
+    assert pc.on_value("OTHER", 1.0, 9) is None  # not asked for
+    assert pc.on_value("MC_ROLLRATE_P", 0.4, 9) is not None
+    assert pc.on_value("COM_OF_LOSS_T", 0.5, 9) is not None  # the echo ends the set
+    for t in (1.0, 1.5, 2.0):
+        pc.poll(t)
+    assert [(w.name, w.value) for w in done] == [("MC_ROLLRATE_P", 0.4), ("COM_OF_LOSS_T", 0.5),
+                                                ("PWM_MAIN_TIM0", None)]
+    assert pc.summary() == {"transmissions": 8, "resends": 5, "unanswered": ["PWM_MAIN_TIM0"], "in_flight": 0}

@@ -23,6 +23,7 @@ from pymavlink import mavutil
 from companion.link import frames
 from companion.link.commands import CommandClient, CommandWork
 from companion.link.dialect import register_esc_status
+from companion.link.param_client import ParamClient
 from companion.link.signing import load_signing_key, signing_timestamp_now
 
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
@@ -76,8 +77,13 @@ class AutopilotLink:
         self.target_component = 1
         self.profile: str | None = None
         self.sent = 0
-        # every COMMAND_LONG goes through it: resent until its ACK (commands.py)
+        # every COMMAND_LONG goes through it: resent until its ACK (commands.py); parameters likewise
+        # until their PARAM_VALUE (param_client.py)
         self.commands = CommandClient(self.send_command)
+        self.params = ParamClient(
+            lambda name: self.conn.mav.param_request_read_send(self.sysid, self.target_component, name.encode(), -1),
+            lambda name, wire, ptype: self.conn.mav.param_set_send(self.sysid, self.target_component, name.encode(),
+                                                                   wire, ptype))
         self._ts_file: Path | None = None
         if signing_key is not None:
             # MAVLink 2 signing; the timestamp must never go backwards for our stream, so it is
