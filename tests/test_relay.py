@@ -5,6 +5,7 @@ before the command client it stopped before take-off)."""
 from __future__ import annotations
 
 import threading
+from typing import Any
 
 from mavclient import RunningBridge, free_udp_ports
 
@@ -36,23 +37,31 @@ def test_impairment_is_seeded_and_drops_only_a_commands_first_transmission() -> 
     assert first.counts["commands_dropped"] == 1
 
 
-def test_the_companion_flies_and_hands_back_with_every_commands_first_transmission_lost() -> None:
-    p_relay_unused, p_comp = free_udp_ports(2)
-    del p_relay_unused
-    with RunningBridge(lockstep=True) as rb:
-        relay_cfg = RelayConfig(rb.cfg.offboard_remote_port, ("127.0.0.1", p_comp), drop_first_command=True,
-                                duration_s=60.0)
-        counts: dict = {}
-        stop = threading.Event()
+def _fly_through_relay(stale_s: float, bridge: dict, **impair: object) -> tuple[Any, dict]:  # type: ignore[type-arg]
+    """The companion (ftc_rates_ta, helix, --arm) against an in-thread SITL through sitl relay; returns
+    the service's result and the relay's counts. Every wait is bounded and everything is stopped."""
+    p_comp, = free_udp_ports(1)
+    counts: dict = {}  # type: ignore[type-arg]
+    stop = threading.Event()
+    with RunningBridge(**bridge) as rb:
+        relay_cfg = RelayConfig(rb.cfg.offboard_remote_port, ("127.0.0.1", p_comp), duration_s=80.0,
+                                **impair)  # type: ignore[arg-type]
         th = threading.Thread(target=lambda: counts.update(run_relay(relay_cfg, stop.is_set)), daemon=True)
         th.start()
-        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{p_comp}", timeout_s=60.0, arm=True, stale_s=1.0)
-        res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates_ta.toml",
-                               load_mission(MISSIONS_DIR / "helix.toml")).run()
-        rb.stop()
-        stop.set()
-    th.join(timeout=10)
+        try:
+            cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{p_comp}", timeout_s=80.0, arm=True, stale_s=stale_s)
+            res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates_ta.toml",
+                                   load_mission(MISSIONS_DIR / "helix.toml")).run()
+        finally:
+            rb.stop()
+            stop.set()
+            th.join(timeout=10)
     assert not th.is_alive()
+    return res, counts
+
+
+def test_the_companion_flies_and_hands_back_with_every_commands_first_transmission_lost() -> None:
+    res, counts = _fly_through_relay(1.0, {"lockstep": True}, drop_first_command=True)
     s = res.summary
     assert res.exit_code == 0 and s["phase"] == "done", [e["event"] for e in s["events"]]
     # every distinct command lost once and resent: 6 stream intervals, OFFBOARD, arm, AUTO.LAND
@@ -83,20 +92,9 @@ def test_reordering_and_duplicating_link_neither_spoils_tracking_nor_raises_an_a
     of the samples arrive out of order, sample age p50 3.5 ms, p99 17.8 ms."""
     from companion.vehicle import FIRMWARE_PARAMS
 
-    p_comp, = free_udp_ports(1)
-    with RunningBridge(lockstep=False, params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
-        relay_cfg = RelayConfig(rb.cfg.offboard_remote_port, ("127.0.0.1", p_comp), jitter_ms=20.0, dup=0.05,
-                                seed=1, duration_s=80.0)
-        counts: dict = {}
-        stop = threading.Event()
-        th = threading.Thread(target=lambda: counts.update(run_relay(relay_cfg, stop.is_set)), daemon=True)
-        th.start()
-        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{p_comp}", timeout_s=80.0, arm=True, stale_s=0.5)
-        res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates_ta.toml",
-                               load_mission(MISSIONS_DIR / "helix.toml")).run()
-        rb.stop()
-        stop.set()
-    th.join(timeout=10)
+    res, counts = _fly_through_relay(0.5, {"lockstep": False, "params": [FIRMWARE_PARAMS / "px4" /
+                                                                         "companion_offboard.params"]},
+                                     jitter_ms=20.0, dup=0.05, seed=1)
     s = res.summary
     assert res.exit_code == 0 and s["alarms"] == [], s["alarms"]
     # a wall-clock flight on a shared machine: bound at twice the measured worst axis
