@@ -300,119 +300,12 @@ class CompanionService:
             if typ in self.stream_counts:
                 self.stream_counts[typ] += 1
             if not requested_streams and m.get_srcComponent() == 1:
-                # the three streams the loop needs at the control rate, and off the onboard
-                # defaults it does not read: at 250 Hz a 921600-baud serial link has no room left
-                # for them, and in lockstep they are frame time (PX4 answers every request in order)
-                for name, mid, hz in (("ODOMETRY", ODOMETRY_ID, cfg.control_hz),
-                                      ("HIGHRES_IMU", HIGHRES_IMU_ID, cfg.control_hz),
-                                      ("ACTUATOR_OUTPUT_STATUS", ACTUATOR_OUTPUT_STATUS_ID, cfg.control_hz),
-                                      *((("ESC_STATUS", ESC_STATUS_ID, cfg.control_hz),)
-                                        if self.vehicle.rotors.max_rpm is not None else ()),
-                                      *((n, i, 0.0) for n, i in UNUSED_STREAMS)):
-                    link.request_interval(mid, hz, on_done=self._interval_answer(name, hz))
-                    self._intervals_pending += 1
+                self._request_streams(link)
                 requested_streams = True
-            if typ == "COMMAND_ACK":
-                # matched by command id (a lost ACK no longer shifts every later one onto the wrong request)
-                link.commands.on_ack(m.command, m.result, time.monotonic(), getattr(m, "progress", None))
-                continue
-            if typ == "HEARTBEAT" and m.get_srcComponent() == 1:
-                if link.profile is None:
-                    detected = link.detect_profile(m)
-                    if cfg.profile != "auto":
-                        link.profile = cfg.profile  # --profile: the user's word over the HEARTBEAT's
-                        if detected != cfg.profile:
-                            self.log(None, f"--profile {cfg.profile}: the autopilot's HEARTBEAT says type "
-                                           f"{m.autopilot} ({detected or 'neither PX4 nor ArduPilot'})")
-                    else:
-                        link.profile = detected
-                    if link.profile is None:
-                        self.log(None, f"autopilot type {m.autopilot} is neither PX4 nor ArduPilot: stopping "
-                                       "(--profile px4 or --profile ardupilot to choose one)")
-                        return 1
-                    self.log(None, f"{'PX4' if link.profile == 'px4' else 'ArduPilot'} autopilot "
-                                   + ("detected" if cfg.profile == "auto" else "(--profile)"))
-                    # read with retries until the PARAM_VALUE of each name (param_client.py); a name the
-                    # autopilot lacks is given up after 3 retries (PX4 does not answer those)
-                    if link.profile == "ardupilot":
-                        link.params.read("GUID_OPTIONS", now)
-                    else:
-                        for pid in ("MAV_FWDEXTSP", "MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX",
-                                    *(f"{n}_{g}" for n in RATE_AXES for g in ("P", "K")),
-                                    *motor_output_param_names()):
-                            link.params.read(pid, now)
-                # the offboard mode, in the profile's terms: PX4 main mode 6, ArduPilot GUIDED_NOGPS 20
-                main = ((m.custom_mode >> 16) & 0xFF if link.profile == "px4"
-                        else (PX4_MAIN_OFFBOARD if m.custom_mode == ARDUPILOT_GUIDED_NOGPS else -1))
-                was_offboard = self.mode_main == PX4_MAIN_OFFBOARD
-                self.mode_main = main
-                if not was_offboard and main == PX4_MAIN_OFFBOARD and self.phase == "prestream":
-                    # our setpoints act from now on: until now the integrators and the ESOs saw a
-                    # vehicle flown by someone else (a hold after a link loss, a pilot's take-off)
-                    self._reset_control()
-                self.armed = bool(m.base_mode & 128)
-                # (while "lost" the mode change is the autopilot's failsafe answering our silence)
-                if was_offboard and main != PX4_MAIN_OFFBOARD and self.phase not in ("landing", "done", "lost"):
-                    self.log(self.t_last, f"mode changed to {main} by someone else: handing back, controller reset")
-                    self.cascade.reset()
-                    self.phase = "handed_back"
-                    return 4
-                continue
-            if typ == "STATUSTEXT":
-                self.log(self.t_last, f"autopilot: {m.text}")
-                continue
-            if typ == "PARAM_VALUE":
-                link.params.on_value(m.param_id, m.param_value, m.param_type)  # (the branches below read it)
-            if typ == "PARAM_VALUE" and m.param_id == "MAV_FWDEXTSP":
-                if struct.unpack("<i", struct.pack("<f", m.param_value))[0] == 0 and m.param_value == 0.0:
-                    self.log(self.t_last, "PX4: MAV_FWDEXTSP = 0, so PX4 ignores SET_ATTITUDE_TARGET: refusing to fly. "
-                                          "Set MAV_FWDEXTSP = 1 (firmware_params/px4/companion_offboard.params)")
-                    return 2
-                continue
-            if typ == "PARAM_VALUE" and m.param_id.endswith("RATE_MAX") and m.param_id.startswith("MC_"):
-                # the rate setpoints stay inside the autopilot's own limits
-                axis = {"MC_ROLLRATE_MAX": 0, "MC_PITCHRATE_MAX": 1, "MC_YAWRATE_MAX": 2}.get(m.param_id)
-                if axis is not None and math.isfinite(m.param_value) and m.param_value > 0:
-                    g = self.cascade.gains
-                    rm = list(g.rate_max_rad_s)
-                    rm[axis] = math.radians(m.param_value)
-                    self.cascade.gains = dataclasses.replace(g, rate_max_rad_s=(rm[0], rm[1], rm[2]))
-                continue
-            if typ == "TIMESYNC":
-                if m.tc1 != 0 and m.ts1 == self._ts_sent:
-                    now = time.monotonic_ns()
-                    self.timesync_rtt_ms.append((now - m.ts1) / 1e6)
-                    self.timesync_offset_s = m.tc1 * 1e-9 - (m.ts1 + now) / 2e9
-                elif m.tc1 == 0:  # the autopilot asks: answer with our clock
-                    link.conn.mav.timesync_send(time.monotonic_ns(), m.ts1)
-                continue
-            if typ == "PARAM_VALUE" and m.param_id == "GUID_OPTIONS":
-                if not int(m.param_value) & 8:
-                    self.log(self.t_last, "ArduPilot: GUID_OPTIONS bit 3 (8) is not set, so the thrust of "
-                                          "SET_ATTITUDE_TARGET would be read as a climb rate: refusing to fly. "
-                                          "Set GUID_OPTIONS = 8 (firmware_params/ardupilot/companion_guided.parm)")
-                    return 2
-                self.guid_options_ok = True
-                continue
-            if typ == "PARAM_VALUE" and m.param_id[:-2] in RATE_AXES and m.param_id[-2:] in ("_P", "_K"):
-                if math.isfinite(m.param_value) and m.param_value > 0:
-                    self.rate_params[m.param_id] = float(m.param_value)
-                continue
-            if typ == "PARAM_VALUE" and self.outputs.on_param(m.param_id, m.param_value, m.param_type,
-                                                              bytewise=link.profile == "px4"):
-                continue
-            if typ == "EXTENDED_SYS_STATE":
-                self.landed_state = m.landed_state
-                continue
-            if typ == "ESC_STATUS":
-                if self._take(typ, m.time_usec):
-                    self.outputs.on_esc_status(m.index, m.time_usec, m.rpm)
-                continue
-            if typ in ("ACTUATOR_OUTPUT_STATUS", "HIGHRES_IMU"):
-                if self._take(typ, m.time_usec):  # reordered or duplicated samples never reach the estimator
-                    self._estimator_sample(link, typ, m)
-                continue
             if typ != "ODOMETRY":
+                code = self._on_message(link, typ, m, now)
+                if code is not None:
+                    return code
                 continue
             t_recv = time.monotonic()
             st = decode_odometry(m)
@@ -589,6 +482,132 @@ class CompanionService:
                         self.mx[i] = max(self.mx[i], abs(e))
                     self.n_track += 1
                 continue
+
+    def _request_streams(self, link: AutopilotLink) -> None:
+        """The three streams the loop needs at the control rate, and off the onboard defaults it does
+        not read: at 250 Hz a 921600-baud serial link has no room left for them, and in lockstep they
+        are frame time (PX4 answers every request in order). Each answer is its own (commands.py)."""
+        hz = self.cfg.control_hz
+        for name, mid, rate in (("ODOMETRY", ODOMETRY_ID, hz), ("HIGHRES_IMU", HIGHRES_IMU_ID, hz),
+                                ("ACTUATOR_OUTPUT_STATUS", ACTUATOR_OUTPUT_STATUS_ID, hz),
+                                *((("ESC_STATUS", ESC_STATUS_ID, hz),) if self.vehicle.rotors.max_rpm is not None
+                                  else ()),
+                                *((n, i, 0.0) for n, i in UNUSED_STREAMS)):
+            link.request_interval(mid, rate, on_done=self._interval_answer(name, rate))
+            self._intervals_pending += 1
+
+    def _on_message(self, link: AutopilotLink, typ: str, m: Any, now: float) -> int | None:
+        """Everything but ODOMETRY: the exit code when a message ends the run, else None."""
+        if typ == "COMMAND_ACK":
+            # matched by command id (a lost ACK no longer shifts every later one onto the wrong request)
+            link.commands.on_ack(m.command, m.result, time.monotonic(), getattr(m, "progress", None))
+        elif typ == "HEARTBEAT" and m.get_srcComponent() == 1:
+            return self._on_heartbeat(link, m, now)
+        elif typ == "STATUSTEXT":
+            self.log(self.t_last, f"autopilot: {m.text}")
+        elif typ == "PARAM_VALUE":
+            link.params.on_value(m.param_id, m.param_value, m.param_type)
+            return self._on_param_value(link, m)
+        elif typ == "TIMESYNC":
+            self._on_timesync(link, m)
+        elif typ == "EXTENDED_SYS_STATE":
+            self.landed_state = m.landed_state
+        elif typ == "ESC_STATUS":
+            if self._take(typ, m.time_usec):
+                self.outputs.on_esc_status(m.index, m.time_usec, m.rpm)
+        elif typ in ("ACTUATOR_OUTPUT_STATUS", "HIGHRES_IMU") and self._take(typ, m.time_usec):
+            self._estimator_sample(link, typ, m)  # (reordered or duplicated samples never reach it)
+        return None
+
+    def _on_heartbeat(self, link: AutopilotLink, m: Any, now: float) -> int | None:
+        """The autopilot's HEARTBEAT: its profile (once), then mode and arming state each time."""
+        if link.profile is None:
+            code = self._detect_profile(link, m, now)
+            if code is not None:
+                return code
+        # the offboard mode, in the profile's terms: PX4 main mode 6, ArduPilot GUIDED_NOGPS 20
+        main = ((m.custom_mode >> 16) & 0xFF if link.profile == "px4"
+                else (PX4_MAIN_OFFBOARD if m.custom_mode == ARDUPILOT_GUIDED_NOGPS else -1))
+        was_offboard = self.mode_main == PX4_MAIN_OFFBOARD
+        self.mode_main = main
+        if not was_offboard and main == PX4_MAIN_OFFBOARD and self.phase == "prestream":
+            # our setpoints act from now on: until now the integrators and the ESOs saw a
+            # vehicle flown by someone else (a hold after a link loss, a pilot's take-off)
+            self._reset_control()
+        self.armed = bool(m.base_mode & 128)
+        # (while "lost" the mode change is the autopilot's failsafe answering our silence)
+        if was_offboard and main != PX4_MAIN_OFFBOARD and self.phase not in ("landing", "done", "lost"):
+            self.log(self.t_last, f"mode changed to {main} by someone else: handing back, controller reset")
+            self.cascade.reset()
+            self.phase = "handed_back"
+            return 4
+        return None
+
+    def _detect_profile(self, link: AutopilotLink, m: Any, now: float) -> int | None:
+        """PX4 or ArduPilot from the first HEARTBEAT (``--profile`` overrides), and the parameters read
+        at start: with retries until the PARAM_VALUE of each name (param_client.py); a name the
+        autopilot lacks is given up after 3 retries (PX4 does not answer those)."""
+        cfg = self.cfg
+        detected = link.detect_profile(m)
+        if cfg.profile != "auto":
+            link.profile = cfg.profile  # --profile: the user's word over the HEARTBEAT's
+            if detected != cfg.profile:
+                self.log(None, f"--profile {cfg.profile}: the autopilot's HEARTBEAT says type "
+                               f"{m.autopilot} ({detected or 'neither PX4 nor ArduPilot'})")
+        else:
+            link.profile = detected
+        if link.profile is None:
+            self.log(None, f"autopilot type {m.autopilot} is neither PX4 nor ArduPilot: stopping "
+                           "(--profile px4 or --profile ardupilot to choose one)")
+            return 1
+        self.log(None, f"{'PX4' if link.profile == 'px4' else 'ArduPilot'} autopilot "
+                       + ("detected" if cfg.profile == "auto" else "(--profile)"))
+        if link.profile == "ardupilot":
+            link.params.read("GUID_OPTIONS", now)
+            return None
+        for pid in ("MAV_FWDEXTSP", "MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX",
+                    *(f"{n}_{g}" for n in RATE_AXES for g in ("P", "K")), *motor_output_param_names()):
+            link.params.read(pid, now)
+        return None
+
+    def _on_param_value(self, link: AutopilotLink, m: Any) -> int | None:
+        """The parameters the run depends on: refusals (exit 2), rate limits, rate gains, outputs."""
+        name, value = m.param_id, m.param_value
+        if name == "MAV_FWDEXTSP":
+            if struct.unpack("<i", struct.pack("<f", value))[0] == 0 and value == 0.0:
+                self.log(self.t_last, "PX4: MAV_FWDEXTSP = 0, so PX4 ignores SET_ATTITUDE_TARGET: refusing to fly. "
+                                      "Set MAV_FWDEXTSP = 1 (firmware_params/px4/companion_offboard.params)")
+                return 2
+        elif name == "GUID_OPTIONS":
+            if not int(value) & 8:
+                self.log(self.t_last, "ArduPilot: GUID_OPTIONS bit 3 (8) is not set, so the thrust of "
+                                      "SET_ATTITUDE_TARGET would be read as a climb rate: refusing to fly. "
+                                      "Set GUID_OPTIONS = 8 (firmware_params/ardupilot/companion_guided.parm)")
+                return 2
+            self.guid_options_ok = True
+        elif name in ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX"):
+            # the rate setpoints stay inside the autopilot's own limits
+            if math.isfinite(value) and value > 0:
+                axis = ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX").index(name)
+                g = self.cascade.gains
+                rm = list(g.rate_max_rad_s)
+                rm[axis] = math.radians(value)
+                self.cascade.gains = dataclasses.replace(g, rate_max_rad_s=(rm[0], rm[1], rm[2]))
+        elif name[:-2] in RATE_AXES and name[-2:] in ("_P", "_K"):
+            if math.isfinite(value) and value > 0:
+                self.rate_params[name] = float(value)
+        else:
+            self.outputs.on_param(name, value, m.param_type, bytewise=link.profile == "px4")
+        return None
+
+    def _on_timesync(self, link: AutopilotLink, m: Any) -> None:
+        """TIMESYNC: our request's answer gives the round trip and the clock offset; theirs is answered."""
+        if m.tc1 != 0 and m.ts1 == self._ts_sent:
+            now = time.monotonic_ns()
+            self.timesync_rtt_ms.append((now - m.ts1) / 1e6)
+            self.timesync_offset_s = m.tc1 * 1e-9 - (m.ts1 + now) / 2e9
+        elif m.tc1 == 0:  # the autopilot asks: answer with our clock
+            link.conn.mav.timesync_send(time.monotonic_ns(), m.ts1)
 
     def _send_torque(self, link: AutopilotLink, t: float, meas: Any, ref: Any, dt: float) -> bool:
         """The full paper scheme: U1 [N] and body torques [N*m], normalized through PX4's mix."""
