@@ -252,13 +252,14 @@ class CompanionService:
         cfg = self.cfg
         next_hb = 0.0
         last_tel_wall = None
-        mode_sent_t = -1e9
-        prestream_from: float | None = None
-        liftoff: tuple[float, tuple[float, float, float]] = (0.0, (0.0, 0.0, 0.0))
         requested_streams = False
         lost_since = 0.0
-        armed_at_loss = False
-        streams_checked = False
+        # what the flight phases keep between samples (_on_odometry and the steps)
+        self._mode_sent_t = -1e9
+        self._prestream_from = 0.0
+        self._liftoff: tuple[float, tuple[float, float, float]] = (0.0, (0.0, 0.0, 0.0))
+        self._armed_at_loss = False
+        self._streams_checked = False
         while True:
             now = time.monotonic()
             if now - wall0 > cfg.timeout_s:
@@ -286,7 +287,7 @@ class CompanionService:
                 # nothing is sent until fresh telemetry; integrators and observers start again then
                 self.phase = "lost"
                 lost_since = now
-                armed_at_loss = self.armed
+                self._armed_at_loss = self.armed
                 self._reset_control()
                 self.estimator.restart()
                 continue
@@ -314,174 +315,202 @@ class CompanionService:
             if not self._take("ODOMETRY", m.time_usec):
                 continue  # not newer than the last: not a new measurement (counted)
             last_tel_wall = t_recv
-            self.telemetry += 1
-            t = st.t_s
-            self.link_delay.note(t, t_recv, self.timesync_offset_s)
-            # from the sample times, bounded: a gap (lost samples) is not integrated over as one step
-            dt = bounded_dt(t, self.t_last, 1.0 / cfg.control_hz, MAX_STEP_S)
-            self.t_last = t
-            if self.phase in ("wait_telemetry", "lost"):
-                if self.phase == "lost":
-                    self.log(t, "telemetry back: resuming through the state machine (hold here)")
-                else:
-                    self.log(t, "telemetry up: streaming setpoints")
-                self.phase = "prestream"
-                prestream_from = t
-                self.hold_point = st.position_m
-                mode_sent_t = -1e9
-            # commands go out before the setpoint of the same sample: in a lockstep SITL the setpoint
-            # releases the frame, and a command sent after it would land a frame later, or not
-            if self.phase == "prestream":
-                assert prestream_from is not None
-                if self._resumed and armed_at_loss and not self.armed:
-                    self.log(t, "the vehicle was disarmed during the link loss: not re-arming, done")
-                    return 3
-                if self._streams_settled is not None and self._streams_settled[0] < 0.0:
-                    # the last stream request was just answered: the rates count from here
-                    self._streams_settled = (t, dict(self.stream_counts))
-                settled = self._streams_settled
-                # at least the prestream, and half of it for the rates after the last stream request
-                # was answered (right away on a clean link, so the prestream stays its length)
-                ready = (t - prestream_from >= cfg.prestream_s and settled is not None
-                         and t - settled[0] >= 0.5 * cfg.prestream_s)
-                if ready and not streams_checked:
-                    assert settled is not None
-                    streams_checked = True
-                    if not self._check_streams(t - settled[0], settled[1]):
-                        return 1
-                    self._decide_motor_outputs(link)
-                    if cfg.output == "rates":
-                        self._rates_from_autopilot()
-                if ready:
-                    if self.mode_main == PX4_MAIN_OFFBOARD:
-                        self.log(t, "OFFBOARD confirmed")
-                        if self._airborne():
-                            if self._resumed:
-                                # after a link loss: hold where telemetry came back, then end as the
-                                # mission ends (the mission is not resumed)
-                                self.plan = HoldPlan(self.hold_point, t, max(self.mission.hover_after_s, 2.0))
-                                self.log(t, f"airborne: holding at the resume point for {self.plan.t_end - t:.1f} s")
-                            else:
-                                # a vehicle already flying (a pilot took off): the mission starts here
-                                self.plan = MissionPlan(self.mission, st.position_m, t, airborne=True)
-                                self.log(t, f"airborne at take-over: mission from here; helix from t = "
-                                            f"{self.plan.t_helix:.3f} s to {self.plan.t_helix_end:.3f} s")
-                            self.phase = "mission"
-                            self._prestream_out(link, t, st, dt)
-                            self._sent(t_recv)
-                            continue
-                        if not self.armed:
-                            if not cfg.arm:
-                                self.log(t, "not arming: the vehicle is disarmed and --arm was not given")
-                                return 2
-                            link.arm()
-                            self._requested_at = t
-                            self.log(t, "arm requested")
-                        self.phase = "arming"
-                    elif t - mode_sent_t > 0.5:
-                        if link.profile == "ardupilot":
-                            if self.guid_options_ok:
-                                link.set_mode_apm(ARDUPILOT_GUIDED_NOGPS)
-                                mode_sent_t = t
-                        else:
-                            link.set_mode_offboard()
-                            mode_sent_t = t
-                self._prestream_out(link, t, st, dt)
-                self._sent(t_recv)
-                continue
-            if self.phase == "arming":
-                link.send_rates(t, (0.0, 0.0, 0.0), 0.0)
-                if self.armed:
-                    self.phase = "liftoff"
-                    liftoff = (t, st.position_m)
-                    self.log(t, "armed: lift-off")
-                elif t - self._requested_at > 1.0:
-                    # accepted (or lost) but the HEARTBEAT does not show it: ask again (the command
-                    # client drops a repeat while the first is still in flight)
-                    link.arm()
-                    self._requested_at = t
-                continue
-            if self.phase == "liftoff":
-                # open-loop thrust ramp, level, until airborne: the controller must not integrate
-                # (ESO, adaptation) against the ground's reaction
-                t0, p0 = liftoff
-                thrust = min(self.hover_norm * 1.15, self.hover_norm * (0.6 + 0.6 * (t - t0)))
-                link.send_rates(t, (0.0, 0.0, 0.0), thrust)
-                if st.position_m[2] - p0[2] > 0.1:
-                    start = (p0[0], p0[1], st.position_m[2])
-                    self.plan = MissionPlan(self.mission, start, t)
-                    self._reset_control()
-                    # the estimator too: on the ground its residuals held the ground's reaction (without
-                    # this, box_ls_track flagged rotors 1 and 2, at 0.49 and 0.54, 0.14-0.36 s after
-                    # take-off in the lockstep helix flight)
-                    self.estimator.reset()
-                    self.phase = "mission"
-                    self.log(t, f"airborne: take-off; helix from t = {self.plan.t_helix:.3f} s to "
-                                f"{self.plan.t_helix_end:.3f} s")
-                elif t - t0 > 5.0:
-                    self.log(t, "no lift-off within 5 s: stopping")
-                    return 1
-                continue
-            handed = not self.armed or (self.mode_main is not None and self.mode_main != PX4_MAIN_OFFBOARD)
-            if self.phase == "landing" and handed:  # checked on each telemetry sample
-                self.phase = "done"
-                self.log(t, "handed to the autopilot: done")
-                return 0
-            if self.phase == "landing" and t - self._requested_at > 1.0:
-                self._hand_back(link)  # the HEARTBEAT does not show the new mode yet: ask again
-                self._requested_at = t
-            if self.phase in ("mission", "landing"):
-                # while landing: keep holding the final point until the autopilot shows the new mode
-                # (offboard setpoints do nothing outside OFFBOARD; stopping first would stall a
-                # lockstep SITL on every frame until its wait bound)
-                plan = self.plan
-                assert plan is not None
-                ph = plan.phase(t)
-                if ph == "done" and self.phase == "mission":
-                    self.log(t, self._hand_back(link))
-                    self.phase = "landing"
-                    self._requested_at = t
-                if ph == "helix" and self.mission.helix_start_s is not None and not self._restarted_at_helix:
-                    # a vehicle held until the helix's fixed start (the SITL's --start reference): what the
-                    # observers and integrators saw while it could not move must not carry over
-                    self._restarted_at_helix = True
-                    self._reset_control()
-                    self.estimator.reset()
-                    self.log(t, "helix start: controller and estimator restart")
-                ref = plan.reference(t)
-                meas = measure(t, st.position_m, st.velocity_m_s, st.attitude_q, st.body_rates_rad_s)
-                if self.use_estimate and self.estimator.alarms:
-                    # once the estimator has confirmed a fault, its collective effectiveness is the
-                    # FTC's thrust-channel rho_hat1 (on both output paths; on the torque path it took
-                    # rotor 4's z from 61.9 to 46.2 mm, rotor 3's from 31.8 to 35.8, README):
-                    # the control law and its ESO's model both use it,
-                    # so the ESO only carries the rest. Before that the ESO alone carries the fault:
-                    # right after an onset the estimate is still settling, and feeding it in then
-                    # cost 2-3x on z (dividing the thrust by it on top of the ESO compensated twice).
-                    # Only rotors with an alarm contribute their estimate; the others count as healthy
-                    # (their estimates scatter 0.85-1 and biased the mean low).
-                    ctl = self.cascade.ctrl if self.torque_ctrl is None else self.torque_ctrl
-                    ctl.rho_hat[0] = self.estimator.collective_effectiveness()
-                if self.torque_ctrl is not None:
-                    if not self._send_torque(link, t, meas, ref, dt):
-                        continue
-                else:
-                    out = self.cascade.step(meas, ref, dt)
-                    if out is None:
-                        continue
-                    thrust = out.thrust_norm
-                    if link.profile == "ardupilot":
-                        # ArduPilot boosts the throttle by 1 / (cos(roll) cos(pitch)) (angle boost)
-                        thrust *= max(0.0, meas.body_z[2])
-                    link.send_rates(t, out.body_rates_rad_s, thrust)
-                self._sent(t_recv)
-                if ph == "helix":
-                    for i in range(3):
-                        e = ref.position_m[i] - st.position_m[i]
-                        self.sq[i] += e * e
-                        self.mx[i] = max(self.mx[i], abs(e))
-                    self.n_track += 1
-                continue
+            code = self._on_odometry(link, st, t_recv)
+            if code is not None:
+                return code
+
+    def _on_odometry(self, link: AutopilotLink, st: Any, t_recv: float) -> int | None:
+        """One control step on a new ODOMETRY sample, in the flight phase the run is in: the exit code
+        when the run ends here, else None. Commands go out before the setpoint of the same sample: in a
+        lockstep SITL the setpoint releases the frame, and a command sent after it would land a frame
+        later, or not."""
+        self.telemetry += 1
+        t = st.t_s
+        self.link_delay.note(t, t_recv, self.timesync_offset_s)
+        # from the sample times, bounded: a gap (lost samples) is not integrated over as one step
+        dt = bounded_dt(t, self.t_last, 1.0 / self.cfg.control_hz, MAX_STEP_S)
+        self.t_last = t
+        if self.phase in ("wait_telemetry", "lost"):
+            self.log(t, "telemetry back: resuming through the state machine (hold here)" if self.phase == "lost"
+                     else "telemetry up: streaming setpoints")
+            self.phase = "prestream"
+            self._prestream_from = t
+            self.hold_point = st.position_m
+            self._mode_sent_t = -1e9
+        if self.phase == "prestream":
+            return self._prestream_step(link, t, st, dt, t_recv)
+        if self.phase == "arming":
+            return self._arming_step(link, t, st)
+        if self.phase == "liftoff":
+            return self._liftoff_step(link, t, st)
+        return self._mission_step(link, t, st, dt, t_recv)
+
+    def _prestream_step(self, link: AutopilotLink, t: float, st: Any, dt: float, t_recv: float) -> int | None:
+        """Setpoints before OFFBOARD; the stream check, then OFFBOARD asked for and confirmed, then arm
+        or take over an airborne vehicle."""
+        cfg = self.cfg
+        if self._resumed and self._armed_at_loss and not self.armed:
+            self.log(t, "the vehicle was disarmed during the link loss: not re-arming, done")
+            return 3
+        if self._streams_settled is not None and self._streams_settled[0] < 0.0:
+            # the last stream request was just answered: the rates count from here
+            self._streams_settled = (t, dict(self.stream_counts))
+        settled = self._streams_settled
+        # at least the prestream, and half of it for the rates after the last stream request was
+        # answered (right away on a clean link, so the prestream stays its length)
+        ready = (t - self._prestream_from >= cfg.prestream_s and settled is not None
+                 and t - settled[0] >= 0.5 * cfg.prestream_s)
+        if ready and not self._streams_checked:
+            assert settled is not None
+            self._streams_checked = True
+            if not self._check_streams(t - settled[0], settled[1]):
+                return 1
+            self._decide_motor_outputs(link)
+            if cfg.output == "rates":
+                self._rates_from_autopilot()
+        if ready and self.mode_main == PX4_MAIN_OFFBOARD:
+            return self._offboard_confirmed(link, t, st, dt, t_recv)
+        if ready and t - self._mode_sent_t > 0.5:
+            if link.profile == "ardupilot":
+                if self.guid_options_ok:
+                    link.set_mode_apm(ARDUPILOT_GUIDED_NOGPS)
+                    self._mode_sent_t = t
+            else:
+                link.set_mode_offboard()
+                self._mode_sent_t = t
+        self._prestream_out(link, t, st, dt)
+        self._sent(t_recv)
+        return None
+
+    def _offboard_confirmed(self, link: AutopilotLink, t: float, st: Any, dt: float, t_recv: float) -> int | None:
+        """OFFBOARD shows in the HEARTBEAT: hold (after a link loss), fly the mission from here (a vehicle
+        already flying), or arm (only with --arm)."""
+        self.log(t, "OFFBOARD confirmed")
+        if self._airborne():
+            if self._resumed:
+                # after a link loss: hold where telemetry came back, then end as the mission ends (the
+                # mission is not resumed)
+                self.plan = HoldPlan(self.hold_point, t, max(self.mission.hover_after_s, 2.0))
+                self.log(t, f"airborne: holding at the resume point for {self.plan.t_end - t:.1f} s")
+            else:
+                # a vehicle already flying (a pilot took off): the mission starts here
+                self.plan = MissionPlan(self.mission, st.position_m, t, airborne=True)
+                self.log(t, f"airborne at take-over: mission from here; helix from t = "
+                            f"{self.plan.t_helix:.3f} s to {self.plan.t_helix_end:.3f} s")
+            self.phase = "mission"
+        elif not self.armed:
+            if not self.cfg.arm:
+                self.log(t, "not arming: the vehicle is disarmed and --arm was not given")
+                return 2
+            link.arm()
+            self._requested_at = t
+            self.log(t, "arm requested")
+            self.phase = "arming"
+        else:
+            self.phase = "arming"
+        self._prestream_out(link, t, st, dt)
+        self._sent(t_recv)
+        return None
+
+    def _arming_step(self, link: AutopilotLink, t: float, st: Any) -> int | None:
+        link.send_rates(t, (0.0, 0.0, 0.0), 0.0)
+        if self.armed:
+            self.phase = "liftoff"
+            self._liftoff = (t, st.position_m)
+            self.log(t, "armed: lift-off")
+        elif t - self._requested_at > 1.0:
+            # accepted (or lost) but the HEARTBEAT does not show it: ask again (the command client drops
+            # a repeat while the first is still in flight)
+            link.arm()
+            self._requested_at = t
+        return None
+
+    def _liftoff_step(self, link: AutopilotLink, t: float, st: Any) -> int | None:
+        """Open-loop thrust ramp, level, until airborne: the controller must not integrate (ESO,
+        adaptation) against the ground's reaction."""
+        t0, p0 = self._liftoff
+        thrust = min(self.hover_norm * 1.15, self.hover_norm * (0.6 + 0.6 * (t - t0)))
+        link.send_rates(t, (0.0, 0.0, 0.0), thrust)
+        if st.position_m[2] - p0[2] > 0.1:
+            self.plan = MissionPlan(self.mission, (p0[0], p0[1], st.position_m[2]), t)
+            self._reset_control()
+            # the estimator too: on the ground its residuals held the ground's reaction (without this,
+            # box_ls_track flagged rotors 1 and 2, at 0.49 and 0.54, 0.14-0.36 s after take-off in the
+            # lockstep helix flight)
+            self.estimator.reset()
+            self.phase = "mission"
+            self.log(t, f"airborne: take-off; helix from t = {self.plan.t_helix:.3f} s to "
+                        f"{self.plan.t_helix_end:.3f} s")
+        elif t - t0 > 5.0:
+            self.log(t, "no lift-off within 5 s: stopping")
+            return 1
+        return None
+
+    def _mission_step(self, link: AutopilotLink, t: float, st: Any, dt: float, t_recv: float) -> int | None:
+        """The mission, then the hand-over: while landing, keep holding the final point until the
+        autopilot shows the new mode (offboard setpoints do nothing outside OFFBOARD; stopping first
+        would stall a lockstep SITL on every frame until its wait bound)."""
+        handed = not self.armed or (self.mode_main is not None and self.mode_main != PX4_MAIN_OFFBOARD)
+        if self.phase == "landing" and handed:  # checked on each telemetry sample
+            self.phase = "done"
+            self.log(t, "handed to the autopilot: done")
+            return 0
+        if self.phase == "landing" and t - self._requested_at > 1.0:
+            self._hand_back(link)  # the HEARTBEAT does not show the new mode yet: ask again
+            self._requested_at = t
+        if self.phase not in ("mission", "landing"):
+            return None
+        plan = self.plan
+        assert plan is not None
+        ph = plan.phase(t)
+        if ph == "done" and self.phase == "mission":
+            self.log(t, self._hand_back(link))
+            self.phase = "landing"
+            self._requested_at = t
+        if ph == "helix" and self.mission.helix_start_s is not None and not self._restarted_at_helix:
+            # a vehicle held until the helix's fixed start (the SITL's --start reference): what the
+            # observers and integrators saw while it could not move must not carry over
+            self._restarted_at_helix = True
+            self._reset_control()
+            self.estimator.reset()
+            self.log(t, "helix start: controller and estimator restart")
+        ref = plan.reference(t)
+        meas = measure(t, st.position_m, st.velocity_m_s, st.attitude_q, st.body_rates_rad_s)
+        if not self._control_out(link, t, meas, ref, dt):
+            return None
+        self._sent(t_recv)
+        if ph == "helix":
+            for i in range(3):
+                e = ref.position_m[i] - st.position_m[i]
+                self.sq[i] += e * e
+                self.mx[i] = max(self.mx[i], abs(e))
+            self.n_track += 1
+        return None
+
+    def _control_out(self, link: AutopilotLink, t: float, meas: Any, ref: Reference, dt: float) -> bool:
+        """One setpoint on the output path flown; False when none could be computed."""
+        if self.use_estimate and self.estimator.alarms:
+            # once the estimator has confirmed a fault, its collective effectiveness is the FTC's
+            # thrust-channel rho_hat1 (on both output paths; on the torque path it took rotor 4's z from
+            # 61.9 to 46.2 mm, rotor 3's from 31.8 to 35.8, README): the control law and its ESO's model
+            # both use it, so the ESO only carries the rest. Before that the ESO alone carries the
+            # fault: right after an onset the estimate is still settling, and feeding it in then cost
+            # 2-3x on z (dividing the thrust by it on top of the ESO compensated twice). Only rotors
+            # with an alarm contribute their estimate; the others count as healthy (their estimates
+            # scatter 0.85-1 and biased the mean low).
+            ctl = self.cascade.ctrl if self.torque_ctrl is None else self.torque_ctrl
+            ctl.rho_hat[0] = self.estimator.collective_effectiveness()
+        if self.torque_ctrl is not None:
+            return self._send_torque(link, t, meas, ref, dt)
+        out = self.cascade.step(meas, ref, dt)
+        if out is None:
+            return False
+        thrust = out.thrust_norm
+        if link.profile == "ardupilot":
+            # ArduPilot boosts the throttle by 1 / (cos(roll) cos(pitch)) (angle boost)
+            thrust *= max(0.0, meas.body_z[2])
+        link.send_rates(t, out.body_rates_rad_s, thrust)
+        return True
 
     def _request_streams(self, link: AutopilotLink) -> None:
         """The three streams the loop needs at the control rate, and off the onboard defaults it does
