@@ -288,6 +288,10 @@ class CompanionService:
                 self.phase = "lost"
                 lost_since = now
                 self._armed_at_loss = self.armed
+                # the mode seen before the loss says nothing about the mode after it: the autopilot's
+                # failsafe changes it while we hear nothing, and the first HEARTBEAT back may come after
+                # the first ODOMETRY (then it looked like a mode change by someone else: a hand-back)
+                self.mode_main = None
                 self._reset_control()
                 self.estimator.restart()
                 continue

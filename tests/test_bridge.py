@@ -368,3 +368,15 @@ def test_commands_for_another_system_are_ignored() -> None:
         assert c.wait(lambda m: m.get_type() == "COMMAND_ACK", timeout=1.0) is None
         summary = rb.stop()
     assert summary["ignored_other_system"] >= 1 and not summary["final"]["armed"]
+
+
+def test_repeated_commands_are_answered_as_the_first_idempotent_as_px4() -> None:
+    """A command client resends when an ACK is lost (issue #11): the repeat must not fail where the
+    first succeeded (PX4's commander accepts arming an armed vehicle and the mode it is in)."""
+    with RunningBridge(lockstep=False) as rb, rb.client() as c:
+        for cmd, params in ((mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (mavlink.MAVLINK_MSG_ID_ODOMETRY, 4000)),):
+            assert [c.command(cmd, *params).result for _ in range(2)] == [mavlink.MAV_RESULT_ACCEPTED] * 2
+        stream(c, 0.3, 0.0)
+        for cmd, params in ((mavlink.MAV_CMD_DO_SET_MODE, (29, 6, 0)), (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1, 0))):
+            assert [c.command(cmd, *params).result for _ in range(2)] == [mavlink.MAV_RESULT_ACCEPTED] * 2
+        rb.stop()
