@@ -97,9 +97,9 @@ def test_values_outside_the_protocol_switch_the_estimator_input_off() -> None:
 
 def test_int32_parameters_decode_bytewise_from_px4_and_cast_from_ardupilot() -> None:
     wire = struct.unpack("<f", struct.pack("<i", 101))[0]
-    assert param_number("PWM_MAIN_FUNC1", wire, 6, bytewise=True) == 101.0
-    assert param_number("PWM_MAIN_FUNC1", 101.0, 6, bytewise=False) == 101.0
-    assert param_number("DSHOT_MIN", 0.055, 9, bytewise=True) == pytest.approx(0.055)
+    assert param_number(wire, 6, bytewise=True) == 101.0
+    assert param_number(101.0, 6, bytewise=False) == 101.0
+    assert param_number(0.055, 9, bytewise=True) == pytest.approx(0.055)
 
 
 def test_esc_rpm_round_trips_to_the_lagged_command() -> None:

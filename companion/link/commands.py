@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 MAV_RESULT_IN_PROGRESS = 5
 DEFAULT_TIMEOUT_S = 0.5  # MAVSDK: system_impl timeout_s default
@@ -38,14 +38,13 @@ class CommandWork:
     result: int | None = None  # MAV_RESULT, None while pending or after a timeout
     done: bool = False
     progress: int | None = None
-    attempts: int = field(default=0)
+    attempts: int = 0
 
 
 class CommandClient:
     def __init__(self, send: SendFn, timeout_s: float = DEFAULT_TIMEOUT_S, retries: int = DEFAULT_RETRIES) -> None:
         self.send, self.timeout_s, self.retries = send, timeout_s, retries
         self.queues: dict[int, deque[CommandWork]] = {}
-        self.finished: list[CommandWork] = []
         self.transmissions = 0
         self.resends = 0
         self.timeouts = 0
@@ -109,7 +108,6 @@ class CommandClient:
         q = self.queues[work.command]
         q.popleft()
         work.done = True
-        self.finished.append(work)
         if q:
             self._transmit(q[0], now)
         if work.on_done is not None:

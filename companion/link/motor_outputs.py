@@ -41,7 +41,6 @@ TIMER_GROUPS = 4  # PWM_MAIN_TIM0..3
 MOTOR1_FUNCTION = 101  # PX4 OutputFunction::Motor1
 DSHOT_TIMER_CONFIGS = (-5, -4, -3)  # DShot150, DShot300, DShot600 (pwm_out/module.yaml)
 DSHOT_MIN_THROTTLE, DSHOT_MAX_THROTTLE, DSHOT_DISARM_VALUE = 1, 1999, 0  # DShot.h
-INT32_PARAMS = ("FUNC", "MIN", "MAX", "DIS", "TIM", "REV")
 # a value this far outside the expected band means the protocol was misread: stop using it
 PLAUSIBLE_MARGIN = 0.05
 MODES = ("auto", "pwm", "dshot", "normalized")
@@ -54,7 +53,7 @@ def motor_output_param_names() -> list[str]:
     return [*names, f"{PREFIX}_REV", "DSHOT_MIN", "THR_MDL_FAC"]
 
 
-def param_number(name: str, wire_value: float, param_type: int, bytewise: bool) -> float:
+def param_number(wire_value: float, param_type: int, bytewise: bool) -> float:
     """A PARAM_VALUE's number. PX4 sends INT32 parameters byte-wise in the float field
     (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE); ArduPilot sends them cast to float."""
     if param_type == 6 and bytewise:  # MAV_PARAM_TYPE_INT32
@@ -210,7 +209,7 @@ class MotorOutputReader:
         """Keep a PARAM_VALUE this reader asked for; False if it is not one of them."""
         if name not in self.wanted:
             return False
-        self.params[name] = param_number(name, wire_value, param_type, bytewise)
+        self.params[name] = param_number(wire_value, param_type, bytewise)
         return True
 
     def decide(self) -> str:

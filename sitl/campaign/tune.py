@@ -14,6 +14,7 @@ RMSE norm sqrt(x^2 + y^2 + z^2) [m] (a candidate that survives less never wins o
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import hashlib
 import itertools
@@ -107,7 +108,7 @@ def write_candidates(base: Path, grid: dict[str, list[Any]], out: Path, vehicle:
         values = dict(zip(grid, combo, strict=True))
         digest = hashlib.sha256(json.dumps(values, sort_keys=True).encode()).hexdigest()[:8]
         name = f"{base_name}_{digest}"
-        doc = json.loads(json.dumps(doc0))
+        doc = copy.deepcopy(doc0)
         for k, val in values.items():
             _set(doc, k, val, base)
         doc["controller"]["name"] = name
