@@ -40,8 +40,9 @@ class SampleStream:
 
 
 def bounded_dt(t_s: float, t_last_s: float | None, nominal_s: float, max_s: float) -> float:
-    """dt [s] for a control step from the sample times: nominal for the first, at most ``max_s``."""
-    if t_last_s is None:
+    """dt [s] for a control step from the sample times: nominal for the first (and after a clock
+    that went back: an autopilot restart), at most ``max_s``."""
+    if t_last_s is None or t_s <= t_last_s:
         return nominal_s
     return min(t_s - t_last_s, max_s)
 
@@ -67,3 +68,35 @@ class LinkDelay:
         p50 = statistics.median(a)
         p99 = a[min(len(a) - 1, int(0.99 * len(a)))]
         return {"age_ms_p50": round(p50, 3), "age_ms_p99": round(p99, 3), "jitter_ms": round(p99 - p50, 3)}
+
+
+@dataclass
+class TimeSync:
+    """TIMESYNC (MAVLINK_REFERENCE): our request's answer gives the round trip and the clock offset
+    (autopilot minus companion); the autopilot's own requests are answered. Times in ns, given."""
+
+    sent_ns: int = -1
+    rtt_ms: list[float] = field(default_factory=list)
+    offset_s: float | None = None
+    max_kept: int = 1000
+
+    def request(self, now_ns: int) -> int:
+        """The ts1 of a new request."""
+        self.sent_ns = now_ns
+        return now_ns
+
+    def on_message(self, tc1: int, ts1: int, now_ns: int) -> int | None:
+        """The ts1 to answer with (the autopilot asked), or None (our answer, or not ours)."""
+        if tc1 != 0 and ts1 == self.sent_ns:
+            if len(self.rtt_ms) >= self.max_kept:
+                del self.rtt_ms[: self.max_kept // 2]
+            self.rtt_ms.append((now_ns - ts1) / 1e6)
+            self.offset_s = tc1 * 1e-9 - (ts1 + now_ns) / 2e9
+            return None
+        if tc1 == 0:
+            return ts1
+        return None
+
+    def summary(self) -> dict[str, float | None]:
+        return {"rtt_ms_median": statistics.median(self.rtt_ms) if self.rtt_ms else None,
+                "autopilot_minus_companion_s": self.offset_s}

@@ -1,0 +1,95 @@
+"""The control step of ``companion run`` (issue #11 item 3): one setpoint from one measurement, on
+the output path flown, and sent. The rates path (CONTROL_SPEC 2.6: position FTC + rates stage,
+SET_ATTITUDE_TARGET type_mask 128) or the torque path (the full paper scheme, 2.1-2.5: U1 and body
+torques, normalized through PX4's mix, SET_ACTUATOR_CONTROL_TARGET). The per-rotor estimate enters
+as the FTC's thrust-channel rho_hat1 once the estimator has confirmed a fault.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from companion.control.allocation import normalized_torque_scale_nm
+from companion.control.common import measure
+from companion.control.factory import make_controller
+from companion.control.gains import Gains
+from companion.control.rates import RatesCascade, rates_stage_for
+from companion.trajectory import Reference
+from companion.vehicle import VehicleModel
+
+
+class ControlStep:
+    """The controllers of one run and how their output goes out."""
+
+    def __init__(self, gains: Gains, vehicle: VehicleModel, output: str, estimator: Any) -> None:
+        self.vehicle, self.output, self.estimator = vehicle, output, estimator
+        self.cascade = RatesCascade(make_controller(gains, vehicle), vehicle, rates_stage_for(gains, vehicle))
+        self.torque_ctrl = make_controller(gains, vehicle) if output == "torque" else None
+        self._actuator_model()
+        self.torque_scale = normalized_torque_scale_nm(vehicle)
+        self.max_total_thrust_n = len(vehicle.rotors.rotors) * vehicle.rotors.max_thrust_n
+        # the per-rotor estimate scales the FTC's collective thrust (PID: the baseline, without it)
+        self.use_estimate = gains.kind != "pid"
+
+    def _actuator_model(self) -> None:
+        if self.torque_ctrl is not None and hasattr(self.torque_ctrl, "set_actuator_model"):
+            self.torque_ctrl.set_actuator_model(self.vehicle.rotors.motor_time_constant_s)
+
+    def reset(self) -> None:
+        """Integrators, observers and adaptive estimates start again (someone else flew until now)."""
+        self.cascade.reset()
+        if self.torque_ctrl is not None:
+            self.torque_ctrl.reset()
+            self._actuator_model()
+
+    def rho_hat(self) -> list[float]:
+        ctl = self.cascade.ctrl if self.torque_ctrl is None else self.torque_ctrl
+        return list(ctl.rho_hat)
+
+    def closed_loop(self, link: Any, t: float, st: Any, ref: Reference, dt: float) -> bool:
+        """One setpoint from the controller on ``ref``; False when none could be computed (then
+        nothing is sent: a NaN never reaches the autopilot)."""
+        meas = measure(t, st.position_m, st.velocity_m_s, st.attitude_q, st.body_rates_rad_s)
+        if self.use_estimate and self.estimator.alarms:
+            # once the estimator has confirmed a fault, its collective effectiveness is the FTC's
+            # thrust-channel rho_hat1 (on both output paths; on the torque path it took rotor 4's z from
+            # 61.9 to 46.2 mm, rotor 3's from 31.8 to 35.8, README): the control law and its ESO's model
+            # both use it, so the ESO only carries the rest. Before that the ESO alone carries the
+            # fault: right after an onset the estimate is still settling, and feeding it in then cost
+            # 2-3x on z (dividing the thrust by it on top of the ESO compensated twice). Only rotors
+            # with an alarm contribute their estimate; the others count as healthy (their estimates
+            # scatter 0.85-1 and biased the mean low).
+            ctl = self.cascade.ctrl if self.torque_ctrl is None else self.torque_ctrl
+            ctl.rho_hat[0] = self.estimator.collective_effectiveness()
+        if self.torque_ctrl is not None:
+            return self._send_torque(link, t, meas, ref, dt)
+        out = self.cascade.step(meas, ref, dt)
+        if out is None:
+            return False
+        thrust = out.thrust_norm
+        if link.profile == "ardupilot":
+            # ArduPilot boosts the throttle by 1 / (cos(roll) cos(pitch)) (angle boost)
+            thrust *= max(0.0, meas.body_z[2])
+        link.send_rates(t, out.body_rates_rad_s, thrust)
+        return True
+
+    def _send_torque(self, link: Any, t: float, meas: Any, ref: Reference, dt: float) -> bool:
+        """The full paper scheme: U1 [N] and body torques [N*m], normalized through PX4's mix."""
+        ctrl = self.torque_ctrl
+        assert ctrl is not None
+        vals = (*meas.position_m, *meas.velocity_m_s, *meas.euler_rad, *meas.euler_rates_rad_s)
+        if not all(math.isfinite(v) for v in vals):
+            return False
+        out = ctrl.step(meas, ref, dt)
+        if not all(math.isfinite(x) for x in out.u):
+            return False
+        sc = self.torque_scale
+        # no per-rotor re-mix from the estimate: tried (the wanted rotor thrusts divided by each
+        # flagged rotor's estimate), it fed back into the estimator's own inputs and crashed the
+        # rotor-4 flight (issue #5 note); the collective estimate goes into rho_hat1 instead (above)
+        tn = tuple(max(-1.0, min(1.0, out.torque_nm[i] / sc[i])) for i in range(3))
+        thrust = max(0.0, min(1.0, out.thrust_n / self.max_total_thrust_n))
+        ctrl.note_applied((thrust * self.max_total_thrust_n, tn[0] * sc[0], tn[1] * sc[1], tn[2] * sc[2]))
+        link.send_torque(t, (tn[0], tn[1], tn[2]), thrust)
+        return True

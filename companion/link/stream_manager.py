@@ -1,0 +1,146 @@
+"""The telemetry streams a run needs (issue #11 item 3): their SET_MESSAGE_INTERVAL requests and
+answers, the samples taken in time order (streams.py), the rates measured once the requests have
+settled, and staleness (the watchdog's input). Wall time comes in as an argument.
+
+The three streams the loop reads come at the control rate (ESC_STATUS too on a vehicle with
+``[rotors] max_rpm``); the PX4 onboard defaults it does not read are switched off: at 250 Hz a
+921600-baud serial link has no room left for them, and in lockstep they are frame time (PX4 answers
+every request in order).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from companion.link.commands import CommandWork
+from companion.link.dialect import ESC_STATUS_ID
+from companion.link.streams import SampleStream
+
+ODOMETRY_ID = 331
+HIGHRES_IMU_ID = 105
+ACTUATOR_OUTPUT_STATUS_ID = 375
+# PX4 onboard-mode default streams the loop does not read (pose and rates come from ODOMETRY)
+UNUSED_STREAMS = (("ATTITUDE", 30), ("ATTITUDE_QUATERNION", 31), ("LOCAL_POSITION_NED", 32))
+COUNTED = ("ODOMETRY", "HIGHRES_IMU", "ACTUATOR_OUTPUT_STATUS")
+
+
+class StreamManager:
+    """Requests, answers, rates and staleness of the run's telemetry streams."""
+
+    def __init__(self, control_hz: float, with_esc_status: bool, prestream_s: float,
+                 log: Callable[[str], None]) -> None:
+        self.control_hz, self.with_esc_status, self.prestream_s = control_hz, with_esc_status, prestream_s
+        self.log = log
+        self.counts = {n: 0 for n in COUNTED}
+        self.samples = {n: SampleStream(n) for n in (*COUNTED, "ESC_STATUS")}
+        self.rates_hz: dict[str, float] = {}
+        self.requested = False
+        self.refused: str | None = None  # the autopilot refused ODOMETRY: the run cannot fly
+        self.watchdog_armed = False  # once the autopilot confirmed (or never answered) the ODOMETRY rate
+        self.last_fresh_wall: float | None = None  # wall time of the last new ODOMETRY sample
+        self.checked = False
+        self._pending = 0
+        # (autopilot time, counts) from the first sample after every request was answered: the rates
+        # are measured from there (a lost request is resent first); -1: the next sample sets it
+        self._settled: tuple[float, dict[str, int]] | None = None
+
+    # ---- requests ------------------------------------------------------------------------------
+
+    def request(self, link: Any) -> None:
+        """Every stream's interval, once; each answer is its own (commands.py)."""
+        hz = self.control_hz
+        self.requested = True
+        for name, mid, rate in (("ODOMETRY", ODOMETRY_ID, hz), ("HIGHRES_IMU", HIGHRES_IMU_ID, hz),
+                                ("ACTUATOR_OUTPUT_STATUS", ACTUATOR_OUTPUT_STATUS_ID, hz),
+                                *((("ESC_STATUS", ESC_STATUS_ID, hz),) if self.with_esc_status else ()),
+                                *((n, i, 0.0) for n, i in UNUSED_STREAMS)):
+            link.request_interval(mid, rate, on_done=self._answer(name, rate))
+            self._pending += 1
+
+    def _answer(self, name: str, hz: float) -> Callable[[CommandWork], None]:
+        """What the SET_MESSAGE_INTERVAL of one stream's answer (or its last timeout) means."""
+        def done(work: CommandWork) -> None:
+            self._pending -= 1
+            if self._pending == 0:
+                self._settled = (-1.0, {})
+            what = f"at {hz:g} Hz" if hz > 0 else "off"
+            if work.result is None:
+                self.log(f"no answer to SET_MESSAGE_INTERVAL for {name} {what} after {work.attempts} "
+                         "transmissions: the stream check decides")
+                if name == "ODOMETRY":
+                    self.watchdog_armed = True  # the watchdog guards the stream that does come
+                return
+            if work.result != 0:
+                if name == "ODOMETRY":
+                    self.log(f"autopilot refused ODOMETRY at {hz:g} Hz (result {work.result})")
+                    self.refused = f"ODOMETRY refused (result {work.result})"
+                    return
+                self.log(f"autopilot refused {name} {what} (result {work.result}): carrying on")
+            elif name == "ODOMETRY":
+                self.watchdog_armed = True
+        return done
+
+    # ---- samples -------------------------------------------------------------------------------
+
+    def count(self, typ: str) -> None:
+        if typ in self.counts:
+            self.counts[typ] += 1
+
+    def take(self, name: str, time_usec: int) -> bool:
+        """Whether a sample is newer than the last of its stream (streams.py). A clock that went back
+        by more than a second is an autopilot that restarted: the stream starts again."""
+        s = self.samples[name]
+        if s.last_us is not None and s.last_us - time_usec > 1_000_000:
+            self.log(f"{name}: the autopilot's clock went back {(s.last_us - time_usec) / 1e6:.1f} s "
+                     "(a restart): taking its samples from here")
+            s.reset()
+        return s.accept(time_usec)
+
+    def fresh(self, now_wall_s: float) -> None:
+        """A new ODOMETRY sample arrived at this wall time."""
+        self.last_fresh_wall = now_wall_s
+
+    def stale(self, now_wall_s: float, stale_s: float) -> bool:
+        """The watchdog: ODOMETRY, once it flowed, older than stale_s (wall)."""
+        return (self.watchdog_armed and self.last_fresh_wall is not None
+                and now_wall_s - self.last_fresh_wall > stale_s)
+
+    # ---- the rate check ------------------------------------------------------------------------
+
+    def on_sample_time(self, t: float) -> None:
+        """Autopilot time of each ODOMETRY sample: the rate window opens at the first one after the
+        last request was answered."""
+        if self._settled is not None and self._settled[0] < 0.0:
+            self._settled = (t, dict(self.counts))
+
+    def window_ready(self, t: float) -> bool:
+        """Half the prestream of samples since the requests settled (right away on a clean link)."""
+        return self._settled is not None and self._settled[0] >= 0.0 and t - self._settled[0] >= 0.5 * self.prestream_s
+
+    def check(self, t: float) -> bool:
+        """Do the requested streams arrive? Rates over the window (autopilot time). The control loop
+        needs ODOMETRY at half the requested rate at least (a slow serial link cannot carry 250 Hz:
+        say so and stop); the rotor-fault estimator runs on whatever comes."""
+        assert self._settled is not None
+        self.checked = True
+        t0, counts_from = self._settled
+        window_s = max(t - t0, 1e-6)
+        want = self.control_hz
+        for name, n in self.counts.items():
+            self.rates_hz[name] = round((n - counts_from.get(name, 0)) / window_s, 1)
+        for name in ("HIGHRES_IMU", "ACTUATOR_OUTPUT_STATUS"):
+            r = self.rates_hz[name]
+            if r < 0.5 * want:
+                self.log(f"{name} arrives at {r:g} Hz of the {want:g} Hz requested: the rotor-fault "
+                         "estimator " + ("is off" if r == 0 else "runs slower"))
+        odo = self.rates_hz["ODOMETRY"]
+        if odo < 0.5 * want:
+            self.log(f"ODOMETRY arrives at {odo:g} Hz of the {want:g} Hz requested: stopping "
+                     "(lower --rate, or give the link more bandwidth)")
+            return False
+        return True
+
+    def summary(self) -> dict[str, dict[str, int]]:
+        return {n: {"taken": v.taken, "stale": v.stale, "duplicate": v.duplicate}
+                for n, v in self.samples.items() if v.taken or v.stale or v.duplicate}
