@@ -48,13 +48,14 @@ def controller_step_us(vehicle: VehicleModel, steps: int = 1000, blocks: int = 1
     return statistics.median(samples)
 
 
-def _flight(clock: str, work: Path, companion_timeout: float,
-            extra: tuple[str, ...] = ()) -> tuple[dict[str, Any], dict[str, Any], float]:
+def _flight(clock: str, work: Path, companion_timeout: float, extra: tuple[str, ...] = (),
+            vehicle_path: Path | None = None) -> tuple[dict[str, Any], dict[str, Any], float]:
+    veh = ("--vehicle", str(vehicle_path)) if vehicle_path is not None else ()
     ob, ob_remote, gcs, gcs_remote = free_udp_ports(4)
     py = sys.executable
     tag = clock + "".join(extra)
     sitl = subprocess.Popen(
-        [py, "-m", "sitl.cli", "run", clock, *extra, "--duration", "60", "--lockstep-timeout", "0.5",
+        [py, "-m", "sitl.cli", "run", clock, *extra, *veh, "--duration", "60", "--lockstep-timeout", "0.5",
          "--params", str(FIRMWARE_PARAMS / "px4" / "companion_offboard.params"), "--offboard-port", str(ob),
          "--offboard-remote-port", str(ob_remote), "--gcs-port", str(gcs), "--gcs-remote-port", str(gcs_remote),
          "--summary-json", str(work / f"sitl{tag}.json")],
@@ -62,7 +63,7 @@ def _flight(clock: str, work: Path, companion_timeout: float,
     try:
         time.sleep(1.5)  # "against a ready autopilot"
         t_start = time.time()
-        subprocess.run([py, "-m", "companion.cli", "run", "--connect", f"udpin:127.0.0.1:{ob_remote}", "--arm",
+        subprocess.run([py, "-m", "companion.cli", "run", *veh, "--connect", f"udpin:127.0.0.1:{ob_remote}", "--arm",
                         "--timeout", str(companion_timeout), "--summary-json", str(work / f"comp{tag}.json")],
                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=companion_timeout + 30)
     finally:
@@ -95,21 +96,23 @@ def estimator_update_us(vehicle: VehicleModel, kind: str, samples: int = 2500, b
     return statistics.median(out)
 
 
-def run_bench(vehicle: VehicleModel) -> dict[str, Any]:
+def run_bench(vehicle: VehicleModel, vehicle_path: Path | None = None) -> dict[str, Any]:
+    """The figures of the module docstring; the flights fly ``vehicle_path`` (default: the shipped one)."""
     work = Path(tempfile.mkdtemp(prefix="am_cbench_"))
     out: dict[str, Any] = {"controller_step_us": round(controller_step_us(vehicle), 2)}
     for kind in ("box_ls_track", "box_ls", "rls"):
         out[f"estimator_update_us_{kind}"] = round(estimator_update_us(vehicle, kind), 2)
-    comp, _, t_start = _flight("--realtime", work, companion_timeout=8.0)
+    comp, _, t_start = _flight("--realtime", work, companion_timeout=8.0, vehicle_path=vehicle_path)
     out["latency_ms"] = {k: round(v, 3) if v is not None else None for k, v in comp["latency_ms"].items()}
     first = comp.get("first_setpoint_unix_s")
     out["startup_s"] = round(first - t_start, 3) if first else None
     out["peak_rss_mib"] = comp["peak_rss_mib"]
-    comp, sim, _ = _flight("--lockstep", work, companion_timeout=60.0)
+    comp, sim, _ = _flight("--lockstep", work, companion_timeout=60.0, vehicle_path=vehicle_path)
     out["lockstep_realtime_factor"] = sim.get("realtime_factor")
     out["lockstep_mission_done"] = comp["exit_code"] == 0
     # --lockstep-lag 1: the answer acts one frame later and the two processes overlap
-    comp, sim, _ = _flight("--lockstep", work, companion_timeout=60.0, extra=("--lockstep-lag", "1"))
+    comp, sim, _ = _flight("--lockstep", work, companion_timeout=60.0, extra=("--lockstep-lag", "1"),
+                           vehicle_path=vehicle_path)
     out["lockstep_lag1_realtime_factor"] = sim.get("realtime_factor")
     out["lockstep_lag1_mission_done"] = comp["exit_code"] == 0
     return out

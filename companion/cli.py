@@ -55,7 +55,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from companion.bench import run_bench
 
-    out = run_bench(load_vehicle(args.vehicle))
+    out = run_bench(load_vehicle(args.vehicle), args.vehicle)
     if args.json:
         print(json.dumps(out))
     else:
@@ -69,12 +69,12 @@ def cmd_params(args: argparse.Namespace) -> int:
 
     try:
         if args.action == "push":
-            ok, bad = push(args.file, args.connect)
+            ok, bad = push(args.file, args.connect, baud=args.baud)
             print(f"{len(ok)} parameters confirmed")
             for line in bad:
                 print(f"mismatch: {line}", file=sys.stderr)
             return 0 if not bad else 3
-        lines = diff(args.file, args.connect)
+        lines = diff(args.file, args.connect, baud=args.baud)
         for line in lines:
             print(line)
         if not lines:
@@ -163,6 +163,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("action", choices=("push", "diff"))
     p.add_argument("file", type=Path)
     p.add_argument("--connect", default="udpin:0.0.0.0:14550", help="pymavlink connection string")
+    p.add_argument("--baud", type=int, default=921600, help="serial baud rate (serial devices)")
     p.set_defaults(func=cmd_params)
     p = sub.add_parser("gains", help="gain files: show the gains derived for a vehicle")
     p.add_argument("action", choices=("show",))

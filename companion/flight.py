@@ -7,7 +7,8 @@ code. No sockets and no clocks: wall time comes in as an argument, autopilot tim
 so every transition is unit-tested without a link (tests/test_flight.py).
 
     wait_telemetry --first sample--> prestream
-    prestream   setpoints for prestream_s, then the stream check (CheckStreams; a failed check: exit 1);
+    prestream   setpoints for prestream_s, then the stream check (CheckStreams, answered in the same
+                sample; a failed check: exit 1);
                 then OFFBOARD requested every 0.5 s until the HEARTBEAT shows it; then
                   airborne               -> mission (from here; after a link loss a hold instead)
                   disarmed, without --arm -> exit 2;  disarmed, with --arm -> Arm, arming
@@ -97,7 +98,8 @@ class ResetEstimator:
 
 @dataclass(frozen=True)
 class CheckStreams:
-    """Measure the streams' rates now (the answer comes back through ``on_streams_checked``)."""
+    """Measure the streams' rates now; the answer goes back through ``on_streams_checked`` in the
+    same sample (it returns the rest of the sample's actions: a stream check costs no sample)."""
 
 
 @dataclass(frozen=True)
@@ -126,6 +128,7 @@ class FlightMachine:
         self.phase = WAIT_TELEMETRY
         self.plan: MissionPlan | HoldPlan | None = None
         self.t_last: float | None = None  # autopilot time of the last sample
+        self._position: tuple[float, float, float] = (0.0, 0.0, 0.0)  # and its position [m]
         self.armed = False
         self.offboard: bool | None = None  # None: not known (at start, and after a link loss)
         self.landed_state: int | None = None  # EXTENDED_SYS_STATE's MAV_LANDED_STATE, if streamed
@@ -185,11 +188,15 @@ class FlightMachine:
     def on_landed_state(self, landed_state: int) -> None:
         self.landed_state = landed_state
 
-    def on_streams_checked(self, ok: bool) -> list[Action]:
-        if not ok:
+    def on_streams_checked(self, ok: bool | None) -> list[Action]:
+        """The answer to CheckStreams, in the same sample: None (not measurable yet: the stream
+        requests have not settled), False (exit 1) or True; then the rest of the sample's actions."""
+        if ok is False:
             return [Exit(1)]
+        if ok is None:
+            return [self._hold_setpoint()]
         self.streams_ok = True
-        return []
+        return self._prestream(self.t_last or 0.0, self._position)
 
     def on_link_lost(self, now_wall_s: float, stale_s: float) -> list[Action]:
         """The watchdog: telemetry older than stale_s. Nothing is sent until fresh telemetry."""
@@ -237,7 +244,7 @@ class FlightMachine:
 
     def on_sample(self, t: float, position_m: tuple[float, float, float]) -> list[Action]:
         """One new telemetry sample at autopilot time t [s]: the actions of the phase the run is in."""
-        self.t_last = t
+        self.t_last, self._position = t, position_m
         acts: list[Action] = []
         if self.phase in (WAIT_TELEMETRY, LOST):
             acts.append(Log(t, "telemetry back: resuming through the state machine (hold here)" if self.phase == LOST
@@ -269,7 +276,7 @@ class FlightMachine:
         if t - self._prestream_from < self.prestream_s:
             return [self._hold_setpoint()]
         if not self.streams_ok:
-            return [CheckStreams(), self._hold_setpoint()]
+            return [CheckStreams()]  # (the answer, on_streams_checked, gives the sample's setpoint)
         if self.offboard:
             return self._offboard_confirmed(t, position_m)
         acts: list[Action] = []

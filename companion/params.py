@@ -80,10 +80,11 @@ def _same(a: float, b: float) -> bool:
     return math.isclose(a, b, rel_tol=1e-6, abs_tol=1e-6)
 
 
-def _connect(url: str, timeout: float) -> tuple[Any, bool]:
+def _connect(url: str, timeout: float, baud: int = 921600) -> tuple[Any, bool]:
     from pymavlink import mavutil
 
-    conn = mavutil.mavlink_connection(url, source_system=255, source_component=190)
+    # baud: for a serial device (pymavlink's own default, 115200, is not what a companion UART runs)
+    conn = mavutil.mavlink_connection(url, source_system=255, source_component=190, baud=baud)
     hb = conn.wait_heartbeat(timeout=timeout)
     if hb is None:
         conn.close()
@@ -120,10 +121,10 @@ def set_param(conn: Any, name: str, value: float, ptype: int, bytewise: bool, ti
     return _decode(work.value, work.param_type, bytewise)
 
 
-def push(path: str | Path, url: str, timeout: float = 3.0) -> tuple[list[str], list[str]]:
+def push(path: str | Path, url: str, timeout: float = 3.0, baud: int = 921600) -> tuple[list[str], list[str]]:
     """Set every parameter of the file; returns (confirmed, problems)."""
     entries = read_param_file(path)
-    conn, bytewise = _connect(url, 10.0)
+    conn, bytewise = _connect(url, 10.0, baud)
     ok, bad = [], []
     try:
         for e in entries:
@@ -141,10 +142,10 @@ def push(path: str | Path, url: str, timeout: float = 3.0) -> tuple[list[str], l
     return ok, bad
 
 
-def diff(path: str | Path, url: str, timeout: float = 20.0) -> list[str]:
+def diff(path: str | Path, url: str, timeout: float = 20.0, baud: int = 921600) -> list[str]:
     """Download all parameters and list the file's entries that differ (or are missing)."""
     entries = read_param_file(path)
-    conn, bytewise = _connect(url, 10.0)
+    conn, bytewise = _connect(url, 10.0, baud)
     values: dict[str, float] = {}
     try:
         conn.mav.param_request_list_send(conn.target_system, conn.target_component)

@@ -283,7 +283,8 @@ class CompanionService:
             elif isinstance(a, fl.HandBack):
                 self.log(self.machine.t_last, self._hand_back(link, a.end))
             elif isinstance(a, fl.CheckStreams) and sample is not None:
-                code = self._check_streams(link, sample[0].t_s)
+                verdict = self._check_streams(link, sample[0].t_s)
+                code = self._apply(link, self.machine.on_streams_checked(verdict), sample)
                 if code is not None:
                     return code
         return None
@@ -298,15 +299,15 @@ class CompanionService:
         if sp.tracking and sp.ref is not None:
             self.tracking.add(sp.ref.position_m, st.position_m)
 
-    def _check_streams(self, link: AutopilotLink, t: float) -> int | None:
-        """The stream check, once, when the stream manager's window is full; then what the parameters
-        read so far decide (motor outputs, the rates stage's c1)."""
-        if self.streams.checked or not self.streams.window_ready(t):
+    def _check_streams(self, link: AutopilotLink, t: float) -> bool | None:
+        """The stream check, once the stream manager's window is full (None before); then what the
+        parameters read so far decide (motor outputs, the rates stage's c1)."""
+        if not self.streams.window_ready(t):
             return None
         ok = self.streams.check(t)
         if ok:
             self.setup.before_offboard(link, self.cfg.output)
-        return self._apply(link, self.machine.on_streams_checked(ok))
+        return ok
 
     def _hand_back(self, link: AutopilotLink, end: str) -> str:
         """Ask for the mission's end mode (resent by the command client until its ACK, and again by the

@@ -44,8 +44,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     vehicle = load_vehicle(args.vehicle)
     out: dict[str, object] = dict(plant_benchmarks(vehicle))
     out.update(control_benchmarks(vehicle))
-    out.update(campaign_benchmarks())
-    out.update(lockstep_benchmarks())
+    out.update(campaign_benchmarks(vehicle_path=args.vehicle))
+    out.update(lockstep_benchmarks(vehicle_path=args.vehicle))
     if args.json:
         print(json.dumps(out))
     else:
@@ -103,7 +103,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if not 0.0 <= args.effectiveness <= 1.0:
         print(f"sitl demo: --effectiveness {args.effectiveness:g} is outside [0, 1]", file=sys.stderr)
         return 2
-    return run_demo(args.speed if args.realtime else None, args.motor, args.effectiveness)
+    return run_demo(args.speed if args.realtime else None, args.motor, args.effectiveness, vehicle=args.vehicle)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -321,7 +321,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jitter-ms", type=float, default=0.0, help="uniform 0..J ms delay per datagram (reorders)")
     p.add_argument("--dup", type=float, default=0.0, help="duplicate probability per datagram")
     p.add_argument("--drop-first-command", action="store_true",
-                   help="drop the first transmission of each COMMAND_LONG (tests command retries)")
+                   help="drop the first transmission of each COMMAND_LONG, PARAM_SET and PARAM_REQUEST_READ "
+                        "(tests the retries)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--duration", type=float, default=60.0, help="stop after this many seconds (wall)")
     p.set_defaults(func=cmd_relay)

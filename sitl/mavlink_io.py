@@ -32,11 +32,13 @@ ALWAYS_UNSIGNED_OK = {mavlink.MAVLINK_MSG_ID_RADIO_STATUS}
 class TlogWriter:
     """``>Q`` microseconds since the epoch, then the raw frame (what mavlogdump and MAVExplorer read)."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, clock: Callable[[], float] = time.time) -> None:
+        """``clock``: unix time [s] of a record (the bridge in lockstep: its start plus sim time)."""
         self.fh: BinaryIO = Path(path).open("wb")  # noqa: SIM115 (closed by close(), lives with the bridge)
+        self.clock = clock
 
     def write(self, frame: bytes) -> None:
-        self.fh.write(struct.pack(">Q", int(time.time() * 1e6)) + frame)
+        self.fh.write(struct.pack(">Q", int(self.clock() * 1e6)) + frame)
 
     def close(self) -> None:
         self.fh.close()

@@ -10,8 +10,9 @@ port), and the forward side's answers go back to the client's address. Each data
 dropped with probability ``loss``, else delayed by a uniform 0..``jitter_ms`` (so reordered when
 the jitter exceeds the packet spacing) and duplicated with probability ``dup``. With
 ``--drop-first-command`` the first transmission of each COMMAND_LONG (MAVLink id 76: a
-command id and its parameters) is dropped, the link impairment that showed the companion's
-unanswered commands (the confirmation byte is skipped, so a resend passes). The decisions come from
+command id and its parameters), PARAM_SET and PARAM_REQUEST_READ is dropped, the link impairment
+that showed the companion's unanswered commands (COMMAND_LONG's confirmation byte is skipped, so a
+resend passes). The decisions come from
 one seeded generator: the same seed and traffic give the same impairment. It stops after
 ``duration`` seconds (wall) and prints what it did.
 """
@@ -29,6 +30,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 COMMAND_LONG_ID = 76
+PARAM_SET_ID, PARAM_REQUEST_READ_ID = 23, 20
+RESENT_IDS = (COMMAND_LONG_ID, PARAM_SET_ID, PARAM_REQUEST_READ_ID)
 
 
 @dataclass
@@ -64,15 +67,20 @@ def mavlink_msg_id(data: bytes) -> int | None:
 
 
 def command_key(data: bytes) -> bytes | None:
-    """A COMMAND_LONG's identity without its confirmation byte (params, command, target), or None."""
-    if mavlink_msg_id(data) != COMMAND_LONG_ID:
+    """The identity of a request the sender resends until answered, without what changes between
+    transmissions (sequence number, signature, COMMAND_LONG's confirmation byte): a COMMAND_LONG, a
+    PARAM_SET or a PARAM_REQUEST_READ (message id and payload); None for anything else."""
+    mid = mavlink_msg_id(data)
+    if mid not in RESENT_IDS:
         return None
     start = 10 if data[0] == 0xFD else 6
-    payload = data[start:start + 33]
-    # wire order: 7 float params (28 bytes), command uint16, target system, target component,
-    # confirmation (the last byte; MAVLink 2 may trim trailing zero bytes, so pad first)
-    payload = payload + bytes(33 - len(payload))
-    return payload[:32]
+    length = data[1]
+    payload = data[start:start + length]
+    if mid == COMMAND_LONG_ID:
+        # wire order: 7 float params (28 bytes), command uint16, target system, target component,
+        # confirmation (the last byte; MAVLink 2 may trim trailing zero bytes, so pad first)
+        payload = (payload + bytes(33 - len(payload)))[:32]
+    return bytes([mid]) + payload
 
 
 @dataclass
@@ -83,7 +91,7 @@ class Impairment:
     rng: random.Random = field(init=False)
     seen_commands: set[bytes] = field(default_factory=set)
     counts: dict[str, int] = field(default_factory=lambda: {"in": 0, "dropped": 0, "commands_dropped": 0,
-                                                            "duplicated": 0, "out": 0})
+                                                            "params_dropped": 0, "duplicated": 0, "out": 0})
 
     def __post_init__(self) -> None:
         self.rng = random.Random(self.cfg.seed)
@@ -95,7 +103,7 @@ class Impairment:
             key = command_key(data)
             if key is not None and key not in self.seen_commands:
                 self.seen_commands.add(key)
-                self.counts["commands_dropped"] += 1
+                self.counts["commands_dropped" if key[0] == COMMAND_LONG_ID else "params_dropped"] += 1
                 return []
         if self.rng.random() < self.cfg.loss:
             self.counts["dropped"] += 1

@@ -141,3 +141,22 @@ def test_param_store_rules() -> None:
     with pytest.raises(ParamError, match="finite"):
         ps.set("COM_OF_LOSS_T", math.nan)
     assert ps.set("MC_ROLLRATE_P", 0.1) == pytest.approx(0.1, abs=1e-7)  # stored as float32
+
+
+def test_rate_controller_scales_p_i_d_by_k_once_as_px4() -> None:
+    """MC_*RATE_K multiplies P, I and D once (MulticopterRateControl::parameters_updated); the
+    integrator already holds K * I, so it is not multiplied again (PX4_CORE 2.1)."""
+    from sitl.autopilot.control import RateControl
+
+    store = ParamStore()
+    store.set("MC_ROLLRATE_K", 2.0)
+    rc = RateControl()
+    rc.set_gains(store)
+    e, dt, n = 0.1, 0.001, 1000
+    for _ in range(n):
+        tau = rc.update((0.0, 0.0, 0.0), (e, 0.0, 0.0), (0.0, 0.0, 0.0), dt, landed=False)
+    f = 1.0 - (e / rc.I_REDUCTION_RATE) ** 2  # PX4's integrator reduction at large errors
+    integral = 2.0 * rc.I[0] * e * dt * n * f
+    assert rc.integral[0] == pytest.approx(integral, rel=1e-9)
+    # the last step's torque uses the integrator before its update
+    assert tau[0] == pytest.approx(2.0 * rc.P[0] * e + integral * (n - 1) / n, rel=1e-9)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import random
@@ -290,6 +291,29 @@ def test_tlog_parses_with_pymavlink(tmp_path) -> None:
     while (m := log.recv_match()) is not None:
         types.add(m.get_type())
     assert {"HEARTBEAT", "ATTITUDE", "COMMAND_LONG", "COMMAND_ACK", "AUTOPILOT_VERSION"} <= types
+
+
+def test_lockstep_tlog_stamps_advance_with_sim_time(tmp_path) -> None:
+    """Issue #11 item 6: in lockstep the tlog's clock is the start's wall clock plus sim time, so the
+    bridge's 1 Hz (sim time) HEARTBEATs are 1 s apart in the tlog however fast the run went."""
+    from pymavlink import mavutil
+
+    path = tmp_path / "lockstep.tlog"
+    with RunningBridge(lockstep=True, tlog=path, duration_s=4.0) as rb, rb.client() as c:
+        c.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        rb.thread.join(timeout=30)  # no setpoints: the lockstep runs free to its duration
+        summary = rb.stop()
+    assert summary["sim_time_s"] == pytest.approx(4.0)
+    log = mavutil.mavlink_connection(str(path))
+    stamps = []
+    while (m := log.recv_match(type="HEARTBEAT")) is not None:
+        if m.get_srcSystem() == 1 and m.get_srcComponent() == 1:
+            stamps.append(m._timestamp)
+    gaps = [b - a for a, b in itertools.pairwise(stamps)]
+    # one per link per second after the start (the announce phase before it is at 10 Hz wall)
+    sim_gaps = [g for g in gaps if g > 0.5]
+    # (1 s, or one 4 ms frame more: the next heartbeat is due 1 s after the frame that sent one)
+    assert len(sim_gaps) >= 3 and all(g == pytest.approx(1.002, abs=0.0025) for g in sim_gaps), gaps
 
 
 def test_autopilot_version_and_timesync() -> None:

@@ -30,12 +30,10 @@ def exit_code(actions: list) -> int | None:
 def to_offboard_request(m: fl.FlightMachine, t0: float = 0.0) -> float:
     """Prestream past its length with the stream check passed; returns the time of the request."""
     m.on_sample(t0, GROUND)
-    acts = m.on_sample(t0 + 1.0, GROUND)
-    assert fl.CheckStreams in kinds(acts)
-    assert m.on_streams_checked(True) == []
-    acts = m.on_sample(t0 + 1.004, GROUND)
-    assert kinds(acts) == [fl.RequestOffboard, fl.Setpoint]
-    return t0 + 1.004
+    assert kinds(m.on_sample(t0 + 1.0, GROUND)) == [fl.CheckStreams]
+    # the verdict comes in the same sample, and OFFBOARD is asked for at once
+    assert kinds(m.on_streams_checked(True)) == [fl.RequestOffboard, fl.Setpoint]
+    return t0 + 1.0
 
 
 def to_mission(m: fl.FlightMachine) -> float:
@@ -61,8 +59,9 @@ def test_prestream_asks_for_the_stream_check_only_after_its_length() -> None:
     m = machine()
     m.on_sample(0.0, GROUND)
     assert kinds(m.on_sample(0.996, GROUND)) == [fl.Setpoint]
-    assert kinds(m.on_sample(1.0, GROUND)) == [fl.CheckStreams, fl.Setpoint]
-    assert kinds(m.on_sample(1.004, GROUND)) == [fl.CheckStreams, fl.Setpoint]  # until the verdict
+    assert kinds(m.on_sample(1.0, GROUND)) == [fl.CheckStreams]
+    assert m.on_streams_checked(None) == [fl.Setpoint(None, 0.0)]  # not measurable yet: setpoint only
+    assert kinds(m.on_sample(1.004, GROUND)) == [fl.CheckStreams]  # asked again until there is a verdict
 
 
 def test_failed_stream_check_exits_1() -> None:
@@ -235,12 +234,11 @@ def test_airborne_vehicle_at_takeover_flies_the_mission_from_where_it_is() -> No
     m.on_heartbeat(False, True)
     here = (3.0, 1.0, 2.0)
     m.on_sample(0.0, here)
+    m.on_heartbeat(True, True)  # already in OFFBOARD (its user mode)
     m.on_sample(1.0, here)
     m.on_streams_checked(True)
-    m.on_heartbeat(True, True)
-    m.on_sample(1.004, here)
     assert m.phase == fl.MISSION and isinstance(m.plan, MissionPlan)
-    assert m.plan.start == here and m.plan.t_hover1 == pytest.approx(1.004)
+    assert m.plan.start == here and m.plan.t_hover1 == pytest.approx(1.0)
 
 
 def test_stop_in_flight_lands_and_waits_at_most_five_seconds() -> None:

@@ -35,6 +35,18 @@ def test_impairment_is_seeded_and_drops_only_a_commands_first_transmission() -> 
     assert first.delays_s(_command_frame(0)) == []  # first transmission: dropped
     assert first.delays_s(_command_frame(1, seq=1)) == [0.0]  # the resend passes
     assert first.counts["commands_dropped"] == 1
+    # a parameter read and a parameter set: the first transmission of each, not a resend
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
+
+    def frame(msg: Any, seq: int) -> bytes:
+        mav.seq = seq
+        return bytes(msg.pack(mav))
+
+    read = [frame(mavlink.MAVLink_param_request_read_message(1, 1, b"MC_ROLLRATE_P", -1), s) for s in (1, 2)]
+    put = [frame(mavlink.MAVLink_param_set_message(1, 1, b"COM_OF_LOSS_T", 2.0, 9), s) for s in (3, 4)]
+    assert read[0] != read[1] and command_key(read[0]) == command_key(read[1])  # (the sequence differs)
+    assert [first.delays_s(d) for d in (*read, *put)] == [[], [0.0], [], [0.0]]
+    assert first.counts["commands_dropped"] == 1 and first.counts["params_dropped"] == 2
 
 
 def _fly_through_relay(stale_s: float, bridge: dict, **impair: object) -> tuple[Any, dict]:  # type: ignore[type-arg]
@@ -60,13 +72,19 @@ def _fly_through_relay(stale_s: float, bridge: dict, **impair: object) -> tuple[
     return res, counts
 
 
-def test_the_companion_flies_and_hands_back_with_every_commands_first_transmission_lost() -> None:
+def test_the_companion_flies_and_hands_back_with_every_commands_and_param_reads_first_transmission_lost() -> None:
     res, counts = _fly_through_relay(1.0, {"lockstep": True}, drop_first_command=True)
     s = res.summary
     assert res.exit_code == 0 and s["phase"] == "done", [e["event"] for e in s["events"]]
     # every distinct command lost once and resent: 6 stream intervals, OFFBOARD, arm, AUTO.LAND
     assert counts["to_client"]["commands_dropped"] == 9
     assert s["commands"]["resends"] >= counts["to_client"]["commands_dropped"] and s["commands"]["timeouts"] == 0
+    # and every parameter read lost once (the parameters the run reads at start) and read again
+    from companion.link.motor_outputs import motor_output_param_names
+
+    lost = counts["to_client"]["params_dropped"]
+    # MAV_FWDEXTSP, MC_*RATE_MAX (3), MC_*RATE_P/K (6) and the motor output map
+    assert lost == 10 + len(motor_output_param_names()) and s["params"]["resends"] >= lost, (lost, s["params"])
     assert s["stream_rates_hz"]["ODOMETRY"] > 200 and max(s["rmse_m"]) < 0.02  # no fault: 10.9/4.2/10.8 mm
 
 

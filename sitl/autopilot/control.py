@@ -130,7 +130,11 @@ class RateControl:
             sp = rate_sp[i] if math.isfinite(rate_sp[i]) else rate[i]  # NaN -> no error on that axis
             e = sp - rate[i]
             K = self.K[i]
-            tau = K * (self.P[i] * e + self.integral[i] - self.D[i] * accel[i]) + self.FF[i] * sp
+            # PX4 scales P, I and D by K once, in MulticopterRateControl::parameters_updated()
+            # (rate_k.emult(P/I/D)); rate_control.cpp then adds the integrator as it stands, which
+            # already holds K * I: tau = K P e + int - K D w_dot + FF sp (PX4_CORE 2.1). Multiplying the
+            # integral by K again here (as before) was harmless at K = 1 only.
+            tau = K * (self.P[i] * e - self.D[i] * accel[i]) + self.integral[i] + self.FF[i] * sp
             out.append(tau if math.isfinite(tau) else 0.0)
             if not landed:
                 ei = e

@@ -6,6 +6,7 @@ from __future__ import annotations
 import statistics
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 from companion.vehicle import VehicleModel
 from sitl.plant.plant import Plant
@@ -113,19 +114,20 @@ def control_benchmarks(vehicle: VehicleModel) -> dict[str, object]:
 __all__ = ["Plant", "median_us", "plant_benchmarks", "plant_step_us"]
 
 
-def lockstep_benchmarks(sim_seconds: float = 6.0, setpoint_hz: float = 250.0) -> dict[str, float]:
+def lockstep_benchmarks(sim_seconds: float = 6.0, setpoint_hz: float = 250.0,
+                        vehicle_path: Path | None = None) -> dict[str, float]:
     """``sitl run --lockstep`` as its own process, with a minimal scripted responder (this process)
     answering every frame at 250 Hz over real UDP on 127.0.0.1, 1 kHz physics, the vehicle taking
     off and hovering with the arm swinging. Real-time factor from the bridge's summary, and the
     bridge's own cost per control period: wall time per frame minus the physics and autopilot
-    steps it ran (measured in-process, in the air, on the rates path)."""
+    steps it ran (measured in-process, in the air, on the rates path). ``vehicle_path``: the vehicle
+    flown (both the SITL process and the in-process steps; default the shipped one)."""
     import json
     import select
     import subprocess
     import sys
     import tempfile
     import time as _time
-    from pathlib import Path
 
     from companion.link.ports import free_udp_ports
     from companion.vehicle import load_vehicle
@@ -139,6 +141,7 @@ def lockstep_benchmarks(sim_seconds: float = 6.0, setpoint_hz: float = 250.0) ->
     summary_path = tmp / "summary.json"
     proc = subprocess.Popen(
         [sys.executable, "-m", "sitl.cli", "run", "--lockstep", "--duration", str(sim_seconds),
+         *(["--vehicle", str(vehicle_path)] if vehicle_path is not None else []),
          "--frame-hz", str(setpoint_hz), "--offboard-port", str(ports[0]), "--offboard-remote-port", str(ports[1]),
          "--gcs-port", str(ports[2]), "--gcs-remote-port", str(ports[3]), "--summary-json", str(summary_path)],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -175,7 +178,7 @@ def lockstep_benchmarks(sim_seconds: float = 6.0, setpoint_hz: float = 250.0) ->
         client.close()
     out = json.loads(summary_path.read_text())
     final_z = float(out["final"]["position_m"][2])
-    v = load_vehicle()
+    v = load_vehicle(vehicle_path) if vehicle_path is not None else load_vehicle()
     core = AutopilotCore(v, ParamStore())
     core.armed = True
     core.nav_state = core.user_mode = "OFFBOARD"
@@ -201,10 +204,11 @@ def lockstep_benchmarks(sim_seconds: float = 6.0, setpoint_hz: float = 250.0) ->
             "physics_and_autopilot_step_us": round(phys_us, 2), "lockstep_bench_final_altitude_m": round(final_z, 2)}
 
 
-def campaign_benchmarks(runs: int = 3) -> dict[str, float]:
+def campaign_benchmarks(runs: int = 3, vehicle_path: Path | None = None) -> dict[str, float]:
     """What a campaign costs per vehicle-step (one worker, in process): median over ``runs`` runs of
     ``sitl.campaign.run.run_task`` flying ftc_rotor + pid_rotor on the torque path and ftc_rates_ta + pid_c8
-    on the rates path, 4 s of a 30 % loss on rotor 1 with the arm swinging (estimator included)."""
+    on the rates path, 4 s of a 30 % loss on rotor 1 with the arm swinging (estimator included).
+    ``vehicle_path``: the vehicle flown (default the shipped one)."""
     import time
 
     from companion.vehicle import FIRMWARE_PARAMS
@@ -215,7 +219,7 @@ def campaign_benchmarks(runs: int = 3) -> dict[str, float]:
     out: dict[str, float] = {}
     for path, ctrls in (("torque", ("ftc_rotor", "pid_rotor")), ("rates", ("ftc_rates_ta", "pid_c8"))):
         task = RunTask(0, cond, str(fp / "scenarios" / "nofault.toml"),
-                       str(fp / "vehicles" / "aerial_manipulator.toml"),
+                       str(vehicle_path or fp / "vehicles" / "aerial_manipulator.toml"),
                        tuple(str(fp / "controllers" / f"{c}.toml") for c in ctrls), "rotor", path, 4.0, 1.0,
                        "sampled", 1)
         run_task(task)  # files loaded and cached, as in a worker after its first run

@@ -154,7 +154,9 @@ def _print_table(results: dict[str, dict[str, Any]]) -> None:
     print()
 
 
-def run_demo(realtime_speed: float | None = None, motor: int = 1, effectiveness: float = 0.7) -> int:
+def run_demo(realtime_speed: float | None = None, motor: int = 1, effectiveness: float = 0.7,
+             vehicle: Path | None = None) -> int:
+    """``vehicle``: the vehicle file both processes fly (the SITL's plant and the companion's model)."""
     clock = "--lockstep" if realtime_speed is None else f"--realtime --speed {realtime_speed:g}"
     print(f"make demo: sitl run {clock} flying companion run over MAVLink (127.0.0.1), the paper's helix")
     print(f"with the arm swinging; {100 * (1 - effectiveness):.0f} % loss of effectiveness on rotor {motor} "
@@ -177,7 +179,7 @@ def run_demo(realtime_speed: float | None = None, motor: int = 1, effectiveness:
         for key, ctrl, gains in runs:
             t0 = time.monotonic()
             res = fly(ctrl, motor=motor, effectiveness=effectiveness, output=output, gains=gains,
-                      realtime_speed=realtime_speed)
+                      realtime_speed=realtime_speed, vehicle=vehicle)
             res["wall_s"] = time.monotonic() - t0
             results[key] = res
         _print_table(results)
