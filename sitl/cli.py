@@ -216,6 +216,16 @@ def cmd_campaign_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_linktable(args: argparse.Namespace) -> int:
+    """Issue #11's link table: the mission through sitl relay, clean and impaired (linktable.py)."""
+    from sitl.harness.linktable import run_linktable
+
+    if args.seeds < 1:
+        print(f"sitl linktable: --seeds {args.seeds} must be >= 1", file=sys.stderr)
+        return 2
+    return run_linktable(args.seeds, args.out)
+
+
 def cmd_relay(args: argparse.Namespace) -> int:
     """A UDP relay that drops, delays and duplicates datagrams (sitl/relay.py)."""
     import json
@@ -327,6 +337,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=60.0, help="stop after this many seconds (wall)")
     p.set_defaults(func=cmd_relay)
 
+    p = sub.add_parser("linktable", help="the mission through sitl relay, clean and impaired, against issue #11's "
+                                         "targets (realtime flights, about 25 s each)")
+    p.add_argument("--seeds", type=int, default=4, help="seeds of the random-loss rows")
+    p.add_argument("--out", type=Path, default=None, help="directory for the flights' files and linktable.json")
+    p.set_defaults(func=cmd_linktable)
     p = sub.add_parser("inject", help="inject a motor fault into a running vehicle")
     p.add_argument("--connect", default="udpin:127.0.0.1:14550", help="pymavlink connection (the GCS link)")
     p.add_argument("--motor", type=int, required=True, help="motor 1..4 (0 with --clear: all)")
