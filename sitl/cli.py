@@ -223,7 +223,7 @@ def cmd_linktable(args: argparse.Namespace) -> int:
     if args.seeds < 1:
         print(f"sitl linktable: --seeds {args.seeds} must be >= 1", file=sys.stderr)
         return 2
-    return run_linktable(args.seeds, args.out)
+    return run_linktable(args.seeds, args.out, args.only)
 
 
 def cmd_relay(args: argparse.Namespace) -> int:
@@ -341,6 +341,7 @@ def build_parser() -> argparse.ArgumentParser:
                                          "targets (realtime flights, about 25 s each)")
     p.add_argument("--seeds", type=int, default=4, help="seeds of the random-loss rows")
     p.add_argument("--out", type=Path, default=None, help="directory for the flights' files and linktable.json")
+    p.add_argument("--only", default=None, help="fly the clean row and the rows whose name contains this text")
     p.set_defaults(func=cmd_linktable)
     p = sub.add_parser("inject", help="inject a motor fault into a running vehicle")
     p.add_argument("--connect", default="udpin:127.0.0.1:14550", help="pymavlink connection (the GCS link)")
