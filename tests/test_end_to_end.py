@@ -82,7 +82,7 @@ def test_torque_path_with_a_rotor_fault_ftc_beats_pid(tmp_path) -> None:
     # 19.3/18.9/47.7) against PID 301/461/2433 mm: the paper-gain PID's torque
     # loops are faster than the 30 ms motors (CONTROL_SPEC 5.2 item 8) and it only just stays
     # airborne (pid_rotor.toml, re-tuned for the motors: 30.1/28.2/83.2 mm)
-    assert max(ftc["rmse_m"]) < 0.07, ftc["rmse_m"]
+    assert max(ftc["rmse_m"]) < 0.066, ftc["rmse_m"]  # 55.0-55.7 mm measured, +20 %
     assert all(f < 0.5 * p for f, p in zip(ftc["rmse_m"], pid["rmse_m"], strict=True))
     assert ftc["alarms"] and ftc["alarms"][0]["rotor"] == 1
 
@@ -184,7 +184,8 @@ def test_takes_over_a_vehicle_already_in_the_air_and_flies_the_mission_from_ther
     assert res.exit_code == 0 and res.summary["phase"] == "done", ev
     assert any(e.startswith("airborne at take-over") for e in ev), ev
     assert not any("lift-off" in e or "arm requested" in e for e in ev)  # no open-loop ramp mid-air
-    assert res.summary["tracking_samples"] > 1500 and max(res.summary["rmse_m"]) < 0.05
+    # measured 11.3/7.3/13.9 mm; bound +22 %
+    assert res.summary["tracking_samples"] > 1500 and max(res.summary["rmse_m"]) < 0.017
     assert z_hold > 0.8  # it was hovering when the second service started
     assert any("AUTO_LAND" in e["text"] for e in summary["mode_changes"][-2:])
 
@@ -302,7 +303,7 @@ def test_torque_output_path_flies_the_mission_through_the_sitls_torque_input() -
     # it flew the mission through torques: no fault, ftc_rotor.toml measured 11.3/7.7/15.6 mm;
     # ftc_tuned.toml's 4x ESO gave 288/429/2383 mm with the 30 ms motors
     assert res.summary["tracking_samples"] > 1500
-    assert max(res.summary["rmse_m"]) < 0.03, res.summary["rmse_m"]
+    assert max(res.summary["rmse_m"]) < 0.019, res.summary["rmse_m"]  # 15.6 mm measured, +22 %
     assert any("AUTO_LAND" in e["text"] for e in summary["mode_changes"])  # handed over to land
 
 
@@ -341,7 +342,9 @@ def test_the_same_flight_runs_in_real_time() -> None:
         rb.stop()
     assert res.exit_code == 0 and res.summary["phase"] == "done"
     assert res.summary["tracking_samples"] > 1500
-    assert max(res.summary["rmse_m"]) < 0.10  # no fault (lockstep: < 3 cm)
+    # no fault: measured 11.3/6.0/13.6 mm (twice, idle machine); +85 % for a wall-clock flight whose
+    # bridge and service share one process on a shared machine
+    assert max(res.summary["rmse_m"]) < 0.025, res.summary["rmse_m"]
     assert 0.0 < res.summary["timesync"]["rtt_ms_median"] < 50.0  # TIMESYNC answered on loopback
     assert 6.0 < wall < 25.0  # ~19 s of mission at 2x, not lockstep speed
 
@@ -361,7 +364,7 @@ def test_the_helix_flies_at_a_100_hz_control_rate() -> None:
         rb.stop()
     assert res.exit_code == 0 and res.summary["phase"] == "done"
     assert 90.0 <= res.summary["stream_rates_hz"]["ODOMETRY"] <= 110.0
-    assert res.summary["tracking_samples"] > 700 and max(res.summary["rmse_m"]) < 0.03
+    assert res.summary["tracking_samples"] > 700 and max(res.summary["rmse_m"]) < 0.020  # 16.1 mm, +24 %
 
 
 def test_the_torque_path_refuses_a_slow_control_rate(vehicle: VehicleModel) -> None:
@@ -386,7 +389,8 @@ def test_a_waypoint_mission_flies_end_to_end() -> None:
                                load_mission(MISSIONS_DIR / "square.toml")).run()
         rb.stop()
     assert res.exit_code == 0 and res.summary["mission"] == "square"
-    assert max(res.summary["rmse_m"]) < 0.05 and res.summary["tracking_samples"] > 3000
+    # measured 10.5/0.2/9.2 mm; bound +24 %
+    assert max(res.summary["rmse_m"]) < 0.013 and res.summary["tracking_samples"] > 3000
 
 
 def _fake_ardupilot(port_companion: int, port_self: int, guid_options: float, stop: threading.Event,

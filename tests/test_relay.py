@@ -85,7 +85,8 @@ def test_the_companion_flies_and_hands_back_with_every_commands_and_param_reads_
     lost = counts["to_client"]["params_dropped"]
     # MAV_FWDEXTSP, MC_*RATE_MAX (3), MC_*RATE_P/K (6) and the motor output map
     assert lost == 10 + len(motor_output_param_names()) and s["params"]["resends"] >= lost, (lost, s["params"])
-    assert s["stream_rates_hz"]["ODOMETRY"] > 200 and max(s["rmse_m"]) < 0.02  # no fault: 10.9/4.2/10.8 mm
+    # no fault: measured 10.9/4.2/10.8 mm (11.0/3.9/10.6 through sitl linktable); bound +28 %
+    assert s["stream_rates_hz"]["ODOMETRY"] > 200 and max(s["rmse_m"]) < 0.014
 
 
 def test_sample_streams_drop_reordered_and_duplicated_samples_and_bound_dt() -> None:
@@ -116,7 +117,7 @@ def test_reordering_and_duplicating_link_neither_spoils_tracking_nor_raises_an_a
     s = res.summary
     assert res.exit_code == 0 and s["alarms"] == [], s["alarms"]
     # a wall-clock flight on a shared machine: bound at twice the measured worst axis
-    assert max(s["rmse_m"]) < 0.026, s["rmse_m"]
+    assert max(s["rmse_m"]) < 0.017, s["rmse_m"]  # 12.8 mm measured (wall clock), +33 %
     odo = s["samples"]["ODOMETRY"]
     assert odo["stale"] > 0.2 * odo["taken"] and odo["duplicate"] > 0
     assert s["odometry_delay"]["jitter_ms"] > 5.0 and counts["to_forward"]["duplicated"] > 0
