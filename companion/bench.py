@@ -4,8 +4,10 @@
 * ``estimator_update_us_box_ls`` / ``_rls``: one per-rotor estimator update (a 250 Hz IMU sample);
 * ``latency_ms``: telemetry received -> setpoint sent, against ``sitl run --realtime``;
 * ``lockstep_realtime_factor``: the full mission against ``sitl run --lockstep`` at 250 Hz (each
-  setpoint acts on the next frame: the processes take turns), and ``lockstep_lag1_realtime_factor``
-  with ``--lockstep-lag 1`` (one frame later: they overlap);
+  setpoint acts on the next frame: the processes take turns), sim time over wall time while the
+  companion answers (``lockstep_run_realtime_factor``: over the SITL's whole run, which also holds
+  its wait for the companion that has exited), and ``lockstep_lag1_realtime_factor`` with
+  ``--lockstep-lag 1`` (one frame later: they overlap);
 * ``peak_rss_mib``: the running ``companion run``'s peak resident memory (its own getrusage);
 * ``startup_s``: process start -> first setpoint sent, against an autopilot already running.
 Medians and one run each: the machines are shared and noisy.
@@ -108,11 +110,14 @@ def run_bench(vehicle: VehicleModel, vehicle_path: Path | None = None) -> dict[s
     out["startup_s"] = round(first - t_start, 3) if first else None
     out["peak_rss_mib"] = comp["peak_rss_mib"]
     comp, sim, _ = _flight("--lockstep", work, companion_timeout=60.0, vehicle_path=vehicle_path)
-    out["lockstep_realtime_factor"] = sim.get("realtime_factor")
+    # while the companion answers (the SITL's first to last answered frame): the whole run's factor
+    # also holds the wait for a companion that has exited, up to the 0.5 s lockstep bound
+    out["lockstep_realtime_factor"] = sim.get("lockstep_answered_realtime_factor")
+    out["lockstep_run_realtime_factor"] = sim.get("realtime_factor")
     out["lockstep_mission_done"] = comp["exit_code"] == 0
     # --lockstep-lag 1: the answer acts one frame later and the two processes overlap
     comp, sim, _ = _flight("--lockstep", work, companion_timeout=60.0, extra=("--lockstep-lag", "1"),
                            vehicle_path=vehicle_path)
-    out["lockstep_lag1_realtime_factor"] = sim.get("realtime_factor")
+    out["lockstep_lag1_realtime_factor"] = sim.get("lockstep_answered_realtime_factor")
     out["lockstep_lag1_mission_done"] = comp["exit_code"] == 0
     return out

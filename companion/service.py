@@ -53,6 +53,7 @@ from companion.vehicle import VehicleModel
 ARDUPILOT_GUIDED_NOGPS = 20
 MAX_STEP_S = 0.05  # the longest control step integrated at once [s] (a 250 Hz loop that lost 12 samples)
 TORQUE_MIN_RATE_HZ = 250.0  # the torque output's control loop needs at least this rate
+HOUSEKEEPING_S = 0.005  # wall: how often the loop's clock-driven checks run (watchdog, resends, bounds)
 
 
 @dataclass
@@ -161,24 +162,28 @@ class CompanionService:
         return ServiceResult(code, summary)
 
     def _loop(self, link: AutopilotLink, wall0: float) -> int:
-        next_hb = 0.0
+        next_hb = next_housekeeping = 0.0
         while True:
             now = time.monotonic()
-            if now - wall0 > self.cfg.timeout_s:
-                self.log(self.machine.t_last, f"timeout after {self.cfg.timeout_s:g} s: stopping")
-                return 1
-            link.commands.poll(now)  # resends what was not acknowledged in time (commands.py)
-            link.params.poll(now)  # and the parameter reads not answered (param_client.py)
-            if self.streams.refused is not None:
-                return 1
-            code = self._apply(link, self._wall_events(now))
-            if code is not None:
-                return code
-            if now >= next_hb:
-                link.heartbeat()
-                link.conn.mav.timesync_send(0, self.timesync.request(time.monotonic_ns()))
-                next_hb = now + 1.0
-            m = link.recv(0.02)
+            # the wall-clock work at most every HOUSEKEEPING_S (its bounds are 100 ms and more): on every
+            # message it cost the lockstep about a tenth of its pace
+            if now >= next_housekeeping:
+                next_housekeeping = now + HOUSEKEEPING_S
+                if now - wall0 > self.cfg.timeout_s:
+                    self.log(self.machine.t_last, f"timeout after {self.cfg.timeout_s:g} s: stopping")
+                    return 1
+                link.commands.poll(now)  # resends what was not acknowledged in time (commands.py)
+                link.params.poll(now)  # and the parameter reads not answered (param_client.py)
+                if self.streams.refused is not None:
+                    return 1
+                code = self._apply(link, self._wall_events(now))
+                if code is not None:
+                    return code
+                if now >= next_hb:
+                    link.heartbeat()
+                    link.conn.mav.timesync_send(0, self.timesync.request(time.monotonic_ns()))
+                    next_hb = now + 1.0
+            m = link.recv(HOUSEKEEPING_S)
             if m is not None:
                 code = self._on_message(link, m, now)
                 if code is not None:

@@ -34,6 +34,10 @@ class LockstepClock:
         self.timeout_at_s: list[float] = []
         self.wait_s: list[float] = []  # wall time a frame waited for its answer
         self.foreign_clock_setpoints = 0  # answers stamped on another clock than ours
+        # (sim time [s], wall time [s]) of the first and the last answered frame: the pace while the
+        # companion answers, without the start-up or the wait for a companion that has gone
+        self._first_answer: tuple[float, float] | None = None
+        self._last_answer: tuple[float, float] | None = None
 
     def sent_odometry(self, stamp_us: int) -> None:
         self.stamps.append(stamp_us)
@@ -75,6 +79,9 @@ class LockstepClock:
         if self.answered:
             self.frames_without_setpoint = 0
             self._answered_us = self.await_us
+            self._last_answer = (t, time.monotonic())
+            if self._first_answer is None:
+                self._first_answer = self._last_answer
         else:
             self.frames_without_setpoint += 1
             consume(None)  # running free: take whatever came
@@ -92,8 +99,16 @@ class LockstepClock:
             if len(self.timeout_at_s) < 20:
                 self.timeout_at_s.append(round(t, 4))
 
+    def answered_realtime_factor(self) -> float | None:
+        """Sim time over wall time from the first to the last answered frame."""
+        if self._first_answer is None or self._last_answer is None:
+            return None
+        wall = self._last_answer[1] - self._first_answer[1]
+        return round((self._last_answer[0] - self._first_answer[0]) / wall, 2) if wall > 0 else None
+
     def summary(self) -> dict[str, Any]:
         return {
+            "lockstep_answered_realtime_factor": self.answered_realtime_factor(),
             "lockstep_timeouts": self.timeouts,
             "lockstep_timeout_at_s": self.timeout_at_s,
             "foreign_clock_setpoints": self.foreign_clock_setpoints,
