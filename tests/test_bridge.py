@@ -359,6 +359,22 @@ def test_sitl_inject_confirms_denies_and_times_out(capsys) -> None:
     assert "no vehicle heartbeat" in capsys.readouterr().err
 
 
+def test_real_vehicle_params_keep_failure_injection_off_and_the_sitl_file_turns_it_on() -> None:
+    """Issue #13: the PX4 file meant for real vehicles is safe as shipped; injection needs the SITL file."""
+    from companion.params import read_param_file
+    from companion.vehicle import FIRMWARE_PARAMS
+    from sitl.inject import run_inject
+
+    px4 = FIRMWARE_PARAMS / "px4"
+    assert {e.name: e.value for e in read_param_file(px4 / "companion_offboard.params")}["SYS_FAILURE_EN"] == 0
+    with RunningBridge(lockstep=False, params=[px4 / "companion_offboard.params"]) as rb:
+        assert run_inject(_inject_args(rb.cfg.gcs_remote_port, standard=True, off=True)) == 2  # denied
+    with RunningBridge(lockstep=False, params=[px4 / "companion_offboard.params",
+                                               px4 / "sitl_failure_injection.params"]) as rb:
+        assert run_inject(_inject_args(rb.cfg.gcs_remote_port, standard=True, off=True)) == 0
+        assert rb.bridge.faults_applied and rb.bridge.faults_applied[0]["source"] == "MAV_CMD_INJECT_FAILURE"
+
+
 def test_attitude_setpoint_type_mask_7_reaches_the_commanded_attitude() -> None:
     from companion.link import frames
     from companion.rotation import euler_to_quat
