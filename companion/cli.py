@@ -69,7 +69,8 @@ def cmd_params(args: argparse.Namespace) -> int:
 
     try:
         if args.action == "push":
-            ok, bad = push(args.file, args.connect, baud=args.baud)
+            ok, bad = push(args.file, args.connect, baud=args.baud,
+                           allow_failure_injection=args.allow_failure_injection)
             print(f"{len(ok)} parameters confirmed")
             for line in bad:
                 print(f"mismatch: {line}", file=sys.stderr)
@@ -164,6 +165,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file", type=Path)
     p.add_argument("--connect", default="udpin:0.0.0.0:14550", help="pymavlink connection string")
     p.add_argument("--baud", type=int, default=921600, help="serial baud rate (serial devices)")
+    p.add_argument("--allow-failure-injection", action="store_true",
+                   help="push: set SYS_FAILURE_EN != 0 on an autopilot that is not the bundled SITL too")
     p.set_defaults(func=cmd_params)
     p = sub.add_parser("gains", help="gain files: show the gains derived for a vehicle")
     p.add_argument("action", choices=("show",))

@@ -121,13 +121,34 @@ def set_param(conn: Any, name: str, value: float, ptype: int, bytewise: bool, ti
     return _decode(work.value, work.param_type, bytewise)
 
 
-def push(path: str | Path, url: str, timeout: float = 3.0, baud: int = 921600) -> tuple[list[str], list[str]]:
-    """Set every parameter of the file; returns (confirmed, problems)."""
+SITL_UID = 0x5349544C  # "SITL": the bundled SITL's AUTOPILOT_VERSION uid (sitl/bridge/telemetry.py)
+FAILURE_INJECTION_PARAMS = ("SYS_FAILURE_EN",)  # PX4: lets anyone on the link stop a motor (MAV_CMD_INJECT_FAILURE)
+
+
+def is_bundled_sitl(conn: Any, timeout: float = 2.0) -> bool:
+    """Whether the autopilot is this project's SITL: its AUTOPILOT_VERSION (MAV_CMD_REQUEST_MESSAGE 148)
+    carries the uid "SITL". No answer, or any other uid, is a vehicle as far as safety goes."""
+    conn.mav.command_long_send(conn.target_system, conn.target_component, 512, 0, 148, 0, 0, 0, 0, 0, 0)
+    m = conn.recv_match(type="AUTOPILOT_VERSION", blocking=True, timeout=timeout)
+    return m is not None and m.uid == SITL_UID
+
+
+def push(path: str | Path, url: str, timeout: float = 3.0, baud: int = 921600,
+         allow_failure_injection: bool = False) -> tuple[list[str], list[str]]:
+    """Set every parameter of the file; returns (confirmed, problems). A file that enables failure
+    injection (SYS_FAILURE_EN != 0) is refused for that parameter on anything but the bundled SITL,
+    unless ``allow_failure_injection`` (issue #13: with it on, anyone on the link can stop a motor)."""
     entries = read_param_file(path)
     conn, bytewise = _connect(url, 10.0, baud)
     ok, bad = [], []
     try:
+        enabling = [e for e in entries if e.name in FAILURE_INJECTION_PARAMS and e.value != 0]
+        refuse = bool(enabling) and not allow_failure_injection and not is_bundled_sitl(conn)
         for e in entries:
+            if refuse and e in enabling:
+                bad.append(f"{e.name}: not set: it enables failure injection (anyone on the link could stop a "
+                           "motor) and the autopilot is not the bundled SITL; --allow-failure-injection to set it")
+                continue
             ptype = e.ptype if e.ptype is not None else 9
             value = set_param(conn, e.name, e.value, ptype, bytewise, timeout)
             if value is None:

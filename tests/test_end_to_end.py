@@ -324,6 +324,21 @@ def test_params_push_verifies_echoes_and_diff_reports(tmp_path) -> None:
         assert ok == ["COM_OF_LOSS_T"]
         assert any("NOT_A_PARAM" in b and "no echo" in b for b in bad)
         assert any("MC_ROLLRATE_P" in b and "kept 0.4" in b for b in bad)  # out of range: refused
+    # failure injection: set on the bundled SITL (its AUTOPILOT_VERSION says so), refused elsewhere
+    # unless asked for (issue #13)
+    inject = FIRMWARE_PARAMS / "px4" / "sitl_failure_injection.params"
+    with RunningBridge(lockstep=False) as rb:
+        url = f"udpin:127.0.0.1:{rb.cfg.gcs_remote_port}"
+        assert push(inject, url) == (["SYS_FAILURE_EN"], [])
+        assert rb.bridge.params.get("SYS_FAILURE_EN") == 1
+    with RunningBridge(lockstep=False) as rb, pytest.MonkeyPatch.context() as mp:
+        import companion.params as cp
+
+        mp.setattr(cp, "is_bundled_sitl", lambda conn, timeout=2.0: False)  # as a real vehicle answers
+        url = f"udpin:127.0.0.1:{rb.cfg.gcs_remote_port}"
+        ok, bad = push(inject, url)
+        assert ok == [] and "enables failure injection" in bad[0] and rb.bridge.params.get("SYS_FAILURE_EN") == 0
+        assert push(inject, url, allow_failure_injection=True) == (["SYS_FAILURE_EN"], [])
     bad_file = tmp_path / "bad.params"
     bad_file.write_text("1\t1\tCOM_OF_LOSS_T\tfast\t9\n")
     with pytest.raises(ParamFileError, match=r"bad\.params:1: COM_OF_LOSS_T"):
