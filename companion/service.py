@@ -30,7 +30,6 @@ import resource
 import statistics
 import sys
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -44,9 +43,11 @@ from companion.estimation.rotor_fault import make_estimator
 from companion.estimator_feed import EstimatorFeed
 from companion.link.autopilot import PX4_MAIN_OFFBOARD, AutopilotLink, decode_odometry
 from companion.link.motor_outputs import MotorOutputReader
+from companion.link.pose import PoseAssembler
 from companion.link.stream_manager import StreamManager
 from companion.link.streams import LinkDelay, TimeSync, bounded_dt
 from companion.mission import Mission
+from companion.run_config import ServiceConfig, ServiceResult
 from companion.tracking import Tracking
 from companion.vehicle import VehicleModel
 
@@ -54,36 +55,6 @@ ARDUPILOT_GUIDED_NOGPS = 20
 MAX_STEP_S = 0.05  # the longest control step integrated at once [s] (a 250 Hz loop that lost 12 samples)
 TORQUE_MIN_RATE_HZ = 250.0  # the torque output's control loop needs at least this rate
 HOUSEKEEPING_S = 0.005  # wall: how often the loop's clock-driven checks run (watchdog, resends, bounds)
-
-
-@dataclass
-class ServiceConfig:
-    connect: str = "udpin:0.0.0.0:14540"
-    sysid: int = 1
-    control_hz: float = 250.0
-    arm: bool = False
-    stale_s: float = 0.1
-    profile: str = "auto"  # "auto" (from the autopilot's HEARTBEAT), "px4" or "ardupilot"
-    resume_s: float = 10.0  # after a watchdog stop, wait this long (wall) for telemetry; 0: exit at once
-    prestream_s: float = 1.0
-    timeout_s: float = 120.0  # wall-time bound on the whole run
-    summary_json: Path | None = None
-    signing_key: Path | None = None
-    tlog: Path | None = None
-    output: str = "rates"  # "rates" (SET_ATTITUDE_TARGET) or "torque" (SET_ACTUATOR_CONTROL_TARGET)
-    baud: int = 921600
-    # the per-rotor estimator: "box_ls_track" (CONTROL_SPEC 2.7 with the common mode tracked, the default
-    # since issue #10's campaigns), "box_ls" (2.7 as written) or "rls" (companion/estimation)
-    estimator: str = "box_ls_track"
-    # how ACTUATOR_OUTPUT_STATUS is read: "auto" (from PWM_MAIN_FUNCn/MINn/MAXn/TIMn), "pwm", "dshot" or
-    # "normalized" (0..1, the SITL with SIM_ACT_NORM = 1); companion/link/motor_outputs.py
-    motor_outputs: str = "auto"
-
-
-@dataclass
-class ServiceResult:
-    exit_code: int
-    summary: dict[str, Any] = field(default_factory=dict)
 
 
 class CompanionService:
@@ -109,6 +80,7 @@ class CompanionService:
             len(vehicle.rotors.rotors) * vehicle.rotors.max_thrust_n)
         self.machine = fl.FlightMachine(mission, cfg.arm, cfg.prestream_s, cfg.resume_s, hover_norm)
         self.timesync = TimeSync()
+        self.pose = PoseAssembler()  # ArduPilot's pose (LOCAL_POSITION_NED + ATTITUDE_QUATERNION)
         self.link_delay = LinkDelay()
         self.tracking = Tracking()
         self.telemetry = 0
@@ -202,10 +174,10 @@ class CompanionService:
         """One message from the link: the exit code when it ends the run, else None."""
         typ = m.get_type()
         self.streams.count(typ)
-        if not self.streams.requested and m.get_srcComponent() == 1:
-            self.streams.request(link)
         if typ == "ODOMETRY":
             return self._on_odometry(link, m)
+        if typ in ("LOCAL_POSITION_NED", "ATTITUDE_QUATERNION") and link.profile == "ardupilot":
+            return self._on_ardupilot_pose(link, typ, m)
         if typ == "COMMAND_ACK":
             # matched by command id (a lost ACK no longer shifts every later one onto the wrong request)
             link.commands.on_ack(m.command, m.result, time.monotonic(), getattr(m, "progress", None))
@@ -238,6 +210,8 @@ class CompanionService:
             code = self.setup.detect_profile(link, m, now)
             if code is not None:
                 return code
+        if not self.streams.requested and link.profile is not None:
+            self.streams.request(link, link.profile)  # the profile's streams (stream_manager.py)
         # the offboard mode, in the profile's terms: PX4 main mode 6, ArduPilot GUIDED_NOGPS 20
         if link.profile == "px4":
             main = (m.custom_mode >> 16) & 0xFF
@@ -247,13 +221,29 @@ class CompanionService:
         return self._apply(link, self.machine.on_heartbeat(offboard, bool(m.base_mode & 128), label))
 
     def _on_odometry(self, link: AutopilotLink, m: Any) -> int | None:
-        """A new ODOMETRY sample: the state machine's step, and the setpoint it asks for."""
+        """A new ODOMETRY sample (PX4's pose)."""
         t_recv = time.monotonic()
         st = decode_odometry(m)
         if st is None:
             return None  # malformed telemetry never produces a setpoint
         if not self.streams.take("ODOMETRY", m.time_usec):
             return None  # not newer than the last: not a new measurement (counted)
+        return self._on_pose(link, st, t_recv)
+
+    def _on_ardupilot_pose(self, link: AutopilotLink, typ: str, m: Any) -> int | None:
+        """LOCAL_POSITION_NED or ATTITUDE_QUATERNION (ArduPilot's pose, paired by time: pose.py)."""
+        t_recv = time.monotonic()
+        if not self.streams.take(typ, m.time_boot_ms * 1000):
+            return None
+        if typ == "LOCAL_POSITION_NED":
+            st = self.pose.on_local_position(m.time_boot_ms, (m.x, m.y, m.z), (m.vx, m.vy, m.vz))
+        else:
+            st = self.pose.on_attitude_quaternion(m.time_boot_ms, (m.q1, m.q2, m.q3, m.q4),
+                                                  (m.rollspeed, m.pitchspeed, m.yawspeed))
+        return None if st is None else self._on_pose(link, st, t_recv)
+
+    def _on_pose(self, link: AutopilotLink, st: Any, t_recv: float) -> int | None:
+        """A new pose sample: the state machine's step, and the setpoint it asks for."""
         self.streams.fresh(t_recv)
         self.streams.on_sample_time(st.t_s)
         self.telemetry += 1
@@ -353,6 +343,7 @@ class CompanionService:
             "params": link.params.summary(),
             "samples": self.streams.summary(),
             "odometry_delay": self.link_delay.summary(),
+            "pose_pairing": {"invalid": self.pose.invalid, "unpaired": self.pose.unpaired},
             "first_setpoint_unix_s": tr.first_setpoint_unix_s,
             "timesync": self.timesync.summary(),
             "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),

@@ -412,25 +412,30 @@ def _fake_ardupilot(port_companion: int, port_self: int, guid_options: float, st
                     seen: list, odometry_dt_s: float = 0.004,
                     autopilot: int = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA) -> None:
     """A scripted ArduPilot peer: HEARTBEAT (autopilot 3, STABILIZE), answers GUID_OPTIONS, streams
-    ODOMETRY, records the commands it gets."""
+    its pose as ArduPilot does (LOCAL_POSITION_NED + ATTITUDE_QUATERNION, never ODOMETRY), denies a
+    SET_MESSAGE_INTERVAL for a message it has no stream for (ODOMETRY, ACTUATOR_OUTPUT_STATUS: "No
+    ap_message for mavlink id", GCS_Common.cpp), records the commands it gets."""
     from sitl.mavlink_io import UdpLink
 
     link = UdpLink("fake_ap", ("127.0.0.1", port_self), ("127.0.0.1", port_companion), 1, 1)
     t = 0.0
+    no_stream = {mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS}
 
     def handle(m) -> None:
         seen.append(m)
         if m.get_type() == "PARAM_REQUEST_READ":
             link.mav.param_value_send(b"GUID_OPTIONS", guid_options, 9, 1, 0)
         elif m.get_type() == "COMMAND_LONG":  # answered, as ArduPilot answers every command
-            link.mav.command_ack_send(m.command, mavlink.MAV_RESULT_ACCEPTED)
+            denied = m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and int(m.param1) in no_stream
+            link.mav.command_ack_send(m.command, mavlink.MAV_RESULT_DENIED if denied else mavlink.MAV_RESULT_ACCEPTED)
 
     try:
         while not stop.is_set():
             link.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, autopilot, 1, 0, 3)
             for _ in range(25):
-                link.mav.odometry_send(int(t * 1e6), 1, 12, 0.0, 0.0, 0.0, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0,
-                                       [math.nan] * 21, [math.nan] * 21)
+                ms = int(t * 1e3)
+                link.mav.local_position_ned_send(ms, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+                link.mav.attitude_quaternion_send(ms, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
                 t += odometry_dt_s
                 link.poll(handle)
                 time.sleep(0.004)
@@ -474,6 +479,13 @@ def test_ardupilot_profile_checks_guid_options_and_asks_for_guided_nogps(guid_op
         assert modes and int(modes[0].param2) == 20  # GUIDED_NOGPS
         rates = [m for m in seen if m.get_type() == "SET_ATTITUDE_TARGET"]
         assert rates and all(m.type_mask == 128 for m in rates)  # all three rates present
+        # the setpoints answer the pose ArduPilot sends (LOCAL_POSITION_NED + ATTITUDE_QUATERNION), and
+        # only streams ArduPilot has are asked for
+        asked = {int(m.param1) for m in seen if m.get_type() == "COMMAND_LONG"
+                 and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and m.param2 > 0}
+        assert asked == {mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+                         mavlink.MAVLINK_MSG_ID_HIGHRES_IMU}, asked
+        assert res.summary["samples"]["ATTITUDE_QUATERNION"]["taken"] > 100
 
 
 def test_an_unknown_autopilot_is_refused_unless_the_profile_is_given() -> None:
@@ -488,11 +500,11 @@ def test_an_unknown_autopilot_is_refused_unless_the_profile_is_given() -> None:
     assert modes and int(modes[0].param2) == 20  # GUIDED_NOGPS, as for a detected ArduPilot
 
 
-def test_stops_when_odometry_arrives_far_below_the_requested_rate() -> None:
-    # an autopilot whose ODOMETRY comes at 50 Hz of its own clock (a slow link) against 250 requested
+def test_stops_when_the_pose_arrives_far_below_the_requested_rate() -> None:
+    # an autopilot whose pose comes at 50 Hz of its own clock (a slow link) against 250 requested
     res, seen = _fly_against_fake_ardupilot(8.0, arm=True, timeout_s=10.0, odometry_dt_s=0.02)
     events = " ".join(e["event"] for e in res.summary["events"])
-    assert res.exit_code == 1 and "ODOMETRY arrives at 50 Hz of the 250 Hz requested" in events, events
+    assert res.exit_code == 1 and "LOCAL_POSITION_NED arrives at 50 Hz of the 250 Hz requested" in events, events
     assert "HIGHRES_IMU arrives at 0 Hz" in events  # the estimator's inputs are checked too
     assert not any(m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_DO_SET_MODE for m in seen)
 

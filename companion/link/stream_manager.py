@@ -20,9 +20,20 @@ from companion.link.streams import SampleStream
 ODOMETRY_ID = 331
 HIGHRES_IMU_ID = 105
 ACTUATOR_OUTPUT_STATUS_ID = 375
-# PX4 onboard-mode default streams the loop does not read (pose and rates come from ODOMETRY)
-UNUSED_STREAMS = (("ATTITUDE", 30), ("ATTITUDE_QUATERNION", 31), ("LOCAL_POSITION_NED", 32))
-COUNTED = ("ODOMETRY", "HIGHRES_IMU", "ACTUATOR_OUTPUT_STATUS")
+ATTITUDE_ID, ATTITUDE_QUATERNION_ID, LOCAL_POSITION_NED_ID = 30, 31, 32
+# the pose: PX4 sends ODOMETRY; ArduPilot cannot (not in its streamable messages, GCS_Common.cpp), its
+# pose is LOCAL_POSITION_NED + ATTITUDE_QUATERNION (companion/link/pose.py)
+POSE_STREAMS = {"px4": (("ODOMETRY", ODOMETRY_ID),),
+                "ardupilot": (("LOCAL_POSITION_NED", LOCAL_POSITION_NED_ID),
+                              ("ATTITUDE_QUATERNION", ATTITUDE_QUATERNION_ID))}
+# the estimator's inputs: ArduPilot has no ACTUATOR_OUTPUT_STATUS (SERVO_OUTPUT_RAW instead: issue #13)
+ESTIMATOR_STREAMS = {"px4": (("HIGHRES_IMU", HIGHRES_IMU_ID), ("ACTUATOR_OUTPUT_STATUS", ACTUATOR_OUTPUT_STATUS_ID)),
+                     "ardupilot": (("HIGHRES_IMU", HIGHRES_IMU_ID),)}
+# onboard default streams the loop does not read, switched off
+UNUSED_STREAMS = {"px4": (("ATTITUDE", ATTITUDE_ID), ("ATTITUDE_QUATERNION", ATTITUDE_QUATERNION_ID),
+                          ("LOCAL_POSITION_NED", LOCAL_POSITION_NED_ID)),
+                  "ardupilot": (("ATTITUDE", ATTITUDE_ID),)}
+COUNTED = ("ODOMETRY", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "HIGHRES_IMU", "ACTUATOR_OUTPUT_STATUS")
 
 
 class StreamManager:
@@ -36,7 +47,9 @@ class StreamManager:
         self.samples = {n: SampleStream(n) for n in (*COUNTED, "ESC_STATUS")}
         self.rates_hz: dict[str, float] = {}
         self.requested = False
-        self.refused: str | None = None  # the autopilot refused ODOMETRY: the run cannot fly
+        self.pose_streams: tuple[str, ...] = ("ODOMETRY",)  # the profile's (set by request)
+        self.estimator_streams: tuple[str, ...] = ("HIGHRES_IMU", "ACTUATOR_OUTPUT_STATUS")
+        self.refused: str | None = None  # the autopilot refused a pose stream: the run cannot fly
         self.watchdog_armed = False  # once the autopilot confirmed (or never answered) the ODOMETRY rate
         self.last_fresh_wall: float | None = None  # wall time of the last new ODOMETRY sample
         self.checked = False
@@ -47,14 +60,16 @@ class StreamManager:
 
     # ---- requests ------------------------------------------------------------------------------
 
-    def request(self, link: Any) -> None:
-        """Every stream's interval, once; each answer is its own (commands.py)."""
+    def request(self, link: Any, profile: str) -> None:
+        """Every stream's interval for the profile ("px4" or "ardupilot"), once; each answer is its
+        own (commands.py)."""
         hz = self.control_hz
         self.requested = True
-        for name, mid, rate in (("ODOMETRY", ODOMETRY_ID, hz), ("HIGHRES_IMU", HIGHRES_IMU_ID, hz),
-                                ("ACTUATOR_OUTPUT_STATUS", ACTUATOR_OUTPUT_STATUS_ID, hz),
-                                *((("ESC_STATUS", ESC_STATUS_ID, hz),) if self.with_esc_status else ()),
-                                *((n, i, 0.0) for n, i in UNUSED_STREAMS)):
+        self.pose_streams = tuple(n for n, _ in POSE_STREAMS[profile])
+        self.estimator_streams = tuple(n for n, _ in ESTIMATOR_STREAMS[profile])
+        esc = (("ESC_STATUS", ESC_STATUS_ID),) if self.with_esc_status and profile == "px4" else ()
+        for name, mid, rate in (*((n, i, hz) for n, i in (*POSE_STREAMS[profile], *ESTIMATOR_STREAMS[profile], *esc)),
+                                *((n, i, 0.0) for n, i in UNUSED_STREAMS[profile])):
             link.request_interval(mid, rate, on_done=self._answer(name, rate))
             self._pending += 1
 
@@ -65,19 +80,20 @@ class StreamManager:
             if self._pending == 0:
                 self._settled = (-1.0, {})
             what = f"at {hz:g} Hz" if hz > 0 else "off"
+            pose = name in self.pose_streams
             if work.result is None:
                 self.log(f"no answer to SET_MESSAGE_INTERVAL for {name} {what} after {work.attempts} "
                          "transmissions: the stream check decides")
-                if name == "ODOMETRY":
+                if pose:
                     self.watchdog_armed = True  # the watchdog guards the stream that does come
                 return
             if work.result != 0:
-                if name == "ODOMETRY":
-                    self.log(f"autopilot refused ODOMETRY at {hz:g} Hz (result {work.result})")
-                    self.refused = f"ODOMETRY refused (result {work.result})"
+                if pose:
+                    self.log(f"autopilot refused {name} at {hz:g} Hz (result {work.result})")
+                    self.refused = f"{name} refused (result {work.result})"
                     return
                 self.log(f"autopilot refused {name} {what} (result {work.result}): carrying on")
-            elif name == "ODOMETRY":
+            elif pose:
                 self.watchdog_armed = True
         return done
 
@@ -98,19 +114,19 @@ class StreamManager:
         return s.accept(time_usec)
 
     def fresh(self, now_wall_s: float) -> None:
-        """A new ODOMETRY sample arrived at this wall time."""
+        """A new pose sample arrived at this wall time."""
         self.last_fresh_wall = now_wall_s
 
     def stale(self, now_wall_s: float, stale_s: float) -> bool:
-        """The watchdog: ODOMETRY, once it flowed, older than stale_s (wall)."""
+        """The watchdog: the pose, once it flowed, older than stale_s (wall)."""
         return (self.watchdog_armed and self.last_fresh_wall is not None
                 and now_wall_s - self.last_fresh_wall > stale_s)
 
     # ---- the rate check ------------------------------------------------------------------------
 
     def on_sample_time(self, t: float) -> None:
-        """Autopilot time of each ODOMETRY sample: the rate window opens at the first one after the
-        last request was answered."""
+        """Autopilot time of each pose sample: the rate window opens at the first one after the last
+        request was answered."""
         if self._settled is not None and self._settled[0] < 0.0:
             self._settled = (t, dict(self.counts))
 
@@ -120,8 +136,8 @@ class StreamManager:
 
     def check(self, t: float) -> bool:
         """Do the requested streams arrive? Rates over the window (autopilot time). The control loop
-        needs ODOMETRY at half the requested rate at least (a slow serial link cannot carry 250 Hz:
-        say so and stop); the rotor-fault estimator runs on whatever comes."""
+        needs its pose streams at half the requested rate at least (a slow serial link cannot carry
+        250 Hz: say so and stop); the rotor-fault estimator runs on whatever comes."""
         assert self._settled is not None
         self.checked = True
         t0, counts_from = self._settled
@@ -129,17 +145,19 @@ class StreamManager:
         want = self.control_hz
         for name, n in self.counts.items():
             self.rates_hz[name] = round((n - counts_from.get(name, 0)) / window_s, 1)
-        for name in ("HIGHRES_IMU", "ACTUATOR_OUTPUT_STATUS"):
+        for name in self.estimator_streams:
             r = self.rates_hz[name]
             if r < 0.5 * want:
                 self.log(f"{name} arrives at {r:g} Hz of the {want:g} Hz requested: the rotor-fault "
                          "estimator " + ("is off" if r == 0 else "runs slower"))
-        odo = self.rates_hz["ODOMETRY"]
-        if odo < 0.5 * want:
-            self.log(f"ODOMETRY arrives at {odo:g} Hz of the {want:g} Hz requested: stopping "
-                     "(lower --rate, or give the link more bandwidth)")
-            return False
-        return True
+        ok = True
+        for name in self.pose_streams:
+            r = self.rates_hz[name]
+            if r < 0.5 * want:
+                self.log(f"{name} arrives at {r:g} Hz of the {want:g} Hz requested: stopping "
+                         "(lower --rate, or give the link more bandwidth)")
+                ok = False
+        return ok
 
     def summary(self) -> dict[str, dict[str, int]]:
         return {n: {"taken": v.taken, "stale": v.stale, "duplicate": v.duplicate}
