@@ -7,6 +7,7 @@ from __future__ import annotations
 import threading
 from typing import Any
 
+import pytest
 from mavclient import RunningBridge, free_udp_ports
 
 from companion.control.gains import CONTROLLERS_DIR
@@ -121,3 +122,20 @@ def test_reordering_and_duplicating_link_neither_spoils_tracking_nor_raises_an_a
     odo = s["samples"]["ODOMETRY"]
     assert odo["stale"] > 0.2 * odo["taken"] and odo["duplicate"] > 0
     assert s["odometry_delay"]["jitter_ms"] > 5.0 and counts["to_forward"]["duplicated"] > 0
+
+
+def test_linktable_rows_hold_the_issue_targets_and_the_verdict_needs_exit_done_no_alarm_and_ratio() -> None:
+    from sitl.harness.linktable import ROWS, _verdict
+
+    targets = {r.name: r.max_ratio for r in ROWS}
+    assert targets["10 % loss both ways"] == 1.3 and targets["30 % loss both ways"] == 2.0
+    assert targets["delay uniform 0-20 ms (reordering)"] == 3.0 and targets["10 % duplicates"] == 1.3
+    row = next(r for r in ROWS if r.name == "30 % loss both ways")
+    good = {"exit_code": 0, "phase": "done", "alarms": [], "rmse_m": [0.02, 0.01, 0.01]}
+    assert _verdict(row, good, [0.011, 0.005, 0.01]) == (pytest.approx(2.0), True)
+    assert not _verdict(row, good, [0.009, 0.005, 0.01])[1]  # x at 2.2x
+    assert not _verdict(row, {**good, "alarms": [{"rotor": 1}]}, [0.011, 0.005, 0.01])[1]
+    assert not _verdict(row, {**good, "exit_code": 3}, [0.011, 0.005, 0.01])[1]
+    restart = next(r for r in ROWS if r.restart and r.max_ratio is not None)
+    assert not _verdict(restart, good, [0.02, 0.01, 0.01])[1]  # not taken over: a new take-off
+    assert _verdict(restart, {**good, "took_over": True}, [0.02, 0.01, 0.01])[1]

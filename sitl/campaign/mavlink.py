@@ -35,6 +35,7 @@ from sitl.campaign.run import (
     prepare,
 )
 from sitl.harness.experiment import Limits, Tracking
+from sitl.processes import stop_all
 from sitl.scenario import Scenario
 
 HOLD_S = 3.0  # autopilot seconds on the test stand: prestream (1 s), OFFBOARD, margin
@@ -103,14 +104,7 @@ def fly_pair(work: Path, gains: str, duration_s: float, estimator: str) -> tuple
                 raise RuntimeError(f"the flight did not end within {FLIGHT_TIMEOUT_S + 30.0:g} s")
             time.sleep(0.05)
     finally:
-        for p in (comp, sitl):
-            if p is not None and p.poll() is None:
-                p.terminate()
-                try:
-                    p.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait(timeout=10)
+        stop_all((comp, sitl))
     if not summary.exists():
         raise RuntimeError(f"companion run wrote no summary (exit {comp.returncode if comp else None})")
     res = json.loads(summary.read_text())

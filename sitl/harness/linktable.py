@@ -25,6 +25,7 @@ from typing import Any
 
 from companion.link.ports import free_udp_ports
 from companion.vehicle import FIRMWARE_PARAMS
+from sitl.processes import stop_all
 
 FLIGHT_TIMEOUT_S = 90.0  # wall, the companion's own bound (a realtime helix mission takes ~20 s)
 
@@ -94,14 +95,7 @@ def fly_through_relay(work: Path, tag: str, relay_args: tuple[str, ...], seed: i
                               stdout=subprocess.DEVNULL, stderr=(work / f"{tag}_companion.log").open("w"),
                               timeout=FLIGHT_TIMEOUT_S + 30.0)
     finally:
-        for p in procs:
-            if p.poll() is None:
-                p.terminate()
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout=10)
+        stop_all(procs)
     out: dict[str, Any] = json.loads(summary.read_text()) if summary.exists() else {"phase": "no summary"}
     out["exit_code"] = comp.returncode
     text = relay_out.read_text().strip()
