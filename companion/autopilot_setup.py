@@ -7,7 +7,9 @@ client, with retries: companion/link/param_client.py) with what each means:
 - the rate limits ``MC_*RATE_MAX``, kept by the rates stage;
 - the rate-loop gains ``MC_*RATE_P/K``: the rates stage's c1 as a fraction of the loop's crossover
   (companion/control/derive.py, CONTROL_SPEC 2.6);
-- the motor output map ``PWM_MAIN_*`` / ``DSHOT_MIN`` (companion/link/motor_outputs.py).
+- the motor output map: PX4's ``PWM_MAIN_*`` / ``DSHOT_MIN`` (companion/link/motor_outputs.py),
+  ArduPilot's ``SERVOn_FUNCTION`` / ``MOT_PWM_*`` / ``MOT_SPIN_*`` / ``MOT_THST_EXPO``
+  (companion/link/servo_outputs.py).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from typing import Any
 from companion.control.derive import RateLoop, rate_loop_crossover_rad_s, warnings_for
 from companion.control.gains import Gains
 from companion.control.rates import RatesCascade, rates_stage_for
-from companion.link.motor_outputs import MotorOutputReader, motor_output_param_names
+from companion.link.motor_outputs import MotorOutputReader
 from companion.vehicle import VehicleModel
 
 RATE_AXES = ("MC_ROLLRATE", "MC_PITCHRATE", "MC_YAWRATE")
@@ -55,11 +57,12 @@ class AutopilotSetup:
             return 1
         self.log(f"{'PX4' if link.profile == 'px4' else 'ArduPilot'} autopilot "
                  + ("detected" if self.profile_choice == "auto" else "(--profile)"))
+        outputs = self.outputs.set_profile(link.profile)
         if link.profile == "ardupilot":
-            link.params.read("GUID_OPTIONS", now)
+            for pid in ("GUID_OPTIONS", *outputs):
+                link.params.read(pid, now)
             return None
-        for pid in ("MAV_FWDEXTSP", *RATE_MAX, *(f"{n}_{g}" for n in RATE_AXES for g in ("P", "K")),
-                    *motor_output_param_names()):
+        for pid in ("MAV_FWDEXTSP", *RATE_MAX, *(f"{n}_{g}" for n in RATE_AXES for g in ("P", "K")), *outputs):
             link.params.read(pid, now)
         return None
 
@@ -101,10 +104,6 @@ class AutopilotSetup:
     def _decide_motor_outputs(self, link: Any) -> None:
         """From the parameters that arrived by the end of the prestream (PX4 does not answer a read of
         a parameter it lacks)."""
-        if link.profile == "ardupilot" and self.motor_outputs == "auto":
-            self.outputs.refused = "ArduPilot sends SERVO_OUTPUT_RAW, not ACTUATOR_OUTPUT_STATUS (issue #13)"
-            self.log(f"rotor-fault estimator off: {self.outputs.refused}")
-            return
         self.log(self.outputs.decide())
 
     def _rates_from_autopilot(self) -> None:

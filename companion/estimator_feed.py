@@ -1,6 +1,7 @@
 """The per-rotor fault estimator's inputs over MAVLink (CONTROL_SPEC 2.7; issue #11 item 3): each
-HIGHRES_IMU sample paired with the motor outputs of the same instant (ACTUATOR_OUTPUT_STATUS, read
-through companion/link/motor_outputs.py, or ESC_STATUS rpm where the vehicle has ``max_rpm``), and
+HIGHRES_IMU sample paired with the motor outputs of the same instant (PX4's ACTUATOR_OUTPUT_STATUS or
+ArduPilot's SERVO_OUTPUT_RAW, read through companion/link/motor_outputs.py, or ESC_STATUS rpm where
+the vehicle has ``max_rpm``), and
 its outputs published: NAMED_VALUE_FLOAT RHO1..RHO4 at 10 Hz, a STATUSTEXT naming a suspected rotor.
 """
 
@@ -26,16 +27,17 @@ class EstimatorFeed:
         self._pending_imu: Any = None  # a HIGHRES_IMU waiting for the motor outputs of its instant
         self._next_rho_pub = 0.0
 
-    def on_outputs(self, link: Any, m: Any) -> None:
-        """An ACTUATOR_OUTPUT_STATUS (newer than the last): the motor signals of its instant."""
-        u, note = self.outputs.signals(m.actuator)
+    def on_outputs(self, link: Any, raw: Any, time_usec: int) -> None:
+        """The raw outputs of ACTUATOR_OUTPUT_STATUS (PX4) or SERVO_OUTPUT_RAW (ArduPilot), newer than
+        the last: the motor signals of their instant."""
+        u, note = self.outputs.signals(raw)
         if note is not None:
             self.log(None, note)
         if u is None:
             return
         self.motor_signals = u
-        self.motor_signals_us = m.time_usec
-        if self._pending_imu is not None and m.time_usec >= self._pending_imu.time_usec:
+        self.motor_signals_us = time_usec
+        if self._pending_imu is not None and time_usec >= self._pending_imu.time_usec:
             self._estimate(link, self._pending_imu)
             self._pending_imu = None
 

@@ -54,6 +54,7 @@ from companion.vehicle import VehicleModel
 ARDUPILOT_GUIDED_NOGPS = 20
 MAX_STEP_S = 0.05  # the longest control step integrated at once [s] (a 250 Hz loop that lost 12 samples)
 TORQUE_MIN_RATE_HZ = 250.0  # the torque output's control loop needs at least this rate
+ESTIMATOR_INPUTS = ("ESC_STATUS", "ACTUATOR_OUTPUT_STATUS", "SERVO_OUTPUT_RAW", "HIGHRES_IMU")
 HOUSEKEEPING_S = 0.005  # wall: how often the loop's clock-driven checks run (watchdog, resends, bounds)
 
 
@@ -194,12 +195,15 @@ class CompanionService:
                 link.conn.mav.timesync_send(time.monotonic_ns(), answer)
         elif typ == "EXTENDED_SYS_STATE":
             self.machine.on_landed_state(m.landed_state)
-        elif typ in ("ESC_STATUS", "ACTUATOR_OUTPUT_STATUS", "HIGHRES_IMU") and self.streams.take(typ, m.time_usec):
+        elif typ in ESTIMATOR_INPUTS and self.streams.take(typ, m.time_usec):
             # (reordered or duplicated samples never reach the estimator)
             if typ == "ESC_STATUS":
                 self.outputs.on_esc_status(m.index, m.time_usec, m.rpm)
             elif typ == "ACTUATOR_OUTPUT_STATUS":
-                self.feed.on_outputs(link, m)
+                self.feed.on_outputs(link, m.actuator, m.time_usec)
+            elif typ == "SERVO_OUTPUT_RAW":
+                if m.port == 0:  # servos 1-16 (port 1 would be 17-32)
+                    self.feed.on_outputs(link, [getattr(m, f"servo{i}_raw", 0) for i in range(1, 17)], m.time_usec)
             else:
                 self.feed.on_imu(link, m)
         return None

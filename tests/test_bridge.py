@@ -166,7 +166,9 @@ def test_lockstep_runs_a_client_whose_setpoints_are_not_on_the_sim_clock(stamp: 
     assert wall < 10.0, wall  # 2 s of sim; a 50 ms wait per frame would take 25 s
     assert summary["lockstep_timeouts"] < 10
     if stamp == "unstamped":
-        assert summary["foreign_clock_setpoints"] > 40  # one per awaited frame (ODOMETRY at 30 Hz)
+        # one per awaited frame that this thread answered in time (ODOMETRY at 30 Hz: ~60 in 2 s on an
+        # idle machine, 33 once under the full suite, when this thread shares the GIL with a busier run)
+        assert summary["foreign_clock_setpoints"] > 20
 
 
 def test_failure_injection_denied_then_effective() -> None:

@@ -346,20 +346,35 @@ def test_params_push_verifies_echoes_and_diff_reports(tmp_path) -> None:
 
 
 def test_the_same_flight_runs_in_real_time() -> None:
-    # sitl run --realtime (here x2): the companion runs on the autopilot's clock either way. On the
-    # wall clock a loaded machine delays setpoints (x4 under the full suite: 14 cm), hence x2, 10 cm
-    with RunningBridge(lockstep=False, speed=2.0,
-                       params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
+    """sitl run --realtime (here x2) as its own process: the companion runs on the autopilot's clock
+    either way. (With the SITL as a thread of this process the two shared one GIL, and under the full
+    suite one flight tracked at 169 mm.)"""
+    import subprocess
+    import sys
+
+    from companion.link.ports import free_udp_ports
+    from companion.vehicle import load_vehicle
+    from sitl.processes import stop_all
+
+    ob, ob_remote, gcs, gcs_remote = free_udp_ports(4)
+    sitl = subprocess.Popen([sys.executable, "-m", "sitl.cli", "run", "--realtime", "--speed", "2", "--duration", "80",
+                             "--params", str(FIRMWARE_PARAMS / "px4" / "companion_offboard.params"),
+                             "--offboard-port", str(ob), "--offboard-remote-port", str(ob_remote),
+                             "--gcs-port", str(gcs), "--gcs-remote-port", str(gcs_remote)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{ob_remote}", timeout_s=40.0, arm=True, stale_s=0.4)
         t0 = time.monotonic()
-        # (the helper's 400 ms watchdog: with 100 ms it fired mid-helix once under the full suite)
-        res = _service(rb, arm=True).run()
+        res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates.toml",
+                               load_mission(MISSIONS_DIR / "helix.toml")).run()
         wall = time.monotonic() - t0
-        rb.stop()
+    finally:
+        stop_all([sitl])
     assert res.exit_code == 0 and res.summary["phase"] == "done"
     assert res.summary["tracking_samples"] > 1500
-    # no fault: measured 11.3/6.0/13.6 mm (twice, idle machine); +85 % for a wall-clock flight whose
-    # bridge and service share one process on a shared machine
-    assert max(res.summary["rmse_m"]) < 0.025, res.summary["rmse_m"]
+    # no fault: measured 11.4/6.0/13.65 mm (twice, idle machine); bound +47 % for the wall clock on a
+    # shared machine
+    assert max(res.summary["rmse_m"]) < 0.020, res.summary["rmse_m"]
     assert 0.0 < res.summary["timesync"]["rtt_ms_median"] < 50.0  # TIMESYNC answered on loopback
     assert 6.0 < wall < 25.0  # ~19 s of mission at 2x, not lockstep speed
 
@@ -420,11 +435,15 @@ def _fake_ardupilot(port_companion: int, port_self: int, guid_options: float, st
     link = UdpLink("fake_ap", ("127.0.0.1", port_self), ("127.0.0.1", port_companion), 1, 1)
     t = 0.0
     no_stream = {mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS}
+    # ArduCopter's defaults for a quad X on SERVO1-4 (AP_Motors, SRV_Channel)
+    params = {"GUID_OPTIONS": guid_options, "SERVO1_FUNCTION": 33, "SERVO2_FUNCTION": 34, "SERVO3_FUNCTION": 35,
+              "SERVO4_FUNCTION": 36, "MOT_PWM_MIN": 1000, "MOT_PWM_MAX": 2000, "RC3_MIN": 1100, "RC3_MAX": 1900,
+              "MOT_SPIN_MIN": 0.15, "MOT_SPIN_MAX": 0.95, "MOT_THST_EXPO": 0.65, "MOT_BAT_V_MAX": 0.0}
 
     def handle(m) -> None:
         seen.append(m)
-        if m.get_type() == "PARAM_REQUEST_READ":
-            link.mav.param_value_send(b"GUID_OPTIONS", guid_options, 9, 1, 0)
+        if m.get_type() == "PARAM_REQUEST_READ" and m.param_id in params:  # unknown names: no answer
+            link.mav.param_value_send(m.param_id.encode(), float(params[m.param_id]), 9, len(params), 0)
         elif m.get_type() == "COMMAND_LONG":  # answered, as ArduPilot answers every command
             denied = m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and int(m.param1) in no_stream
             link.mav.command_ack_send(m.command, mavlink.MAV_RESULT_DENIED if denied else mavlink.MAV_RESULT_ACCEPTED)
@@ -436,6 +455,8 @@ def _fake_ardupilot(port_companion: int, port_self: int, guid_options: float, st
                 ms = int(t * 1e3)
                 link.mav.local_position_ned_send(ms, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
                 link.mav.attitude_quaternion_send(ms, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+                link.mav.highres_imu_send(ms * 1000, 0.0, 0.0, -9.81, 0.0, 0.0, 0.0, 0, 0, 0, 1013.0, 0, 0, 20.0, 0)
+                link.mav.servo_output_raw_send(ms * 1000, 0, 1000, 1000, 1000, 1000, 0, 0, 0, 0)
                 t += odometry_dt_s
                 link.poll(handle)
                 time.sleep(0.004)
@@ -484,8 +505,12 @@ def test_ardupilot_profile_checks_guid_options_and_asks_for_guided_nogps(guid_op
         asked = {int(m.param1) for m in seen if m.get_type() == "COMMAND_LONG"
                  and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and m.param2 > 0}
         assert asked == {mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
-                         mavlink.MAVLINK_MSG_ID_HIGHRES_IMU}, asked
+                         mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW}, asked
         assert res.summary["samples"]["ATTITUDE_QUATERNION"]["taken"] > 100
+        # the estimator reads SERVO_OUTPUT_RAW through ArduPilot's own motor parameters (servo_outputs.py)
+        mo = res.summary["motor_outputs"]
+        assert mo["map"].startswith("ArduPilot SERVO_OUTPUT_RAW: motor 1 on SERVO1") and mo["samples"] > 100, mo
+        assert mo["last_signals"] == [0.0, 0.0, 0.0, 0.0]  # 1000 us: disarmed, no thrust
 
 
 def test_an_unknown_autopilot_is_refused_unless_the_profile_is_given() -> None:
@@ -505,7 +530,7 @@ def test_stops_when_the_pose_arrives_far_below_the_requested_rate() -> None:
     res, seen = _fly_against_fake_ardupilot(8.0, arm=True, timeout_s=10.0, odometry_dt_s=0.02)
     events = " ".join(e["event"] for e in res.summary["events"])
     assert res.exit_code == 1 and "LOCAL_POSITION_NED arrives at 50 Hz of the 250 Hz requested" in events, events
-    assert "HIGHRES_IMU arrives at 0 Hz" in events  # the estimator's inputs are checked too
+    assert "HIGHRES_IMU arrives at 50 Hz" in events  # the estimator's inputs are checked too
     assert not any(m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_DO_SET_MODE for m in seen)
 
 

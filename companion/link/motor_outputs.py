@@ -33,6 +33,7 @@ import struct
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
+from companion.link.servo_outputs import ArduPilotMotorMap, ardupilot_motor_map, ardupilot_output_param_names
 from companion.vehicle import RotorSet
 
 PREFIX = "PWM_MAIN"
@@ -194,9 +195,10 @@ class MotorOutputReader:
 
     def __init__(self, rotors: RotorSet, mode: str = "auto") -> None:
         self.rotors, self.mode = rotors, mode
+        self.profile = "px4"
         self.wanted = set(motor_output_param_names())
         self.params: dict[str, float] = {}
-        self.map: MotorOutputMap | None = None
+        self.map: MotorOutputMap | ArduPilotMotorMap | None = None
         self.refused: str | None = None  # why there is no map
         self.implausible = 0
         self.samples = 0
@@ -212,8 +214,17 @@ class MotorOutputReader:
         self.params[name] = param_number(wire_value, param_type, bytewise)
         return True
 
+    def set_profile(self, profile: str) -> list[str]:
+        """The autopilot's profile ("px4" or "ardupilot"); returns the parameter names to read."""
+        self.profile = profile
+        names = ardupilot_output_param_names() if profile == "ardupilot" else motor_output_param_names()
+        self.wanted = set(names)
+        return names
+
     def decide(self) -> str:
         """Fix the map from what has arrived; returns the line to log."""
+        if self.profile == "ardupilot" and self.mode != "normalized":
+            return self._decide_ardupilot()
         got = motor_output_map(self.params, self.mode)
         if isinstance(got, str):
             self.refused = got
@@ -224,6 +235,18 @@ class MotorOutputReader:
         if fac is not None and abs(fac - self.rotors.thr_mdl_fac) > 1e-3:
             note = (f"; the autopilot's THR_MDL_FAC = {fac:g} differs from the vehicle file's "
                     f"{self.rotors.thr_mdl_fac:g}: the estimator models the file's curve")
+        return f"motor outputs: {got.describe()}{note}"
+
+    def _decide_ardupilot(self) -> str:
+        got = ardupilot_motor_map(self.params, self.rotors)
+        if isinstance(got, str):
+            self.refused = got
+            return f"rotor-fault estimator off: cannot tell the motor commands from SERVO_OUTPUT_RAW ({got})"
+        self.map = got
+        note = ""
+        if self.params.get("MOT_BAT_V_MAX", 0.0) > 0.0:
+            note = ("; MOT_BAT_V_MAX is set: ArduPilot's battery voltage compensation is not modelled, so the "
+                    "thrust read from the PWM is off by the voltage ratio")
         return f"motor outputs: {got.describe()}{note}"
 
     def signals(self, actuator: Sequence[float]) -> tuple[list[float] | None, str | None]:

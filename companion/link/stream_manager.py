@@ -20,20 +20,21 @@ from companion.link.streams import SampleStream
 ODOMETRY_ID = 331
 HIGHRES_IMU_ID = 105
 ACTUATOR_OUTPUT_STATUS_ID = 375
-ATTITUDE_ID, ATTITUDE_QUATERNION_ID, LOCAL_POSITION_NED_ID = 30, 31, 32
+ATTITUDE_ID, ATTITUDE_QUATERNION_ID, LOCAL_POSITION_NED_ID, SERVO_OUTPUT_RAW_ID = 30, 31, 32, 36
 # the pose: PX4 sends ODOMETRY; ArduPilot cannot (not in its streamable messages, GCS_Common.cpp), its
 # pose is LOCAL_POSITION_NED + ATTITUDE_QUATERNION (companion/link/pose.py)
 POSE_STREAMS = {"px4": (("ODOMETRY", ODOMETRY_ID),),
                 "ardupilot": (("LOCAL_POSITION_NED", LOCAL_POSITION_NED_ID),
                               ("ATTITUDE_QUATERNION", ATTITUDE_QUATERNION_ID))}
-# the estimator's inputs: ArduPilot has no ACTUATOR_OUTPUT_STATUS (SERVO_OUTPUT_RAW instead: issue #13)
+# the estimator's inputs: ArduPilot has no ACTUATOR_OUTPUT_STATUS, SERVO_OUTPUT_RAW instead (servo_outputs.py)
 ESTIMATOR_STREAMS = {"px4": (("HIGHRES_IMU", HIGHRES_IMU_ID), ("ACTUATOR_OUTPUT_STATUS", ACTUATOR_OUTPUT_STATUS_ID)),
-                     "ardupilot": (("HIGHRES_IMU", HIGHRES_IMU_ID),)}
+                     "ardupilot": (("HIGHRES_IMU", HIGHRES_IMU_ID), ("SERVO_OUTPUT_RAW", SERVO_OUTPUT_RAW_ID))}
 # onboard default streams the loop does not read, switched off
 UNUSED_STREAMS = {"px4": (("ATTITUDE", ATTITUDE_ID), ("ATTITUDE_QUATERNION", ATTITUDE_QUATERNION_ID),
                           ("LOCAL_POSITION_NED", LOCAL_POSITION_NED_ID)),
                   "ardupilot": (("ATTITUDE", ATTITUDE_ID),)}
-COUNTED = ("ODOMETRY", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "HIGHRES_IMU", "ACTUATOR_OUTPUT_STATUS")
+COUNTED = ("ODOMETRY", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "HIGHRES_IMU", "ACTUATOR_OUTPUT_STATUS",
+           "SERVO_OUTPUT_RAW")
 
 
 class StreamManager:
