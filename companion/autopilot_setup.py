@@ -4,7 +4,8 @@ client, with retries: companion/link/param_client.py) with what each means:
 
 - refusals (exit 2): PX4 ``MAV_FWDEXTSP`` = 0 (SET_ATTITUDE_TARGET ignored), ArduPilot
   ``GUID_OPTIONS`` without bit 3 (the thrust field would be a climb rate);
-- the rate limits ``MC_*RATE_MAX``, kept by the rates stage;
+- the rate limits ``MC_*RATE_MAX`` (PX4) and ``ATC_RATE_*_MAX`` (ArduPilot, 0: none), kept by the
+  rates stage;
 - the rate-loop gains ``MC_*RATE_P/K``: the rates stage's c1 as a fraction of the loop's crossover
   (companion/control/derive.py, CONTROL_SPEC 2.6);
 - the motor output map: PX4's ``PWM_MAIN_*`` / ``DSHOT_MIN`` (companion/link/motor_outputs.py),
@@ -28,6 +29,8 @@ from companion.vehicle import VehicleModel
 
 RATE_AXES = ("MC_ROLLRATE", "MC_PITCHRATE", "MC_YAWRATE")
 RATE_MAX = ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX")
+# ArduPilot's caps on the angular velocity, deg/s, 0 = no cap (libraries/AC_AttitudeControl/AC_AttitudeControl.cpp)
+ATC_RATE_MAX = ("ATC_RATE_R_MAX", "ATC_RATE_P_MAX", "ATC_RATE_Y_MAX")
 
 
 class AutopilotSetup:
@@ -59,7 +62,7 @@ class AutopilotSetup:
                  + ("detected" if self.profile_choice == "auto" else "(--profile)"))
         outputs = self.outputs.set_profile(link.profile)
         if link.profile == "ardupilot":
-            for pid in ("GUID_OPTIONS", *outputs):
+            for pid in ("GUID_OPTIONS", *ATC_RATE_MAX, *outputs):
                 link.params.read(pid, now)
             return None
         for pid in ("MAV_FWDEXTSP", *RATE_MAX, *(f"{n}_{g}" for n in RATE_AXES for g in ("P", "K")), *outputs):
@@ -80,12 +83,13 @@ class AutopilotSetup:
                          "Set GUID_OPTIONS = 8 (firmware_params/ardupilot/companion_guided.parm)")
                 return 2
             self.guid_options_ok = True
-        elif name in RATE_MAX:
-            # the rate setpoints stay inside the autopilot's own limits
+        elif name in RATE_MAX or name in ATC_RATE_MAX:
+            # the rate setpoints stay inside the autopilot's own limits (ArduPilot: 0 means none)
             if math.isfinite(value) and value > 0:
                 g = self.cascade.gains
                 rm = list(g.rate_max_rad_s)
-                rm[RATE_MAX.index(name)] = math.radians(value)
+                axis = RATE_MAX.index(name) if name in RATE_MAX else ATC_RATE_MAX.index(name)
+                rm[axis] = min(rm[axis], math.radians(value)) if name in ATC_RATE_MAX else math.radians(value)
                 self.cascade.gains = dataclasses.replace(g, rate_max_rad_s=(rm[0], rm[1], rm[2]))
         elif name[:-2] in RATE_AXES and name[-2:] in ("_P", "_K"):
             if math.isfinite(value) and value > 0:
