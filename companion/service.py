@@ -41,7 +41,7 @@ from companion.control.rates import RatesCascade
 from companion.control_step import ControlStep
 from companion.estimation.rotor_fault import make_estimator
 from companion.estimator_feed import EstimatorFeed
-from companion.link.autopilot import PX4_MAIN_OFFBOARD, AutopilotLink, decode_odometry
+from companion.link.autopilot import PX4_MAIN_OFFBOARD, AutopilotLink, decode_odometry, decode_raw_imu
 from companion.link.motor_outputs import MotorOutputReader
 from companion.link.pose import PoseAssembler
 from companion.link.stream_manager import StreamManager
@@ -54,7 +54,7 @@ from companion.vehicle import VehicleModel
 ARDUPILOT_GUIDED_NOGPS = 20
 MAX_STEP_S = 0.05  # the longest control step integrated at once [s] (a 250 Hz loop that lost 12 samples)
 TORQUE_MIN_RATE_HZ = 250.0  # the torque output's control loop needs at least this rate
-ESTIMATOR_INPUTS = ("ESC_STATUS", "ACTUATOR_OUTPUT_STATUS", "SERVO_OUTPUT_RAW", "HIGHRES_IMU")
+ESTIMATOR_INPUTS = ("ESC_STATUS", "ACTUATOR_OUTPUT_STATUS", "SERVO_OUTPUT_RAW", "HIGHRES_IMU", "RAW_IMU")
 HOUSEKEEPING_S = 0.005  # wall: how often the loop's clock-driven checks run (watchdog, resends, bounds)
 
 
@@ -205,7 +205,7 @@ class CompanionService:
                 if m.port == 0:  # servos 1-16 (port 1 would be 17-32)
                     self.feed.on_outputs(link, [getattr(m, f"servo{i}_raw", 0) for i in range(1, 17)], m.time_usec)
             else:
-                self.feed.on_imu(link, m)
+                self.feed.on_imu(link, decode_raw_imu(m) if typ == "RAW_IMU" else m)
         return None
 
     def _on_heartbeat(self, link: AutopilotLink, m: Any, now: float) -> int | None:

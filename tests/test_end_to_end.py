@@ -425,7 +425,7 @@ def test_a_waypoint_mission_flies_end_to_end() -> None:
 
 def _fake_ardupilot(port_companion: int, port_self: int, guid_options: float, stop: threading.Event,
                     seen: list, odometry_dt_s: float = 0.004,
-                    autopilot: int = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA) -> None:
+                    autopilot: int = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, highres_imu: bool = True) -> None:
     """A scripted ArduPilot peer: HEARTBEAT (autopilot 3, STABILIZE), answers GUID_OPTIONS, streams
     its pose as ArduPilot does (LOCAL_POSITION_NED + ATTITUDE_QUATERNION, never ODOMETRY), denies a
     SET_MESSAGE_INTERVAL for a message it has no stream for (ODOMETRY, ACTUATOR_OUTPUT_STATUS: "No
@@ -435,6 +435,8 @@ def _fake_ardupilot(port_companion: int, port_self: int, guid_options: float, st
     link = UdpLink("fake_ap", ("127.0.0.1", port_self), ("127.0.0.1", port_companion), 1, 1)
     t = 0.0
     no_stream = {mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS}
+    if not highres_imu:  # ArduPilot before 4.6, or a 1 MB board: RAW_IMU only
+        no_stream.add(mavlink.MAVLINK_MSG_ID_HIGHRES_IMU)
     # ArduCopter's defaults for a quad X on SERVO1-4 (AP_Motors, SRV_Channel)
     params = {"GUID_OPTIONS": guid_options, "SERVO1_FUNCTION": 33, "SERVO2_FUNCTION": 34, "SERVO3_FUNCTION": 35,
               "SERVO4_FUNCTION": 36, "MOT_PWM_MIN": 1000, "MOT_PWM_MAX": 2000, "RC3_MIN": 1100, "RC3_MAX": 1900,
@@ -455,7 +457,10 @@ def _fake_ardupilot(port_companion: int, port_self: int, guid_options: float, st
                 ms = int(t * 1e3)
                 link.mav.local_position_ned_send(ms, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
                 link.mav.attitude_quaternion_send(ms, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-                link.mav.highres_imu_send(ms * 1000, 0.0, 0.0, -9.81, 0.0, 0.0, 0.0, 0, 0, 0, 1013.0, 0, 0, 20.0, 0)
+                if highres_imu:
+                    link.mav.highres_imu_send(ms * 1000, 0.0, 0.0, -9.81, 0.0, 0.0, 0.0, 0, 0, 0, 1013.0, 0, 0, 20.0, 0)
+                else:  # mG and mrad/s (send_raw_imu)
+                    link.mav.raw_imu_send(ms * 1000, 0, 0, -1000, 0, 0, 0, 0, 0, 0)
                 link.mav.servo_output_raw_send(ms * 1000, 0, 1000, 1000, 1000, 1000, 0, 0, 0, 0)
                 t += odometry_dt_s
                 link.poll(handle)
@@ -466,7 +471,7 @@ def _fake_ardupilot(port_companion: int, port_self: int, guid_options: float, st
 
 def _fly_against_fake_ardupilot(guid_options: float, arm: bool, timeout_s: float,
                                 odometry_dt_s: float = 0.004, autopilot: int = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                                profile: str = "auto") -> tuple:
+                                profile: str = "auto", highres_imu: bool = True) -> tuple:
     """The service against the scripted ArduPilot peer; returns its result and what the peer got."""
     from mavclient import free_udp_ports
 
@@ -476,7 +481,8 @@ def _fly_against_fake_ardupilot(guid_options: float, arm: bool, timeout_s: float
     stop = threading.Event()
     seen: list = []
     th = threading.Thread(target=_fake_ardupilot,
-                          args=(p_comp, p_ap, guid_options, stop, seen, odometry_dt_s, autopilot), daemon=True)
+                          args=(p_comp, p_ap, guid_options, stop, seen, odometry_dt_s, autopilot, highres_imu),
+                          daemon=True)
     th.start()
     try:
         cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{p_comp}", timeout_s=timeout_s, arm=arm, profile=profile)
@@ -511,6 +517,26 @@ def test_ardupilot_profile_checks_guid_options_and_asks_for_guided_nogps(guid_op
         mo = res.summary["motor_outputs"]
         assert mo["map"].startswith("ArduPilot SERVO_OUTPUT_RAW: motor 1 on SERVO1") and mo["samples"] > 100, mo
         assert mo["last_signals"] == [0.0, 0.0, 0.0, 0.0]  # 1000 us: disarmed, no thrust
+
+
+def test_ardupilot_without_highres_imu_gets_raw_imu_requested_instead() -> None:
+    res, seen = _fly_against_fake_ardupilot(8.0, arm=False, timeout_s=4.0, highres_imu=False)
+    events = " ".join(e["event"] for e in res.summary["events"])
+    assert "refused HIGHRES_IMU" in events and "reads RAW_IMU instead" in events, events
+    asked = [int(m.param1) for m in seen if m.get_type() == "COMMAND_LONG"
+             and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL]
+    assert mavlink.MAVLINK_MSG_ID_RAW_IMU in asked
+    assert res.summary["samples"]["RAW_IMU"]["taken"] > 100 and "arrives at" not in events  # rates checked, fine
+
+
+def test_raw_imu_is_read_in_highres_imu_units() -> None:
+    from types import SimpleNamespace
+
+    from companion.link.autopilot import decode_raw_imu
+
+    s = decode_raw_imu(SimpleNamespace(time_usec=7, xacc=1000, yacc=-500, zacc=0, xgyro=1000, ygyro=0, zgyro=-250))
+    assert s.xacc == pytest.approx(9.80665) and s.yacc == pytest.approx(-4.903325) and s.xgyro == 1.0
+    assert s.zgyro == -0.25 and s.time_usec == 7
 
 
 def test_an_unknown_autopilot_is_refused_unless_the_profile_is_given() -> None:

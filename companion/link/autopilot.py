@@ -65,6 +65,29 @@ def decode_odometry(m: Any) -> VehicleState | None:
     return VehicleState(m.time_usec * 1e-6, pos, (vel[0], vel[1], vel[2]), q, rates)
 
 
+class ImuSample(NamedTuple):
+    """An IMU sample as HIGHRES_IMU carries it: FRD, m/s^2 (specific force) and rad/s."""
+
+    time_usec: int
+    xacc: float
+    yacc: float
+    zacc: float
+    xgyro: float
+    ygyro: float
+    zgyro: float
+
+
+GRAVITY_MSS = 9.80665  # ArduPilot's GRAVITY_MSS (AP_Math/definitions.h)
+
+
+def decode_raw_imu(m: Any) -> ImuSample:
+    """ArduPilot's RAW_IMU (what it has before 4.6, or on boards of 1 MB flash) in HIGHRES_IMU's units:
+    it sends the first IMU's accel * 1000 / GRAVITY_MSS (mG) and gyro * 1000 (mrad/s), stamped with
+    micros64 (libraries/GCS_MAVLink/GCS_Common.cpp, send_raw_imu)."""
+    a, w = GRAVITY_MSS / 1000.0, 1.0 / 1000.0
+    return ImuSample(m.time_usec, m.xacc * a, m.yacc * a, m.zacc * a, m.xgyro * w, m.ygyro * w, m.zgyro * w)
+
+
 register_esc_status(mavutil.mavlink)  # ESC_STATUS, which pymavlink's dialect lacks
 
 

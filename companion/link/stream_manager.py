@@ -21,6 +21,7 @@ ODOMETRY_ID = 331
 HIGHRES_IMU_ID = 105
 ACTUATOR_OUTPUT_STATUS_ID = 375
 ATTITUDE_ID, ATTITUDE_QUATERNION_ID, LOCAL_POSITION_NED_ID, SERVO_OUTPUT_RAW_ID = 30, 31, 32, 36
+RAW_IMU_ID = 27  # ArduPilot's IMU stream before 4.6 (HIGHRES_IMU only from 4.6, on boards over 1 MB flash)
 # the pose: PX4 sends ODOMETRY; ArduPilot cannot (not in its streamable messages, GCS_Common.cpp), its
 # pose is LOCAL_POSITION_NED + ATTITUDE_QUATERNION (companion/link/pose.py)
 POSE_STREAMS = {"px4": (("ODOMETRY", ODOMETRY_ID),),
@@ -34,7 +35,7 @@ UNUSED_STREAMS = {"px4": (("ATTITUDE", ATTITUDE_ID), ("ATTITUDE_QUATERNION", ATT
                           ("LOCAL_POSITION_NED", LOCAL_POSITION_NED_ID)),
                   "ardupilot": (("ATTITUDE", ATTITUDE_ID),)}
 COUNTED = ("ODOMETRY", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "HIGHRES_IMU", "ACTUATOR_OUTPUT_STATUS",
-           "SERVO_OUTPUT_RAW")
+           "SERVO_OUTPUT_RAW", "RAW_IMU")
 
 
 class StreamManager:
@@ -50,6 +51,8 @@ class StreamManager:
         self.requested = False
         self.pose_streams: tuple[str, ...] = ("ODOMETRY",)  # the profile's (set by request)
         self.estimator_streams: tuple[str, ...] = ("HIGHRES_IMU", "ACTUATOR_OUTPUT_STATUS")
+        self._link: Any = None
+        self._profile = "px4"
         self.refused: str | None = None  # the autopilot refused a pose stream: the run cannot fly
         self.watchdog_armed = False  # once the autopilot confirmed (or never answered) the ODOMETRY rate
         self.last_fresh_wall: float | None = None  # wall time of the last new ODOMETRY sample
@@ -66,6 +69,7 @@ class StreamManager:
         own (commands.py)."""
         hz = self.control_hz
         self.requested = True
+        self._link, self._profile = link, profile
         self.pose_streams = tuple(n for n, _ in POSE_STREAMS[profile])
         self.estimator_streams = tuple(n for n, _ in ESTIMATOR_STREAMS[profile])
         esc = (("ESC_STATUS", ESC_STATUS_ID),) if self.with_esc_status and profile == "px4" else ()
@@ -93,10 +97,22 @@ class StreamManager:
                     self.log(f"autopilot refused {name} at {hz:g} Hz (result {work.result})")
                     self.refused = f"{name} refused (result {work.result})"
                     return
+                if name == "HIGHRES_IMU" and self._profile == "ardupilot" and hz > 0:
+                    self._fall_back_to_raw_imu(hz, work.result)
+                    return
                 self.log(f"autopilot refused {name} {what} (result {work.result}): carrying on")
             elif pose:
                 self.watchdog_armed = True
         return done
+
+    def _fall_back_to_raw_imu(self, hz: float, result: int) -> None:
+        """ArduPilot before 4.6 (or on a 1 MB board) has no HIGHRES_IMU: RAW_IMU instead (same rate)."""
+        self.log(f"autopilot refused HIGHRES_IMU (result {result}): ArduPilot before 4.6 or a 1 MB board; "
+                 "the estimator reads RAW_IMU instead")
+        self.estimator_streams = tuple("RAW_IMU" if n == "HIGHRES_IMU" else n for n in self.estimator_streams)
+        self._settled = None  # the rates are measured again once this request is answered too
+        self._pending += 1
+        self._link.request_interval(RAW_IMU_ID, hz, on_done=self._answer("RAW_IMU", hz))
 
     # ---- samples -------------------------------------------------------------------------------
 
