@@ -38,7 +38,7 @@ def test_lockstep_flight_completes_and_ftc_beats_pid(tmp_path) -> None:
     assert again["rmse_m"] == ftc["rmse_m"] and again["rho_hat"] == ftc["rho_hat"]
     assert again["alarms"] == ftc["alarms"]
     # a 30 % loss on rotor 1: measured FTC (ftc_rates_ta, the default) 8.1/7.4/15.4 mm, PID (pid.toml,
-    # c1 = 16) 19.4/23.0/89.2 mm (PID sags)
+    # c1 = 16, with PX4's anti-windup since issue #11) 19.2/22.8/89.9 mm (PID sags)
     assert all(f < 0.5 * p for f, p in zip(ftc["rmse_m"], pid["rmse_m"], strict=True))
     assert max(ftc["rmse_m"]) < 0.018
     # the per-rotor estimator (box_ls_track) finds the faulty rotor from telemetry alone: measured 0.96 s
