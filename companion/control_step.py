@@ -43,10 +43,6 @@ class ControlStep:
             self.torque_ctrl.reset()
             self._actuator_model()
 
-    def rho_hat(self) -> list[float]:
-        ctl = self.cascade.ctrl if self.torque_ctrl is None else self.torque_ctrl
-        return list(ctl.rho_hat)
-
     def closed_loop(self, link: Any, t: float, st: Any, ref: Reference, dt: float) -> bool:
         """One setpoint from the controller on ``ref``; False when none could be computed (then
         nothing is sent: a NaN never reaches the autopilot)."""

@@ -48,7 +48,7 @@ from companion.link.stream_manager import StreamManager
 from companion.link.streams import LinkDelay, TimeSync, bounded_dt
 from companion.mission import Mission
 from companion.run_config import ServiceConfig, ServiceResult
-from companion.tracking import Tracking
+from companion.tracking import TrackingStats
 from companion.vehicle import VehicleModel
 
 ARDUPILOT_GUIDED_NOGPS = 20
@@ -83,7 +83,7 @@ class CompanionService:
         self.timesync = TimeSync()
         self.pose = PoseAssembler()  # ArduPilot's pose (LOCAL_POSITION_NED + ATTITUDE_QUATERNION)
         self.link_delay = LinkDelay()
-        self.tracking = Tracking()
+        self.tracking = TrackingStats()
         self.telemetry = 0
         self._t_sample: float | None = None  # autopilot time of the last ODOMETRY taken (for dt)
         self._stop_reason: str | None = None  # SIGTERM / SIGINT asked the run to end

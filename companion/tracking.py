@@ -9,8 +9,8 @@ from dataclasses import dataclass, field
 
 
 @dataclass
-class Tracking:
-    """Tracking error over the mission's tracking part, and the loop's latency."""
+class TrackingStats:
+    """TrackingStats error over the mission's tracking part, and the loop's latency."""
 
     sq: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     mx: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])

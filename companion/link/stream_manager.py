@@ -55,8 +55,7 @@ class StreamManager:
         self._profile = "px4"
         self.refused: str | None = None  # the autopilot refused a pose stream: the run cannot fly
         self.watchdog_armed = False  # once the autopilot confirmed (or never answered) the ODOMETRY rate
-        self.last_fresh_wall: float | None = None  # wall time of the last new ODOMETRY sample
-        self.checked = False
+        self.last_fresh_wall: float | None = None  # wall time of the last new pose sample
         self._pending = 0
         # (autopilot time, counts) from the first sample after every request was answered: the rates
         # are measured from there (a lost request is resent first); -1: the next sample sets it
@@ -156,7 +155,6 @@ class StreamManager:
         needs its pose streams at half the requested rate at least (a slow serial link cannot carry
         250 Hz: say so and stop); the rotor-fault estimator runs on whatever comes."""
         assert self._settled is not None
-        self.checked = True
         t0, counts_from = self._settled
         window_s = max(t - t0, 1e-6)
         want = self.control_hz
