@@ -46,6 +46,7 @@ class PidController:
         self.tilt_max = math.radians(gains.tilt_max_deg)
         self.yaw_from_measurement = gains.extraction_yaw == "measured"
         self.max_total_thrust_n = len(vehicle.rotors.rotors) * vehicle.rotors.max_thrust_n
+        self._tan_tilt_max = math.tan(self.tilt_max)
         # the attitude integrator's bound [rad*s] per axis: INT_LIM_FRACTION of the torque authority
         scale = normalized_torque_scale_nm(vehicle)
         self.int_attitude_max = [INT_LIM_FRACTION * abs(scale[i]) / gains.ki_attitude[i]
@@ -79,8 +80,8 @@ class PidController:
                 e = wrap_pi(e)
             ua[i] = gn.kp_attitude[i] * e + gn.kd_attitude[i] * (x1d_dot[i] - x2[i]) \
                 + gn.ki_attitude[i] * ia[i]
-            lim = self.int_attitude_max[i]
-            ia[i] = max(-lim, min(lim, ia[i] + dt * e))
+            lim, v = self.int_attitude_max[i], ia[i] + dt * e
+            ia[i] = lim if v > lim else (-lim if v < -lim else v)
         return ControlOutput(U1, (ua[0], ua[1], ua[2]), (phi_d, theta_d, ref.yaw_rad))
 
     def position_stage(
@@ -124,7 +125,9 @@ class PidController:
         low, high = up[2] < upz_min, thrust_n > self.max_total_thrust_n
         if not ((low and err[2] < 0.0) or (high and err[2] > 0.0)):
             ip[2] += dt * err[2]
-        tilted = math.hypot(up[0], up[1]) > max(up[2], upz_min) * math.tan(self.tilt_max)
-        for i in (0, 1):
-            if not (tilted and err[i] * up[i] > 0.0):
-                ip[i] += dt * err[i]
+        lim = (up[2] if up[2] > upz_min else upz_min) * self._tan_tilt_max
+        tilted = up[0] * up[0] + up[1] * up[1] > lim * lim
+        if not (tilted and err[0] * up[0] > 0.0):
+            ip[0] += dt * err[0]
+        if not (tilted and err[1] * up[1] > 0.0):
+            ip[1] += dt * err[1]
