@@ -23,7 +23,7 @@ class ControlStep:
     """The controllers of one run and how their output goes out."""
 
     def __init__(self, gains: Gains, vehicle: VehicleModel, output: str, estimator: Any) -> None:
-        self.vehicle, self.output, self.estimator = vehicle, output, estimator
+        self.vehicle, self.estimator = vehicle, estimator
         self.cascade = RatesCascade(make_controller(gains, vehicle), vehicle, rates_stage_for(gains, vehicle))
         self.torque_ctrl = make_controller(gains, vehicle) if output == "torque" else None
         self._actuator_model()

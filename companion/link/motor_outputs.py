@@ -33,7 +33,12 @@ import struct
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from companion.link.servo_outputs import ArduPilotMotorMap, ardupilot_motor_map, ardupilot_output_param_names
+from companion.link.servo_outputs import (
+    PLAUSIBLE_MARGIN,
+    ArduPilotMotorMap,
+    ardupilot_motor_map,
+    ardupilot_output_param_names,
+)
 from companion.vehicle import RotorSet
 
 PREFIX = "PWM_MAIN"
@@ -42,8 +47,6 @@ TIMER_GROUPS = 4  # PWM_MAIN_TIM0..3
 MOTOR1_FUNCTION = 101  # PX4 OutputFunction::Motor1
 DSHOT_TIMER_CONFIGS = (-5, -4, -3)  # DShot150, DShot300, DShot600 (pwm_out/module.yaml)
 DSHOT_MIN_THROTTLE, DSHOT_MAX_THROTTLE, DSHOT_DISARM_VALUE = 1, 1999, 0  # DShot.h
-# a value this far outside the expected band means the protocol was misread: stop using it
-PLAUSIBLE_MARGIN = 0.05
 MODES = ("auto", "pwm", "dshot", "normalized")
 
 

@@ -29,7 +29,7 @@ from companion.vehicle import RotorSet
 
 MAX_SERVOS = 16
 MOTOR1_FUNCTION = 33  # SRV_Channel::k_motor1
-PLAUSIBLE_MARGIN = 0.05
+PLAUSIBLE_MARGIN = 0.05  # a value this far outside the expected band: the protocol was misread (both readers)
 CURVE_PARAMS = ("MOT_PWM_MIN", "MOT_PWM_MAX", "RC3_MIN", "RC3_MAX", "MOT_SPIN_MIN", "MOT_SPIN_MAX",
                 "MOT_THST_EXPO", "MOT_BAT_V_MAX")
 
