@@ -24,11 +24,13 @@ def median_us(fn: Callable[[int], None], steps: int, blocks: int = 15) -> float:
 
 
 def plant_step_us(vehicle: VehicleModel, *, coupling: str | None = None, arm: bool = True,
-                  engine: str = "native", steps: int = 1000, blocks: int = 15) -> float:
-    """One rotor-mode plant step (hover signals, the arm swinging) at dt = 1 ms."""
+                  engine: str = "native", steps: int = 1000, blocks: int = 15, compiled: bool | None = False) -> float:
+    """One rotor-mode plant step (hover signals, the arm swinging) at dt = 1 ms; ``compiled``: the
+    native engine's compiled step (sitl/plant/compiled.py; None: when numba is there)."""
     from sitl.plant.jsbsim_engine import make_plant
 
-    plant = make_plant(engine, vehicle, ground_z_m=None, coupling=coupling, arm_enabled=arm)
+    kw = {"compiled": compiled} if engine == "native" else {}
+    plant = make_plant(engine, vehicle, ground_z_m=None, coupling=coupling, arm_enabled=arm, **kw)
     state = plant.initial_state(position_m=(0.0, 0.0, 10.0))
     u = list(state.motor_signal)
     holder = [state]
@@ -95,12 +97,17 @@ def closed_loop_step_us(vehicle: VehicleModel, steps: int = 1000, blocks: int = 
 
 
 def plant_benchmarks(vehicle: VehicleModel) -> dict[str, float]:
+    """CPython plant steps, and the compiled one when numba is installed (``plant_step_compiled_us``)."""
+    from companion import jit
+
     out = {
         "plant_step_us": plant_step_us(vehicle),
         "plant_step_lumped_us": plant_step_us(vehicle, coupling="lumped"),
         "plant_step_no_arm_us": plant_step_us(vehicle, arm=False),
         "plant_step_jsbsim_us": plant_step_us(vehicle, engine="jsbsim", blocks=5),
     }
+    if jit.available():
+        out["plant_step_compiled_us"] = plant_step_us(vehicle, compiled=True)
     return {k: round(v, 2) for k, v in out.items()}
 
 
@@ -182,7 +189,9 @@ def lockstep_benchmarks(sim_seconds: float = 6.0, setpoint_hz: float = 250.0,
     core = AutopilotCore(v, ParamStore())
     core.armed = True
     core.nav_state = core.user_mode = "OFFBOARD"
-    plant = Plant(v, ground_z_m=None)
+    from sitl.plant.jsbsim_engine import make_plant
+
+    plant = make_plant("native", v, ground_z_m=None)  # what `sitl run` flies (compiled with numba)
     st = [plant.initial_state(position_m=(0.0, 0.0, 5.0))]
 
     def steps(n: int) -> None:

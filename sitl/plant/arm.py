@@ -33,6 +33,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+from companion.jit import law
 from companion.vehicle import Arm, JointMotion
 
 TWO_PI = 2.0 * math.pi
@@ -63,21 +64,21 @@ def prescribed_joints(motion: JointMotion, t: Any, m: Any = math) -> Any:
     ``t`` may be a numpy array with ``m = numpy`` (vectorized look-ahead in the plant)."""
     if motion.mode == "hold":
         return (motion.offset_rad[0], motion.offset_rad[1], 0.0, 0.0, 0.0, 0.0)
-    a1, a2 = motion.amplitude_rad
     w1 = TWO_PI * motion.frequency_hz[0]
     w2 = TWO_PI * motion.frequency_hz[1]
     x1 = w1 * t + motion.phase_rad[0]
     x2 = w2 * t + motion.phase_rad[1]
-    s1, c1 = m.sin(x1), m.cos(x1)
-    s2, c2 = m.sin(x2), m.cos(x2)
-    return (
-        motion.offset_rad[0] + a1 * s1,
-        motion.offset_rad[1] + a2 * s2,
-        a1 * w1 * c1,
-        a2 * w2 * c2,
-        -a1 * w1 * w1 * s1,
-        -a2 * w2 * w2 * s2,
-    )
+    return sine_joints(motion.offset_rad[0], motion.offset_rad[1], motion.amplitude_rad[0],
+                       motion.amplitude_rad[1], w1, w2, m.sin(x1), m.cos(x1), m.sin(x2), m.cos(x2))
+
+
+@law
+def sine_joints(c1: Any, c2: Any, a1: Any, a2: Any, w1: Any, w2: Any, s1: Any, co1: Any, s2: Any,
+                co2: Any) -> tuple[Any, Any, Any, Any, Any, Any]:
+    """q_i = c_i + a_i sin(x_i) with x_i = w_i t + phi_i, given sin and cos of x_i: (q1, q2, qd1,
+    qd2, qdd1, qdd2). Floats or numpy arrays."""
+    return (c1 + a1 * s1, c2 + a2 * s2, a1 * w1 * co1, a2 * w2 * co2, -a1 * w1 * w1 * s1,
+            -a2 * w2 * w2 * s2)
 
 
 def link_kinematics(ap: ArmParams, js: Sequence[float]) -> tuple[tuple[float, ...], ...]:
@@ -387,15 +388,33 @@ def arm_terms_planar(
     if not ap.enabled:
         return (0.0, 0.0, J[0][0], J[1][1], J[2][2], J[0][2], 0.0,
                 Ji[0][0], Ji[1][1], Ji[2][2], Ji[0][2], 0.0, 0.0)
-    q1, q2, qd1, qd2, qdd1, qdd2 = js[0], js[1], js[2], js[3], js[4], js[5]
-    s1, c1 = m.sin(q1), m.cos(q1)
+    q1, q2 = js[0], js[1]
     a2 = q1 + q2
+    T = planar_arm_terms(ap.m1, ap.m2, ap.L1, ap.lc1, ap.lc2, ap.I1, ap.I2, ap.r0[0], ap.r0[2],
+                         J[0][0], J[1][1], J[2][2], J[0][2], total_mass_kg, js[2], js[3], js[4], js[5],
+                         m.sin(q1), m.cos(q1), m.sin(a2), m.cos(a2))
+    if coupling == "lumped":
+        return lumped_arm_terms(T, J[0][0], J[1][1], J[2][2], J[0][2], Ji[0][0], Ji[1][1], Ji[2][2], Ji[0][2])
+    return T
+
+
+@law
+def lumped_arm_terms(T: tuple[Any, ...], J00: float, J11: float, J22: float, J02: float, Ji00: float,
+                     Ji11: float, Ji22: float, Ji02: float) -> tuple[Any, ...]:
+    """The lumped layout of :func:`arm_terms_planar` from the coupled one (``planar_arm_terms``)."""
+    return (T[4], T[5], J00, J11, J22, J02, T[16], Ji00, Ji11, Ji22, Ji02, T[0], T[1])
+
+
+@law
+def planar_arm_terms(m1: float, m2: float, L1: float, lc1: float, lc2: float, Ic1: float, Ic2: float,
+                     x0: float, z0: float, J00: float, J11: float, J22: float, J02: float,
+                     total_mass_kg: float, qd1: Any, qd2: Any, qdd1: Any, qdd2: Any, s1: Any, c1: Any,
+                     s2: Any, c2: Any) -> tuple[Any, ...]:
+    """The coupled layout of :func:`arm_terms_planar` (21 terms) from the link parameters, the joint
+    rates and accelerations and sin/cos of the link angles a1 = q1, a2 = q1 + q2. Floats or numpy
+    arrays (one source for the CPython look-ahead and the compiled kernels)."""
     ad2 = qd1 + qd2
     add2 = qdd1 + qdd2
-    s2, c2 = m.sin(a2), m.cos(a2)
-    x0, _, z0 = ap.r0
-    lc1, lc2, L1 = ap.lc1, ap.lc2, ap.L1
-    m1, m2 = ap.m1, ap.m2
     qd1s = qd1 * qd1
     ad2s = ad2 * ad2
     # link CoM position, velocity, acceleration (body x, z)
@@ -416,21 +435,17 @@ def arm_terms_planar(
     mx1, mz1, mx2, mz2 = m1 * x1, m1 * z1, m2 * x2, m2 * z2
     Sx = mx1 + mx2
     Sz = mz1 + mz2
-    Ic1, Ic2 = ap.I1, ap.I2
     c0y = mz1 * a1x - mx1 * a1z + mz2 * a2x - mx2 * a2z - (Ic1 * qdd1 + Ic2 * add2)
     Sddx = m1 * a1x + m2 * a2x
     Sddz = m1 * a1z + m2 * a2z
-    if coupling == "lumped":
-        return (Sddx, Sddz, J[0][0], J[1][1], J[2][2], J[0][2], c0y,
-                Ji[0][0], Ji[1][1], Ji[2][2], Ji[0][2], Sx, Sz)
     Ic1s1, Ic2s2 = Ic1 * s1, Ic2 * s2
     Ic1c1, Ic2c2 = Ic1 * c1, Ic2 * c2
     Jpxx = mz1 * z1 + mz2 * z2
     Jpzz = mx1 * x1 + mx2 * x2
-    Jxx = J[0][0] + Jpxx + Ic1c1 * c1 + Ic2c2 * c2
-    Jyy = J[1][1] + Jpxx + Jpzz + Ic1 + Ic2
-    Jzz = J[2][2] + Jpzz + Ic1s1 * s1 + Ic2s2 * s2
-    Jxz = J[0][2] - (mx1 * z1 + mx2 * z2) + Ic1s1 * c1 + Ic2s2 * c2
+    Jxx = J00 + Jpxx + Ic1c1 * c1 + Ic2c2 * c2
+    Jyy = J11 + Jpxx + Jpzz + Ic1 + Ic2
+    Jzz = J22 + Jpzz + Ic1s1 * s1 + Ic2s2 * s2
+    Jxz = J02 - (mx1 * z1 + mx2 * z2) + Ic1s1 * c1 + Ic2s2 * c2
     dIxx = -2.0 * (Ic1s1 * c1 * qd1 + Ic2s2 * c2 * ad2)
     dIxz = (Ic1c1 * c1 - Ic1s1 * s1) * qd1 + (Ic2c2 * c2 - Ic2s2 * s2) * ad2
     kxx = mx1 * v1x + mx2 * v2x

@@ -344,9 +344,17 @@ class JsbsimPlant:
         return new
 
 
-def make_plant(engine: str, vehicle: VehicleModel, **kwargs: Any) -> Plant | JsbsimPlant:
-    """Build a plant with the chosen rigid-body engine (``native`` or ``jsbsim``)."""
+def make_plant(engine: str, vehicle: VehicleModel, compiled: bool | None = None, **kwargs: Any) -> Plant | JsbsimPlant:
+    """Build a plant with the chosen rigid-body engine (``native`` or ``jsbsim``). The native engine's
+    rotor step runs compiled (``sitl/plant/compiled.py``, the same laws) when numba is installed and
+    not disabled (``AM_NO_JIT=1``); ``compiled`` forces the choice (True without numba raises)."""
     if engine == "native":
+        from companion import jit
+
+        if compiled or (compiled is None and jit.available()):
+            from sitl.plant.compiled import CompiledPlant
+
+            return CompiledPlant(vehicle, **kwargs)
         return Plant(vehicle, **kwargs)
     if engine == "jsbsim":
         if kwargs.get("coupling") is None:

@@ -27,6 +27,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from companion.jit import law
 from companion.vehicle import VehicleModel
 from sitl.plant.arm import (
     ArmParams,
@@ -238,33 +239,11 @@ class Plant:
     def _thrusts(
         self, u: Sequence[float], eff: Sequence[float], bias: Sequence[float], stuck: Sequence[float]
     ) -> V4:
-        k = self.thr_fac
-        tmax = self.max_thrust_n
-        b = 1.0 - k
-        u0, u1, u2, u3 = u[0], u[1], u[2], u[3]
-        T0 = stuck[0] if stuck[0] >= 0.0 else eff[0] * tmax * (k * u0 * u0 + b * u0) + bias[0]
-        T1 = stuck[1] if stuck[1] >= 0.0 else eff[1] * tmax * (k * u1 * u1 + b * u1) + bias[1]
-        T2 = stuck[2] if stuck[2] >= 0.0 else eff[2] * tmax * (k * u2 * u2 + b * u2) + bias[2]
-        T3 = stuck[3] if stuck[3] >= 0.0 else eff[3] * tmax * (k * u3 * u3 + b * u3) + bias[3]
-        return (
-            0.0 if T0 < 0.0 else (tmax if tmax < T0 else T0),
-            0.0 if T1 < 0.0 else (tmax if tmax < T1 else T1),
-            0.0 if T2 < 0.0 else (tmax if tmax < T2 else T2),
-            0.0 if T3 < 0.0 else (tmax if tmax < T3 else T3),
-        )
+        return rotor_thrusts(u[0], u[1], u[2], u[3], eff, bias, stuck, self.thr_fac, self.max_thrust_n)
 
     def _wrench(self, T: Sequence[float]) -> tuple[float, float, float, float, float, float]:
         """Body force (0, 0, sum T) and torque of four rotor thrusts [N]."""
-        tx, ty, tz = self.rotor_tx, self.rotor_ty, self.rotor_tz
-        T0, T1, T2, T3 = T[0], T[1], T[2], T[3]
-        return (
-            0.0,
-            0.0,
-            T0 + T1 + T2 + T3,
-            tx[0] * T0 + tx[1] * T1 + tx[2] * T2 + tx[3] * T3,
-            ty[0] * T0 + ty[1] * T1 + ty[2] * T2 + ty[3] * T3,
-            tz[0] * T0 + tz[1] * T1 + tz[2] * T2 + tz[3] * T3,
-        )
+        return rotor_wrench(T[0], T[1], T[2], T[3], self.rotor_tx, self.rotor_ty, self.rotor_tz)
 
     # -- arm -----------------------------------------------------------------------------------
 
@@ -368,20 +347,11 @@ class Plant:
     ) -> PlantState:
         """Advance by dt [s] with per-rotor normalized motor signals (held over the step).
         Signals are saturated to [0, 1]; a non-finite signal stops that motor (0)."""
-        c0, c1, c2, c3 = motor_signals[0], motor_signals[1], motor_signals[2], motor_signals[3]
-        # `not 0 <= u` is also true for NaN
-        c0 = c0 if 0.0 <= c0 <= 1.0 else (1.0 if c0 > 1.0 else 0.0)
-        c1 = c1 if 0.0 <= c1 <= 1.0 else (1.0 if c1 > 1.0 else 0.0)
-        c2 = c2 if 0.0 <= c2 <= 1.0 else (1.0 if c2 > 1.0 else 0.0)
-        c3 = c3 if 0.0 <= c3 <= 1.0 else (1.0 if c3 > 1.0 else 0.0)
         eh, ef = self._decays(dt)
-        u0 = state.motor_signal
-        um = (c0 + (u0[0] - c0) * eh, c1 + (u0[1] - c1) * eh, c2 + (u0[2] - c2) * eh,
-              c3 + (u0[3] - c3) * eh)
-        u1 = (c0 + (u0[0] - c0) * ef, c1 + (u0[1] - c1) * ef, c2 + (u0[2] - c2) * ef,
-              c3 + (u0[3] - c3) * ef)
+        um, u1 = lagged_signals(motor_signals[0], motor_signals[1], motor_signals[2], motor_signals[3],
+                                state.motor_signal, eh, ef)
         eff, bias, stuck = self.faults.rotor_effects(state.t_s)
-        T0 = self._thrusts(u0, eff, bias, stuck)
+        T0 = self._thrusts(state.motor_signal, eff, bias, stuck)
         wrench, thrusts = self._wrench, self._thrusts
         w0 = wrench(T0)
         w1 = wrench(thrusts(um, eff, bias, stuck))
@@ -508,6 +478,58 @@ class Plant:
         return spec_arm_wrench(self.arm, js, _gravity_body(state.attitude_q, self.g))
 
 
+@law
+def rotor_thrusts(u0: float, u1: float, u2: float, u3: float, eff: Sequence[float], bias: Sequence[float],
+                  stuck: Sequence[float], k: float, tmax: float) -> V4:
+    """Thrust [N] of each rotor for lagged motor signals u: PX4's THR_MDL_FAC curve
+    T = T_max (k u^2 + (1 - k) u), then the rotor faults (effectiveness, bias [N], stuck thrust [N]
+    where >= 0), clipped to [0, T_max]."""
+    b = 1.0 - k
+    T0 = stuck[0] if stuck[0] >= 0.0 else eff[0] * tmax * (k * u0 * u0 + b * u0) + bias[0]
+    T1 = stuck[1] if stuck[1] >= 0.0 else eff[1] * tmax * (k * u1 * u1 + b * u1) + bias[1]
+    T2 = stuck[2] if stuck[2] >= 0.0 else eff[2] * tmax * (k * u2 * u2 + b * u2) + bias[2]
+    T3 = stuck[3] if stuck[3] >= 0.0 else eff[3] * tmax * (k * u3 * u3 + b * u3) + bias[3]
+    return (
+        0.0 if T0 < 0.0 else (tmax if tmax < T0 else T0),
+        0.0 if T1 < 0.0 else (tmax if tmax < T1 else T1),
+        0.0 if T2 < 0.0 else (tmax if tmax < T2 else T2),
+        0.0 if T3 < 0.0 else (tmax if tmax < T3 else T3),
+    )
+
+
+@law
+def rotor_wrench(T0: float, T1: float, T2: float, T3: float, tx: Sequence[float], ty: Sequence[float],
+                 tz: Sequence[float]) -> tuple[float, float, float, float, float, float]:
+    """Body force (0, 0, sum T) [N] and torque [N*m] of four rotor thrusts; tx, ty, tz: torque per
+    unit thrust of each rotor (r x e_z and the yaw reaction)."""
+    return (
+        0.0,
+        0.0,
+        T0 + T1 + T2 + T3,
+        tx[0] * T0 + tx[1] * T1 + tx[2] * T2 + tx[3] * T3,
+        ty[0] * T0 + ty[1] * T1 + ty[2] * T2 + ty[3] * T3,
+        tz[0] * T0 + tz[1] * T1 + tz[2] * T2 + tz[3] * T3,
+    )
+
+
+@law
+def lagged_signals(c0: float, c1: float, c2: float, c3: float, u0: Sequence[float], eh: float,
+                   ef: float) -> tuple[V4, V4]:
+    """The motor signals at the step's middle and end: the commands saturated to [0, 1] (a NaN
+    command stops that motor: `not 0 <= u` is true for NaN), then the first-order motor lag
+    integrated exactly from u0, u = c + (u0 - c) exp(-s / tau), with eh, ef = exp(-h / 2 tau),
+    exp(-h / tau)."""
+    c0 = c0 if 0.0 <= c0 <= 1.0 else (1.0 if c0 > 1.0 else 0.0)
+    c1 = c1 if 0.0 <= c1 <= 1.0 else (1.0 if c1 > 1.0 else 0.0)
+    c2 = c2 if 0.0 <= c2 <= 1.0 else (1.0 if c2 > 1.0 else 0.0)
+    c3 = c3 if 0.0 <= c3 <= 1.0 else (1.0 if c3 > 1.0 else 0.0)
+    um = (c0 + (u0[0] - c0) * eh, c1 + (u0[1] - c1) * eh, c2 + (u0[2] - c2) * eh,
+          c3 + (u0[3] - c3) * eh)
+    u1 = (c0 + (u0[0] - c0) * ef, c1 + (u0[1] - c1) * ef, c2 + (u0[2] - c2) * ef,
+          c3 + (u0[3] - c3) * ef)
+    return um, u1
+
+
 def _gravity_body(q: Sequence[float], g: float) -> V3:
     """g_b = R^T (0, 0, -g)."""
     qw, qx, qy, qz = q[0], q[1], q[2], q[3]
@@ -519,6 +541,7 @@ def _v3(a: Sequence[float]) -> V3:
     return (float(a[0]), float(a[1]), float(a[2]))
 
 
+@law
 def _quat_R(q: Sequence[float]) -> tuple[tuple[float, float, float], ...]:
     w, x, y, z = q[0], q[1], q[2], q[3]
     return (
@@ -528,12 +551,15 @@ def _quat_R(q: Sequence[float]) -> tuple[tuple[float, float, float], ...]:
     )
 
 
+@law
 def _add_world_force(
     f: Sequence[float], fw: Sequence[float], q: Sequence[float]
 ) -> tuple[float, float, float, float, float, float]:
     R = _quat_R(q)
-    fb = [R[0][i] * fw[0] + R[1][i] * fw[1] + R[2][i] * fw[2] for i in range(3)]
-    return (f[0] + fb[0], f[1] + fb[1], f[2] + fb[2], f[3], f[4], f[5])
+    fb0 = R[0][0] * fw[0] + R[1][0] * fw[1] + R[2][0] * fw[2]
+    fb1 = R[0][1] * fw[0] + R[1][1] * fw[1] + R[2][1] * fw[2]
+    fb2 = R[0][2] * fw[0] + R[1][2] * fw[1] + R[2][2] * fw[2]
+    return (f[0] + fb0, f[1] + fb1, f[2] + fb2, f[3], f[4], f[5])
 
 
 def _inv3(J: Sequence[Sequence[float]]) -> tuple[tuple[float, float, float], ...]:

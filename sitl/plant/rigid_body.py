@@ -20,6 +20,8 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 
+from companion.jit import law
+
 Deriv = tuple[float, ...]  # 13 floats: p_dot, v_dot, q_dot, w_dot
 
 
@@ -122,6 +124,7 @@ def derivative(
     )
 
 
+@law
 def derivative_planar(x: Sequence[float], P: Sequence[float]) -> Deriv:
     """``derivative`` for the planar coupled case (see ``arm.arm_terms_planar``); no drag.
     P = (Fx, Fy, Fz, tx, ty, tz, <21 planar arm terms>, 1/m, g). About 2x faster."""
@@ -178,6 +181,7 @@ def derivative_planar(x: Sequence[float], P: Sequence[float]) -> Deriv:
     )
 
 
+@law
 def derivative_planar_lumped(x: Sequence[float], P: Sequence[float]) -> Deriv:
     """Rigid body of mass m and inertia J plus spec 1.2's lumped arm wrench (planar arm), also
     the no-arm case (all arm terms 0). P = (Fx, Fy, Fz, tx, ty, tz, Sddx, Sddz, Jxx, Jyy, Jzz,
@@ -241,6 +245,7 @@ def general_stage(
     return f
 
 
+@law
 def rk4_step(
     f: Callable[[Sequence[float], Sequence[float]], Deriv],
     x: Sequence[float],
