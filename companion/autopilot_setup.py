@@ -21,6 +21,7 @@ import struct
 from collections.abc import Callable
 from typing import Any
 
+from companion.control.allocation import ardupilot_torque_scale_nm, normalized_torque_scale_nm
 from companion.control.derive import RateLoop, rate_loop_crossover_rad_s, warnings_for
 from companion.control.gains import Gains
 from companion.control.rates import RatesCascade, rates_stage_for
@@ -31,6 +32,8 @@ RATE_AXES = ("MC_ROLLRATE", "MC_PITCHRATE", "MC_YAWRATE")
 RATE_MAX = ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX")
 # ArduPilot's caps on the angular velocity, deg/s, 0 = no cap (libraries/AC_AttitudeControl/AC_AttitudeControl.cpp)
 ATC_RATE_MAX = ("ATC_RATE_R_MAX", "ATC_RATE_P_MAX", "ATC_RATE_Y_MAX")
+# ArduPilot's rate-loop P gains (AC_AttitudeControl_Multi.h), in its motors' units (factors up to 0.5)
+ATC_RAT_P = ("ATC_RAT_RLL_P", "ATC_RAT_PIT_P", "ATC_RAT_YAW_P")
 
 
 class AutopilotSetup:
@@ -62,7 +65,7 @@ class AutopilotSetup:
                  + ("detected" if self.profile_choice == "auto" else "(--profile)"))
         outputs = self.outputs.set_profile(link.profile)
         if link.profile == "ardupilot":
-            for pid in ("GUID_OPTIONS", *ATC_RATE_MAX, *outputs):
+            for pid in ("GUID_OPTIONS", *ATC_RATE_MAX, *ATC_RAT_P, *outputs):
                 link.params.read(pid, now)
             return None
         for pid in ("MAV_FWDEXTSP", *RATE_MAX, *(f"{n}_{g}" for n in RATE_AXES for g in ("P", "K")), *outputs):
@@ -91,7 +94,7 @@ class AutopilotSetup:
                 axis = RATE_MAX.index(name) if name in RATE_MAX else ATC_RATE_MAX.index(name)
                 rm[axis] = min(rm[axis], math.radians(value)) if name in ATC_RATE_MAX else math.radians(value)
                 self.cascade.gains = dataclasses.replace(g, rate_max_rad_s=(rm[0], rm[1], rm[2]))
-        elif name[:-2] in RATE_AXES and name[-2:] in ("_P", "_K"):
+        elif (name[:-2] in RATE_AXES and name[-2:] in ("_P", "_K")) or name in ATC_RAT_P:
             if math.isfinite(value) and value > 0:
                 self.rate_params[name] = float(value)
         else:
@@ -110,17 +113,32 @@ class AutopilotSetup:
         a parameter it lacks)."""
         self.log(self.outputs.decide())
 
+    def _rate_loop(self) -> RateLoop | None:
+        """The autopilot's rate loop in PX4's normalized-torque terms: MC_*RATE_P/K, or ArduPilot's
+        ATC_RAT_*_P with K the ratio of its motors' torque per unit output to PX4's (its factors peak
+        at 0.5, PX4's quad-X mix at 0.71: the same P is a softer loop on ArduPilot)."""
+        if self.outputs.profile == "ardupilot":
+            if not all(n in self.rate_params for n in ATC_RAT_P):
+                return None
+            ap, px4 = ardupilot_torque_scale_nm(self.vehicle), normalized_torque_scale_nm(self.vehicle)
+            k = tuple(ap[i] / abs(px4[i]) for i in range(3))
+            p = tuple(self.rate_params[n] for n in ATC_RAT_P)
+            return RateLoop((p[0], p[1], p[2]), (k[0], k[1], k[2]), "the autopilot's ATC_RAT_*_P")
+        names = [f"{n}_{g}" for n in RATE_AXES for g in ("P", "K")]
+        if not all(n in self.rate_params for n in names):
+            return None
+        v = [self.rate_params[n] for n in names]
+        return RateLoop((v[0], v[2], v[4]), (v[1], v[3], v[5]), "the autopilot's MC_*RATE_P/K")
+
     def _rates_from_autopilot(self) -> None:
         """The rates stage's roll/pitch c1 from the autopilot's rate-loop gains, when the gain file gives
         c1 as a fraction of the loop's crossover (derive.py); for an absolute c1 the rule
         c1 <= 0.4 w_L is checked against them and a violation said."""
-        names = [f"{n}_{g}" for n in RATE_AXES for g in ("P", "K")]
-        if not all(n in self.rate_params for n in names):
+        loop = self._rate_loop()
+        if loop is None:
             for text in warnings_for(self.gains_file, self.vehicle):
                 self.log(text + " (the autopilot's rate gains were not read: the shipped ones)")
             return
-        v = [self.rate_params[n] for n in names]
-        loop = RateLoop((v[0], v[2], v[4]), (v[1], v[3], v[5]), "the autopilot's MC_*RATE_P/K")
         w_l = rate_loop_crossover_rad_s(self.vehicle, loop)
         r = self.gains_file.rates
         if r is not None and r.c1_fraction is not None:

@@ -118,7 +118,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         gcs_remote_port=args.gcs_remote_port, lockstep_timeout_s=args.lockstep_timeout,
         lockstep_lag=args.lockstep_lag, tlog=args.tlog,
         summary_json=args.summary_json, signing_key=args.signing_key, engine=args.engine,
-        start=args.start, hold_s=args.hold,
+        start=args.start, hold_s=args.hold, autopilot=args.autopilot, ardupilot_version=args.ardupilot_version,
     )
     try:
         bridge = Bridge(cfg)
@@ -299,7 +299,13 @@ def build_parser() -> argparse.ArgumentParser:
     clock.add_argument("--realtime", action="store_true", help="run on the wall clock")
     p.add_argument("--speed", type=float, default=1.0, help="with --realtime: K x real time")
     p.add_argument("--duration", type=float, default=None, help="stop after this much sim time [s]")
-    p.add_argument("--params", type=Path, action="append", help="QGC .params file to load (repeatable)")
+    p.add_argument("--params", type=Path, action="append",
+                   help="parameter file to load (repeatable): QGC .params for PX4; .parm (MAVProxy/Mission "
+                        "Planner) or .params for --autopilot ardupilot")
+    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
+                   help="what the SITL is toward its peers: PX4 (default) or ArduCopter")
+    p.add_argument("--ardupilot-version", choices=("4.6", "4.5"), default="4.6",
+                   help="with --autopilot ardupilot: the ArduCopter version it reports (4.5: no HIGHRES_IMU)")
     p.add_argument("--scenario", type=Path, default=None, help="scenario TOML (faults, arm motion, wind)")
     p.add_argument("--tlog", type=Path, default=None, help="record every packet both ways")
     p.add_argument("--summary-json", type=Path, default=None, help="write what happened, at exit")

@@ -112,3 +112,17 @@ def normalized_torque_scale_nm(vehicle: VehicleModel) -> tuple[float, float, flo
             tau += lever * mix[i][axis] * rs.max_thrust_n
         out.append(tau)
     return (out[0], out[1], out[2])
+
+
+def ardupilot_torque_scale_nm(vehicle: VehicleModel) -> tuple[float, float, float]:
+    """Body torque [N*m] (FLU magnitudes) of a unit roll, pitch, yaw output of ArduPilot's rate PIDs
+    through AP_MotorsMatrix's factors, normalised so that the largest is 0.5 (``normalise_rpy_factors``):
+    roll factor 0.5 y / max|y|, pitch 0.5 x / max|x|, yaw 0.5 (sign of the rotor's reaction torque)."""
+    rs = vehicle.rotors
+    ys = [r.position_m[1] for r in rs.rotors]
+    xs = [r.position_m[0] for r in rs.rotors]
+    t = rs.max_thrust_n
+    roll = 0.5 * t * sum(y * y for y in ys) / max(abs(y) for y in ys)
+    pitch = 0.5 * t * sum(x * x for x in xs) / max(abs(x) for x in xs)
+    yaw = 0.5 * t * len(rs.rotors) * rs.yaw_moment_per_thrust_m
+    return (roll, pitch, yaw)

@@ -20,6 +20,7 @@ from typing import Any
 
 INT32 = 6  # MAV_PARAM_TYPE_INT32
 REAL32 = 9  # MAV_PARAM_TYPE_REAL32
+INTEGER_TYPES = (1, 2, 3, 4, 5, 6, 7, 8)  # MAV_PARAM_TYPE_UINT8 .. INT64 (ArduPilot has INT8/16/32)
 
 
 @dataclass(frozen=True)
@@ -152,7 +153,7 @@ class ParamStore:
 
     @staticmethod
     def _coerce(d: ParamDef, value: float) -> float:
-        if d.type == INT32:
+        if d.type in INTEGER_TYPES:
             return float(round(value))
         return _f32(value)
 
@@ -163,8 +164,8 @@ class ParamStore:
             return f"unknown parameter {name!r}"
         if not math.isfinite(value):
             return f"{name}: value must be finite"
-        if d.type == INT32 and value != int(value):
-            return f"{name}: an INT32 parameter takes whole numbers, got {value}"
+        if d.type in INTEGER_TYPES and value != int(value):
+            return f"{name}: an integer parameter takes whole numbers, got {value}"
         if not d.lo <= value <= d.hi:
             return f"{name}: {value:g} is outside [{d.lo:g}, {d.hi:g}]"
         return None

@@ -14,7 +14,7 @@ from sitl.bridge.faults import inject_failure
 from sitl.bridge.telemetry import ID_TO_NAME, StreamTable, TelemetryEncoder
 from sitl.mavlink_io import mavlink
 
-FORCE_ARM_MAGIC = 21196
+FORCE_ARM_MAGIC = 21196  # PX4; ArduPilot's is 2989 (personality.py)
 MAV_RESULT_ACCEPTED, MAV_RESULT_TEMPORARILY_REJECTED, MAV_RESULT_DENIED = 0, 1, 2
 MAV_RESULT_UNSUPPORTED, MAV_RESULT_FAILED = 3, 4
 
@@ -32,20 +32,25 @@ class CommandServer:
     def _result(self, link: Any, m: Any) -> int:
         cmd, sim = m.command, self.sim
         p = [m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7]
+        ardupilot = self.streams.personality.name == "ardupilot"
         if cmd == mavlink.MAV_CMD_DO_SET_MODE:
             if not math.isfinite(p[0]) or not (int(p[0]) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED):
                 return MAV_RESULT_DENIED
-            main = int(p[1]) if math.isfinite(p[1]) else 0
+            main = int(p[1]) if math.isfinite(p[1]) else -1
             sub = int(p[2]) if math.isfinite(p[2]) else 0
-            return MAV_RESULT_ACCEPTED if sim.core.set_mode(sim.t, main, sub)[0] else MAV_RESULT_DENIED
+            ok = sim.core.set_mode(sim.t, main)[0] if ardupilot else sim.core.set_mode(sim.t, main, sub)[0]
+            return MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED
         if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             if p[0] not in (0.0, 1.0):
                 return MAV_RESULT_DENIED
-            ok, _ = sim.core.arm(sim.t, p[0] == 1.0, p[1] == FORCE_ARM_MAGIC)
+            ok, _ = sim.core.arm(sim.t, p[0] == 1.0, p[1] == self.streams.personality.force_arm_magic)
             return MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED
         if cmd == mavlink.MAV_CMD_NAV_LAND:
-            return MAV_RESULT_ACCEPTED if sim.core.set_mode(sim.t, 4, 6)[0] else MAV_RESULT_DENIED
+            ok = sim.core.set_mode(sim.t, 9)[0] if ardupilot else sim.core.set_mode(sim.t, 4, 6)[0]
+            return MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED
         if cmd == mavlink.MAV_CMD_INJECT_FAILURE:
+            if ardupilot:  # ArduPilot has no MAV_CMD_INJECT_FAILURE (its SITL uses SIM_* parameters)
+                return MAV_RESULT_UNSUPPORTED
             return inject_failure(sim, p, self.statustext)
         if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             return self._set_interval(link, p)
@@ -63,8 +68,8 @@ class CommandServer:
         if mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
             return MAV_RESULT_ACCEPTED  # constant rate stream, never adjusted (as PX4)
         name = ID_TO_NAME.get(mid)
-        if name is None:
-            return MAV_RESULT_UNSUPPORTED
+        if name is None or not self.streams.streamable(name):
+            return self.streams.personality.refuse_result  # PX4 UNSUPPORTED, ArduPilot DENIED
         self.streams.set_interval(link.name, name, p[1])
         return MAV_RESULT_ACCEPTED
 
@@ -79,8 +84,8 @@ class CommandServer:
             link.send(self.encoder.heartbeat(self.sim.core))
             return MAV_RESULT_ACCEPTED
         name = ID_TO_NAME.get(mid)
-        if name is None:
-            return MAV_RESULT_UNSUPPORTED
+        if name is None or not self.streams.streamable(name):
+            return self.streams.personality.refuse_result
         if not self.encoder.publishes(name):
             return MAV_RESULT_FAILED  # PX4's MAV_CMD_REQUEST_MESSAGE when the stream has nothing to send
         link.send(self.sim.build(name))

@@ -40,3 +40,6 @@ class BridgeConfig:
     # over MAVLink (sitl/campaign/mavlink.py), which must fly what the in-process runs fly.
     start: str = "ground"
     hold_s: float = 0.0
+    # the personality toward the peers (sitl/bridge/personality.py): "px4" or "ardupilot"
+    autopilot: str = "px4"
+    ardupilot_version: str = "4.6"

@@ -33,14 +33,18 @@ def decode_int32(wire: float) -> int:
 
 class ParamServer:
     def __init__(self, params: ParamStore, links: Sequence[Any], statustext: Callable[[int, str], None],
-                 on_change: Callable[[str], None]) -> None:
+                 on_change: Callable[[str], None], bytewise: bool = True) -> None:
+        """``bytewise``: INT32 values travel as the int's bytes in the float field (PX4); ArduPilot
+        sends every value as the float it casts to (``AP_Param::cast_to_float``)."""
         self.params, self.links, self.statustext, self.on_change = params, links, statustext, on_change
+        self.bytewise = bytewise
         self.queue: dict[str, list[int]] = {lk.name: [] for lk in links}
 
     def value_message(self, name: str) -> Any:
         v = self.params.get(name)
         ptype = self.params.type_of(name)
-        wire = struct.unpack("<f", struct.pack("<i", int(v)))[0] if ptype == INT32 else v  # byte-wise INT32
+        bytewise = self.bytewise and ptype == INT32
+        wire = struct.unpack("<f", struct.pack("<i", int(v)))[0] if bytewise else v
         return mavlink.MAVLink_param_value_message(name.encode(), wire, ptype, len(self.params),
                                                    self.params.index(name))
 
@@ -71,7 +75,7 @@ class ParamServer:
             self.statustext(4, f"Param set refused: unknown parameter {name}")
             return  # no value to echo for a name we do not have
         value = float(m.param_value)
-        if self.params.type_of(name) == INT32:
+        if self.params.type_of(name) == INT32 and self.bytewise:
             value = float(decode_int32(m.param_value))
         try:
             self.params.set(name, value)

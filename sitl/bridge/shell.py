@@ -31,14 +31,14 @@ from typing import Any
 
 from companion.link.signing import load_signing_key
 from companion.vehicle import VehicleModel, load_vehicle
-from sitl.autopilot.core import AutopilotCore, decode_custom_mode
-from sitl.autopilot.params import ParamStore, load_qgc_params, vehicle_params
+from sitl.autopilot.core import decode_custom_mode
 from sitl.bridge import offboard_input
 from sitl.bridge.command_server import MAV_RESULT_UNSUPPORTED, CommandServer
 from sitl.bridge.config import BridgeConfig
 from sitl.bridge.faults import apply_sim_param
 from sitl.bridge.lockstep import LockstepClock
 from sitl.bridge.param_server import ParamServer
+from sitl.bridge.personality import personality_for
 from sitl.bridge.telemetry import StreamTable, TelemetryEncoder
 from sitl.mavlink_io import TlogWriter, UdpLink, mavlink
 from sitl.plant.jsbsim_engine import make_plant
@@ -51,10 +51,8 @@ class Bridge:
     def __init__(self, cfg: BridgeConfig) -> None:
         self.cfg = cfg
         self.vehicle: VehicleModel = load_vehicle(cfg.vehicle)
-        self.params = ParamStore()
-        vehicle_params(self.params, self.vehicle)
-        for p in cfg.params:
-            load_qgc_params(self.params, p)
+        self.personality = personality_for(cfg.autopilot, cfg.ardupilot_version)
+        self.params = self.personality.make_params(self.vehicle, list(cfg.params))
         self.params.drain_changes()
         self.scenario = None
         if cfg.scenario is not None:
@@ -62,11 +60,11 @@ class Bridge:
 
             self.scenario = load_scenario(cfg.scenario)
             self.vehicle = self.scenario.vehicle_for(self.vehicle)
-        self.sysid = int(self.params.get("MAV_SYS_ID"))
-        self.compid = int(self.params.get("MAV_COMP_ID"))
+        self.sysid = int(self.params.get(self.personality.sysid_param))
+        self.compid = int(self.params.get("MAV_COMP_ID")) if "MAV_COMP_ID" in self.params.defs else 1
         self.dt = 1.0 / cfg.physics_hz
         self._make_plant()
-        self.core = AutopilotCore(self.vehicle, self.params)
+        self.core = self.personality.make_core(self.vehicle, self.params)
         if self.scenario is not None and cfg.start == "reference":
             self.state = start_state(self.plant, self.vehicle, self.scenario, "rotor")
             self.core.start_airborne(0.0, self.state, self.dt)
@@ -79,10 +77,12 @@ class Bridge:
         self._t0_unix: float | None = None  # lockstep: the wall clock at sim time 0 (the tlog's clock)
         self.tlog = TlogWriter(cfg.tlog, clock=self._tlog_clock) if cfg.tlog else None
         self._open_links()
-        self.encoder = TelemetryEncoder(self.vehicle, self.params, cfg.seed)
-        self.streams = StreamTable(cfg.physics_hz)
+        self.encoder = TelemetryEncoder(self.vehicle, self.params, cfg.seed, self.personality)
+        self.streams = StreamTable(cfg.physics_hz, self.personality,
+                                   self.personality.interval_cap_hz(self.params, cfg.physics_hz))
         self.commands = CommandServer(self, self.streams, self.encoder, self._statustext)
-        self.param_server = ParamServer(self.params, self.links, self._statustext, self._on_param_change)
+        self.param_server = ParamServer(self.params, self.links, self._statustext, self._on_param_change,
+                                        bytewise=self.personality.bytewise_params)
         self.lockstep = LockstepClock(cfg.lockstep_lag, cfg.lockstep_timeout_s, cfg.frame_hz)
         self.offboard_queue: deque[Any] = deque()
         self.setpoints = self.frames = 0
@@ -234,7 +234,7 @@ class Bridge:
         for link in self.links:
             for name in self.streams.due(link.name, t, self.encoder.publishes):
                 link.send(self.build(name))
-                if name == "ODOMETRY" and link is self.offboard:
+                if name == self.personality.sync_stream and link is self.offboard:
                     self.lockstep.sent_odometry(int(t * 1e6))
 
     def build(self, name: str) -> Any:
@@ -283,6 +283,9 @@ class Bridge:
         if m.get_msgId() == mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
             sp, stamp_us = offboard_input.attitude_target(m, self.t), m.time_boot_ms * 1000
         else:
+            if not self.personality.accepts_torque:
+                self.ignored_other_system += 0  # ArduPilot ignores SET_ACTUATOR_CONTROL_TARGET
+                return
             if m.group_mlx == 0 and not self.params.get("SIM_TORQUE_EN"):
                 self.torque_refused += 1
                 if self.torque_refused == 1:
@@ -314,6 +317,7 @@ class Bridge:
         ev = self.core.events
         return {
             "sim_time_s": round(self.t, 6),
+            "autopilot": self.personality.name,
             "start": self.cfg.start,
             "release_t_s": self.t_release,
             "nav_state_at_release": self.nav_at_release,

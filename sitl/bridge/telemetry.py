@@ -19,18 +19,15 @@ from companion.rotation import quat_to_euler, world_to_body
 from companion.vehicle import VehicleModel
 from sitl.autopilot.outputs import esc_rpm, output_values
 from sitl.autopilot.params import ParamStore
+from sitl.bridge import personality
+from sitl.bridge.personality import PX4, Personality
 from sitl.mavlink_io import ESC_STATUS, mavlink
 
-# default stream rates [Hz]: PX4 onboard mode for the offboard-API link, a small set for a GCS
-ONBOARD_RATES = {"ATTITUDE": 100.0, "HIGHRES_IMU": 50.0, "ATTITUDE_QUATERNION": 50.0, "LOCAL_POSITION_NED": 30.0,
-                 "ODOMETRY": 30.0, "TIMESYNC": 10.0, "ATTITUDE_TARGET": 10.0, "EXTENDED_SYS_STATE": 5.0,
-                 "SYS_STATUS": 5.0, "ESC_STATUS": 10.0}
-GCS_RATES = {"ATTITUDE": 20.0, "ATTITUDE_QUATERNION": 10.0, "LOCAL_POSITION_NED": 10.0, "SYS_STATUS": 1.0,
-             "EXTENDED_SYS_STATE": 1.0, "ATTITUDE_TARGET": 5.0}
 STREAMABLE = {"ATTITUDE": mavlink.MAVLINK_MSG_ID_ATTITUDE,
               "ATTITUDE_QUATERNION": mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
               "LOCAL_POSITION_NED": mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
               "ODOMETRY": mavlink.MAVLINK_MSG_ID_ODOMETRY, "HIGHRES_IMU": mavlink.MAVLINK_MSG_ID_HIGHRES_IMU,
+              "RAW_IMU": mavlink.MAVLINK_MSG_ID_RAW_IMU, "SERVO_OUTPUT_RAW": mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
               "SYS_STATUS": mavlink.MAVLINK_MSG_ID_SYS_STATUS,
               "EXTENDED_SYS_STATE": mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
               "ACTUATOR_OUTPUT_STATUS": mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS,
@@ -40,32 +37,41 @@ ID_TO_NAME = {v: k for k, v in STREAMABLE.items()}
 
 
 class StreamTable:
-    """Per link: each stream's rate [Hz] and when it is next due (sim time)."""
+    """Per link: each stream's rate [Hz] and when it is next due (sim time). The defaults, what can be
+    streamed and the fastest rate come from the personality (personality.py)."""
 
-    def __init__(self, physics_hz: float) -> None:
+    def __init__(self, physics_hz: float, personality: Personality = PX4, cap_hz: float | None = None) -> None:
         self.physics_hz = physics_hz
-        self.rates: dict[str, dict[str, float]] = {"offboard": dict(ONBOARD_RATES), "gcs": dict(GCS_RATES)}
+        self.personality = personality
+        self.cap_hz = physics_hz if cap_hz is None else cap_hz
+        self.defaults = {"offboard": personality.onboard_rates, "gcs": personality.gcs_rates}
+        self.rates: dict[str, dict[str, float]] = {k: dict(v) for k, v in self.defaults.items()}
         self.next_due: dict[tuple[str, str], float] = {}
+        # the companion answers the sync sample at once: it (and its pose partner) go out first, and the
+        # rest of the frame's telemetry is packed while the answer is on its way
+        self.first = ("ODOMETRY",) if personality.sync_stream == "ODOMETRY" else (
+            "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION")
+
+    def streamable(self, name: str) -> bool:
+        return name in self.personality.streams
 
     def set_interval(self, link_name: str, name: str, interval_us: float) -> None:
-        """MAV_CMD_SET_MESSAGE_INTERVAL: < 0 off, 0 the default, else 1e6 / interval (at most physics)."""
-        defaults = ONBOARD_RATES if link_name == "offboard" else GCS_RATES
+        """MAV_CMD_SET_MESSAGE_INTERVAL: < 0 off, 0 the default, else 1e6 / interval (capped)."""
         if interval_us < 0:
             self.rates[link_name][name] = 0.0
         elif interval_us == 0:
-            self.rates[link_name][name] = defaults.get(name, 0.0)
+            self.rates[link_name][name] = self.defaults[link_name].get(name, 0.0)
         else:
-            self.rates[link_name][name] = min(1e6 / interval_us, self.physics_hz)
+            self.rates[link_name][name] = min(1e6 / interval_us, self.cap_hz)
         self.next_due.pop((link_name, name), None)
 
     def due(self, link_name: str, t: float, publishes: Any) -> list[str]:
-        """The streams due at sim time t, ODOMETRY first: the companion answers it at once, and packs
-        the rest of the frame's telemetry while the answer is on its way (in lockstep it is the
-        critical path). Each one's next time is set here."""
+        """The streams due at sim time t, the sync sample first (see ``first``). Each one's next time
+        is set here."""
         streams = self.rates[link_name]
-        order = (("ODOMETRY", streams["ODOMETRY"]),) if "ODOMETRY" in streams else ()
+        order = tuple((n, streams[n]) for n in self.first if n in streams)
         out = []
-        for name, hz in (*order, *((n, h) for n, h in streams.items() if n != "ODOMETRY")):
+        for name, hz in (*order, *((n, h) for n, h in streams.items() if n not in self.first)):
             if hz <= 0 or not publishes(name):
                 continue
             key = (link_name, name)
@@ -79,8 +85,8 @@ class StreamTable:
 class TelemetryEncoder:
     """MAVLink messages from the sim's state, as PX4 fills them."""
 
-    def __init__(self, vehicle: VehicleModel, params: ParamStore, seed: int) -> None:
-        self.vehicle, self.params = vehicle, params
+    def __init__(self, vehicle: VehicleModel, params: ParamStore, seed: int, personality: Personality = PX4) -> None:
+        self.vehicle, self.params, self.personality = vehicle, params, personality
         self._rng = random.Random(seed)
 
     def publishes(self, name: str) -> bool:
@@ -88,27 +94,11 @@ class TelemetryEncoder:
         without ESC telemetry (no ``max_rpm`` in the vehicle file)."""
         return name != "ESC_STATUS" or self.vehicle.rotors.max_rpm is not None
 
-    @staticmethod
-    def heartbeat(core: Any) -> Any:
-        main, sub = core.heartbeat_mode()
-        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
-        if main in (4, 6):  # auto and offboard modes carry the auto/guided flags
-            base |= mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-        if core.armed:
-            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-        status = mavlink.MAV_STATE_ACTIVE if core.armed else mavlink.MAV_STATE_STANDBY
-        if core.armed and core.nav_state != core.user_mode:
-            status = mavlink.MAV_STATE_CRITICAL  # in a failsafe
-        return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base,
-                                                 (main << 16) | (sub << 24), status, 3)
+    def heartbeat(self, core: Any) -> Any:
+        return personality.heartbeat(self.personality, core)
 
-    @staticmethod
-    def autopilot_version() -> Any:
-        caps = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-                | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT)
-        version = (1 << 24) | (15 << 16) | (0 << 8) | 255  # reports 1.15.0, official
-        return mavlink.MAVLink_autopilot_version_message(caps, version, version, 0, 0, [0] * 8, [0] * 8, [0] * 8,
-                                                         0, 0, 0x5349544C)
+    def autopilot_version(self) -> Any:
+        return personality.autopilot_version(self.personality)
 
     def build(self, name: str, t: float, s: Any, core: Any, accel_world: tuple[float, float, float],
               malformed: int) -> Any:
@@ -134,6 +124,14 @@ class TelemetryEncoder:
                                                     0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
         if name == "HIGHRES_IMU":
             return self._imu(t_us, s, rates, pos, accel_world)
+        if name == "RAW_IMU":  # mG and mrad/s (ArduPilot's send_raw_imu)
+            hi = self._imu(t_us, s, rates, pos, accel_world)
+            acc = [round(a / 9.80665 * 1000.0) for a in (hi.xacc, hi.yacc, hi.zacc)]
+            gyr = [round(w * 1000.0) for w in (hi.xgyro, hi.ygyro, hi.zgyro)]
+            return mavlink.MAVLink_raw_imu_message(t_us, *acc, *gyr, 0, 0, 0)
+        if name == "SERVO_OUTPUT_RAW":  # ArduPilot: PWM us of SERVO1..8 (motors 1..4 on 1..4)
+            pwm = core.motors.pwm(core.armed) + [0] * 8
+            return mavlink.MAVLink_servo_output_raw_message(t_us & 0xFFFFFFFF, 0, *pwm[:8])
         if name == "SYS_STATUS":
             sensors = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
                        | mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL

@@ -23,11 +23,20 @@ from companion.link.ports import free_udp_ports
 from companion.vehicle import FIRMWARE_PARAMS
 
 
+def _personality_args(autopilot: str) -> list[str]:
+    if autopilot == "ardupilot":
+        ap = FIRMWARE_PARAMS / "ardupilot"
+        return ["--autopilot", "ardupilot", "--params", str(ap / "companion_guided.parm"),
+                "--params", str(ap / "sitl_no_rc.parm")]
+    return ["--params", str(FIRMWARE_PARAMS / "px4" / "companion_offboard.params")]
+
+
 def fly(controller: str, motor: int = 1, effectiveness: float = 0.7, fault_after_helix_s: float = 1.0,
         workdir: Path | None = None, timeout_s: float = 90.0, output: str = "rates",
         gains: Path | None = None, lockstep_lag: int = 0, realtime_speed: float | None = None,
-        estimator: str | None = None, vehicle: Path | None = None) -> dict[str, Any]:
-    """One MAVLink flight; returns the companion's summary plus what the SITL applied.
+        estimator: str | None = None, vehicle: Path | None = None, autopilot: str = "px4") -> dict[str, Any]:
+    """One MAVLink flight; returns the companion's summary plus what the SITL applied. ``autopilot``:
+    the SITL's personality ("ardupilot": ArduCopter with companion_guided.parm and sitl_no_rc.parm).
     ``output="torque"`` enables the SITL's torque input (SIM_TORQUE_EN) and flies `--output torque`;
     ``realtime_speed`` flies on the wall clock (``sitl run --realtime --speed``) instead of lockstep."""
     work = workdir or Path(tempfile.mkdtemp(prefix="am_demo_"))
@@ -39,7 +48,7 @@ def fly(controller: str, motor: int = 1, effectiveness: float = 0.7, fault_after
         [py, "-m", "sitl.cli", "run", "--duration", "60",
          *(["--lockstep", "--lockstep-timeout", "0.5", "--lockstep-lag", str(lockstep_lag)] if realtime_speed is None
            else ["--realtime", "--speed", str(realtime_speed)]),
-         "--params", str(FIRMWARE_PARAMS / "px4" / "companion_offboard.params"),
+         *_personality_args(autopilot),
          *(["--vehicle", str(vehicle)] if vehicle is not None else []),
          "--offboard-port", str(ob), "--offboard-remote-port", str(ob_remote), "--gcs-port", str(gcs),
          "--gcs-remote-port", str(gcs_remote), "--summary-json", str(work / f"sitl_{controller}.json")],

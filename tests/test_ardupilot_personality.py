@@ -1,0 +1,139 @@
+"""The SITL's ArduPilot personality (issue #13): what it is toward a peer (HEARTBEAT, modes, streams,
+parameters, arming, GUID_TIMEOUT), and the companion's ArduPilot profile flying it over MAVLink."""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import pytest
+from mavclient import RunningBridge
+
+from companion.link.stream_manager import ESTIMATOR_STREAMS, POSE_STREAMS, RAW_IMU_ID, UNUSED_STREAMS
+from companion.rotation import quat_to_euler
+from companion.vehicle import FIRMWARE_PARAMS, VehicleModel, load_vehicle
+from sitl.autopilot.ardupilot_params import load_parm
+from sitl.autopilot.core import Setpoint
+from sitl.autopilot.params import ParamError
+from sitl.bridge.personality import ardupilot
+from sitl.bridge.telemetry import ID_TO_NAME
+from sitl.mavlink_io import mavlink
+from sitl.plant.jsbsim_engine import make_plant
+
+AP = FIRMWARE_PARAMS / "ardupilot"
+AP_FILES = [AP / "companion_guided.parm", AP / "sitl_no_rc.parm"]
+
+
+def _ack(c, command: int):
+    return c.wait(lambda m: m.get_type() == "COMMAND_ACK" and m.command == command)
+
+
+def test_heartbeat_modes_and_arming_as_arducopter() -> None:
+    with RunningBridge(autopilot="ardupilot", lockstep=False, params=AP_FILES) as rb, rb.client("gcs") as c:
+        hb = c.wait(lambda m: m.get_type() == "HEARTBEAT")
+        assert hb.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA and hb.custom_mode == 0  # STABILIZE
+        c.mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 9, 0, 0, 0, 0, 0)  # LAND
+        assert _ack(c, mavlink.MAV_CMD_DO_SET_MODE).result == mavlink.MAV_RESULT_ACCEPTED
+        c.mav.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        assert _ack(c, mavlink.MAV_CMD_COMPONENT_ARM_DISARM).result == mavlink.MAV_RESULT_DENIED  # LAND: not armable
+        c.mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 20, 0, 0, 0, 0, 0)  # GUIDED_NOGPS
+        assert _ack(c, mavlink.MAV_CMD_DO_SET_MODE).result == mavlink.MAV_RESULT_ACCEPTED
+        c.mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 3, 0, 0, 0, 0, 0)  # AUTO: not built
+        assert _ack(c, mavlink.MAV_CMD_DO_SET_MODE).result == mavlink.MAV_RESULT_DENIED
+        c.mav.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        assert _ack(c, mavlink.MAV_CMD_COMPONENT_ARM_DISARM).result == mavlink.MAV_RESULT_ACCEPTED
+        hb = c.wait(lambda m: m.get_type() == "HEARTBEAT" and m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        assert hb.custom_mode == 20 and hb.base_mode & mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+
+
+def test_prearm_fails_without_rc_unless_the_throttle_failsafe_is_off() -> None:
+    with RunningBridge(autopilot="ardupilot", lockstep=False, params=[AP / "companion_guided.parm"]) as rb, \
+            rb.client("gcs") as c:
+        c.mav.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        assert _ack(c, mavlink.MAV_CMD_COMPONENT_ARM_DISARM).result == mavlink.MAV_RESULT_DENIED
+        assert c.wait(lambda m: m.get_type() == "STATUSTEXT" and "RC not found" in m.text) is not None
+
+
+@pytest.mark.parametrize("version", ["4.6", "4.5"])
+def test_streams_are_only_what_arducopter_has_and_intervals_are_capped(version: str) -> None:
+    with RunningBridge(autopilot="ardupilot", ardupilot_version=version, lockstep=False, params=AP_FILES) as rb, \
+            rb.client("offboard") as c:
+        for mid, want in ((mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAV_RESULT_DENIED),
+                          (mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS, mavlink.MAV_RESULT_DENIED),
+                          (mavlink.MAVLINK_MSG_ID_HIGHRES_IMU,
+                           mavlink.MAV_RESULT_ACCEPTED if version == "4.6" else mavlink.MAV_RESULT_DENIED),
+                          (mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, mavlink.MAV_RESULT_ACCEPTED)):
+            c.mav.command_long_send(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mid, 1000, 0, 0, 0, 0, 0)
+            assert _ack(c, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL).result == want, mid
+        # 1000 us asked, 0.8 x SCHED_LOOP_RATE (400 Hz) given
+        assert rb.bridge.streams.rates["offboard"]["SERVO_OUTPUT_RAW"] == pytest.approx(320.0)
+        c.mav.command_long_send(1, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                                0, 0, 0, 0, 0, 0)
+        av = c.wait(lambda m: m.get_type() == "AUTOPILOT_VERSION")
+        assert (av.flight_sw_version >> 16) & 0xFF == int(version.split(".")[1])
+
+
+def test_every_stream_the_ardupilot_profile_asks_for_is_one_the_personality_sends() -> None:
+    asked = {name for name, _ in (*POSE_STREAMS["ardupilot"], *ESTIMATOR_STREAMS["ardupilot"],
+                                  *UNUSED_STREAMS["ardupilot"])} | {ID_TO_NAME[RAW_IMU_ID]}
+    assert asked <= set(ardupilot("4.6").streams)
+    assert "HIGHRES_IMU" not in ardupilot("4.5").streams and "RAW_IMU" in ardupilot("4.5").streams
+
+
+def test_parameters_travel_cast_to_float_and_a_parm_file_loads_in_either_format(tmp_path) -> None:
+    f = tmp_path / "mp.parm"
+    f.write_text("# Mission Planner\nGUID_OPTIONS,8\nGUID_TIMEOUT,1.5\n")
+    store = ardupilot().make_params(load_vehicle(), [f])
+    assert store.get("GUID_OPTIONS") == 8 and store.get("GUID_TIMEOUT") == pytest.approx(1.5)
+    bad = tmp_path / "bad.parm"
+    bad.write_text("GUID_OPTIONS 8\nNO_SUCH_PARAM 1\n")
+    with pytest.raises(ParamError, match=r"bad.parm:2: NO_SUCH_PARAM: unknown parameter"):
+        load_parm(store, bad)
+    with RunningBridge(autopilot="ardupilot", lockstep=False, params=AP_FILES) as rb, rb.client("gcs") as c:
+        c.mav.param_request_read_send(1, 1, b"GUID_OPTIONS", -1)
+        pv = c.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "GUID_OPTIONS")
+        assert pv.param_value == 8.0  # the value itself, not its int32 bytes
+        assert struct.unpack("<i", struct.pack("<f", pv.param_value))[0] != 8
+
+
+def test_guid_timeout_levels_the_vehicle_and_holds_altitude_without_a_mode_change(vehicle: VehicleModel) -> None:
+    p = ardupilot()
+    params = p.make_params(vehicle, AP_FILES)
+    core = p.make_core(vehicle, params)
+    plant = make_plant("native", vehicle, ground_z_m=None)
+    s = plant.initial_state(position_m=(0.0, 0.0, 5.0))
+    core.start_airborne(0.0, s, 1e-3)
+    core.set_mode(0.0, 20)
+    hover = params.get("MOT_THST_HOVER")
+    rolls, vz = [], []
+    for k in range(3000):  # 0.4 rad/s of roll for 0.5 s (11 deg), then the companion falls silent
+        t = k * 1e-3
+        if t < 0.5:
+            core.offboard_setpoint(Setpoint(t, "rates", hover, rates=(0.4, 0.0, 0.0)))
+        s = plant.step_rotor(s, core.step(t, s, 1e-3), 1e-3)
+        if t >= 2.0:
+            rolls.append(quat_to_euler(s.attitude_q)[0])
+            vz.append(s.velocity_m_s[2])
+    timeout = params.get("GUID_TIMEOUT")  # 0.5 s in companion_guided.parm
+    assert any(e.kind == "failsafe" and "GUID_TIMEOUT" in e.text for e in core.events)
+    assert core.nav_state == "GUIDED_NOGPS" and timeout == pytest.approx(0.5)
+    # level again (the swinging arm rocks it about that), neither climbing nor sinking: measured mean
+    # roll 0.11 deg and |vz| up to 0.117 m/s over the last second; bounds 1 deg and 0.15 m/s
+    assert abs(math.degrees(sum(rolls) / len(rolls))) < 1.0 and max(abs(v) for v in vz) < 0.15
+
+
+def test_companion_flies_the_helix_on_the_ardupilot_personality_and_lands() -> None:
+    """The companion's ArduPilot profile against the personality in lockstep: pose from
+    LOCAL_POSITION_NED + ATTITUDE_QUATERNION, estimator on SERVO_OUTPUT_RAW, LAND at the end."""
+    from companion.mission import load_mission
+    from companion.service import CompanionService, ServiceConfig
+    with RunningBridge(autopilot="ardupilot", params=AP_FILES, lockstep_timeout_s=0.5) as rb:
+        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}", timeout_s=60.0, arm=True)
+        res = CompanionService(cfg, load_vehicle(), FIRMWARE_PARAMS / "controllers" / "ftc_rates_ta.toml",
+                               load_mission(FIRMWARE_PARAMS / "missions" / "helix.toml")).run()
+        summary = rb.stop()
+    assert res.exit_code == 0 and res.summary["profile"] == "ardupilot"
+    # measured over MAVLink (subprocesses): 21.4 / 13.9 / 13.6 mm; bound +40 % (threads share one GIL here)
+    assert max(res.summary["rmse_m"][:2]) < 0.030 and res.summary["rmse_m"][2] < 0.020, res.summary["rmse_m"]
+    assert res.summary["motor_outputs"]["samples"] > 1000 and not res.summary["alarms"]
+    assert [m["text"] for m in summary["mode_changes"]][-1].endswith("-> LAND (user request)")
