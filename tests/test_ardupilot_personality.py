@@ -133,7 +133,8 @@ def test_companion_flies_the_helix_on_the_ardupilot_personality_and_lands() -> N
                                load_mission(FIRMWARE_PARAMS / "missions" / "helix.toml")).run()
         summary = rb.stop()
     assert res.exit_code == 0 and res.summary["profile"] == "ardupilot"
-    # measured over MAVLink (subprocesses): 21.4 / 13.9 / 13.6 mm; bound +40 % (threads share one GIL here)
-    assert max(res.summary["rmse_m"][:2]) < 0.030 and res.summary["rmse_m"][2] < 0.020, res.summary["rmse_m"]
+    # lockstep is deterministic: 8.6 / 6.3 / 8.5 mm here and over subprocesses; bound +30 %
+    rmse = res.summary["rmse_m"]
+    assert rmse[0] < 0.0112 and rmse[1] < 0.0082 and rmse[2] < 0.0111, rmse
     assert res.summary["motor_outputs"]["samples"] > 1000 and not res.summary["alarms"]
     assert [m["text"] for m in summary["mode_changes"]][-1].endswith("-> LAND (user request)")
