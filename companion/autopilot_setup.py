@@ -25,9 +25,11 @@ from companion.control.allocation import ardupilot_torque_scale_nm, normalized_t
 from companion.control.derive import RateLoop, rate_loop_crossover_rad_s, warnings_for
 from companion.control.gains import Gains
 from companion.control.rates import RatesCascade, rates_stage_for
+from companion.link.autopilot import decode_flight_sw_version
 from companion.link.motor_outputs import MotorOutputReader
 from companion.vehicle import VehicleModel
 
+AUTOPILOT_VERSION_ID = 148
 RATE_AXES = ("MC_ROLLRATE", "MC_PITCHRATE", "MC_YAWRATE")
 RATE_MAX = ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX")
 # ArduPilot's caps on the angular velocity, deg/s, 0 = no cap (libraries/AC_AttitudeControl/AC_AttitudeControl.cpp)
@@ -44,6 +46,7 @@ class AutopilotSetup:
         self.motor_outputs, self.log = motor_outputs, log
         self.rate_params: dict[str, float] = {}  # the autopilot's MC_*RATE_P / _K, for the rates stage's c1
         self.guid_options_ok = False
+        self.version: tuple[int, int, int] | None = None  # AUTOPILOT_VERSION's flight software version
 
     def detect_profile(self, link: Any, m: Any, now: float) -> int | None:
         """PX4 or ArduPilot from the first HEARTBEAT (``--profile`` overrides), and the parameters read
@@ -64,6 +67,7 @@ class AutopilotSetup:
         self.log(f"{'PX4' if link.profile == 'px4' else 'ArduPilot'} autopilot "
                  + ("detected" if self.profile_choice == "auto" else "(--profile)"))
         outputs = self.outputs.set_profile(link.profile)
+        link.request_message(AUTOPILOT_VERSION_ID)
         if link.profile == "ardupilot":
             for pid in ("GUID_OPTIONS", *ATC_RATE_MAX, *ATC_RAT_P, *outputs):
                 link.params.read(pid, now)
@@ -71,6 +75,13 @@ class AutopilotSetup:
         for pid in ("MAV_FWDEXTSP", *RATE_MAX, *(f"{n}_{g}" for n in RATE_AXES for g in ("P", "K")), *outputs):
             link.params.read(pid, now)
         return None
+
+    def on_autopilot_version(self, profile: str | None, flight_sw_version: int) -> str:
+        """AUTOPILOT_VERSION: the version, kept (the stream manager names it when it falls back), and
+        what to log."""
+        self.version = decode_flight_sw_version(flight_sw_version)
+        name = "PX4" if profile == "px4" else "ArduPilot"
+        return f"{name} {'.'.join(str(x) for x in self.version)}"
 
     def on_param_value(self, link: Any, name: str, value: float, param_type: int) -> int | None:
         """One PARAM_VALUE: exit 2 on a setting the run cannot fly with, else None."""

@@ -136,6 +136,7 @@ class CompanionService:
 
     def _loop(self, link: AutopilotLink, wall0: float) -> int:
         next_hb = next_housekeeping = 0.0
+        hb_sample_t = -math.inf  # the autopilot's time at our last HEARTBEAT
         while True:
             now = time.monotonic()
             # the wall-clock work at most every HOUSEKEEPING_S (its bounds are 100 ms and more): on every
@@ -152,10 +153,15 @@ class CompanionService:
                 code = self._apply(link, self._wall_events(now))
                 if code is not None:
                     return code
-                if now >= next_hb:
+                # 1 Hz on the wall clock and on the autopilot's: a lockstep SITL running 8x real time
+                # would otherwise see one HEARTBEAT every 8 s of its time (ArduPilot's GCS failsafe
+                # watches this one: firmware_params/ardupilot/companion_guided.parm)
+                t_ap = self.machine.t_last
+                if now >= next_hb or (t_ap is not None and t_ap - hb_sample_t >= 1.0):
                     link.heartbeat()
                     link.conn.mav.timesync_send(0, self.timesync.request(time.monotonic_ns()))
                     next_hb = now + 1.0
+                    hb_sample_t = t_ap if t_ap is not None else hb_sample_t
             m = link.recv(HOUSEKEEPING_S)
             if m is not None:
                 code = self._on_message(link, m, now)
@@ -186,6 +192,9 @@ class CompanionService:
             return self._on_heartbeat(link, m, now)
         elif typ == "STATUSTEXT":
             self.log(self.machine.t_last, f"autopilot: {m.text}")
+        elif typ == "AUTOPILOT_VERSION" and self.setup.version is None:
+            self.log(self.machine.t_last, self.setup.on_autopilot_version(link.profile, m.flight_sw_version))
+            self.streams.autopilot_version = self.setup.version
         elif typ == "PARAM_VALUE":
             link.params.on_value(m.param_id, m.param_value, m.param_type)
             return self.setup.on_param_value(link, m.param_id, m.param_value, m.param_type)
@@ -327,6 +336,7 @@ class CompanionService:
             "controller": self.controller_name,
             "output": self.cfg.output,
             "profile": link.profile,
+            "autopilot_version": None if self.setup.version is None else ".".join(str(x) for x in self.setup.version),
             "mission": self.mission.name,
             "phase": self.machine.phase,
             "rmse_m": [math.sqrt(s / n) if n else None for s in tr.sq],

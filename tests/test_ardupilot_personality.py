@@ -138,3 +138,60 @@ def test_companion_flies_the_helix_on_the_ardupilot_personality_and_lands() -> N
     assert rmse[0] < 0.0112 and rmse[1] < 0.0082 and rmse[2] < 0.0111, rmse
     assert res.summary["motor_outputs"]["samples"] > 1000 and not res.summary["alarms"]
     assert [m["text"] for m in summary["mode_changes"]][-1].endswith("-> LAND (user request)")
+
+
+def test_companion_on_arducopter_45_names_the_version_and_reads_raw_imu() -> None:
+    """ArduCopter 4.5 has no HIGHRES_IMU: the companion says which version refused it, and reads RAW_IMU."""
+    from companion.mission import load_mission
+    from companion.service import CompanionService, ServiceConfig
+
+    with RunningBridge(autopilot="ardupilot", ardupilot_version="4.5", params=AP_FILES, lockstep=False) as rb:
+        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}", timeout_s=4.0, arm=False)
+        res = CompanionService(cfg, load_vehicle(), FIRMWARE_PARAMS / "controllers" / "ftc_rates_ta.toml",
+                               load_mission(FIRMWARE_PARAMS / "missions" / "helix.toml")).run()
+    events = " ".join(e["event"] for e in res.summary["events"])
+    assert res.summary["autopilot_version"] == "4.5.7"
+    assert "ArduPilot 4.5.7 has none (HIGHRES_IMU came with 4.6)" in events and "reads RAW_IMU instead" in events
+    assert res.summary["samples"]["RAW_IMU"]["taken"] > 100
+
+
+def test_gcs_failsafe_lands_when_the_companion_heartbeat_stops(vehicle: VehicleModel) -> None:
+    """companion_guided.parm: FS_GCS_ENABLE 5 watching SYSID_MYGCS 1 (the companion), 2 s: a dead
+    companion lands the vehicle instead of leaving it to drift after GUID_TIMEOUT."""
+    p = ardupilot()
+    params = p.make_params(vehicle, AP_FILES)
+    core = p.make_core(vehicle, params)
+    plant = make_plant("native", vehicle, ground_z_m=0.0)
+    s = plant.initial_state(position_m=(0.0, 0.0, 3.0))
+    core.start_airborne(0.0, s, 1e-3)
+    core.set_mode(0.0, 20)
+    hover = params.get("MOT_THST_HOVER")
+    landed_at = None
+    for k in range(20000):
+        t = k * 1e-3
+        if t < 1.0:  # the companion alive for 1 s: heartbeats and setpoints
+            core.offboard_setpoint(Setpoint(t, "rates", hover, rates=(0.0, 0.0, 0.0)))
+            if k % 100 == 0:
+                core.gcs_seen(t)
+        s = plant.step_rotor(s, core.step(t, s, 1e-3), 1e-3)
+        if not core.armed and landed_at is None:
+            landed_at = t
+            break
+    fs = [e for e in core.events if e.kind == "failsafe"]
+    assert [e.text.split(":")[0] for e in fs] == ["GUID_TIMEOUT", "GCS heartbeat lost (FS_GCS_ENABLE 5)"]
+    assert fs[1].t == pytest.approx(0.9 + 2.0, abs=0.01)  # the last heartbeat + FS_GCS_TIMEOUT
+    assert landed_at is not None and s.position_m[2] == 0.0  # LAND: down at LAND_SPEED, then disarmed
+
+
+def test_only_sysid_mygcs_heartbeats_feed_the_gcs_failsafe() -> None:
+    with RunningBridge(autopilot="ardupilot", lockstep=False, params=AP_FILES) as rb:
+        with rb.client("gcs") as gcs:  # a ground station, sysid 255: not what SYSID_MYGCS 1 watches
+            for _ in range(3):
+                gcs.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            gcs.wait(lambda m: m.get_type() == "HEARTBEAT")
+        assert rb.bridge.core.gcs_last_t is None
+        with rb.client("offboard", sysid=1, compid=191) as c:  # the companion
+            c.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            c.wait(lambda m: m.get_type() == "HEARTBEAT")
+            c.wait(lambda m: m.get_type() == "HEARTBEAT")
+        assert rb.bridge.core.gcs_last_t is not None

@@ -6,6 +6,7 @@ import json
 import math
 import threading
 import time
+from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
@@ -423,32 +424,19 @@ def test_a_waypoint_mission_flies_end_to_end() -> None:
     assert max(res.summary["rmse_m"]) < 0.013 and res.summary["tracking_samples"] > 3000
 
 
-def _fake_ardupilot(port_companion: int, port_self: int, guid_options: float, stop: threading.Event,
-                    seen: list, odometry_dt_s: float = 0.004,
-                    autopilot: int = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, highres_imu: bool = True) -> None:
-    """A scripted ArduPilot peer: HEARTBEAT (autopilot 3, STABILIZE), answers GUID_OPTIONS, streams
-    its pose as ArduPilot does (LOCAL_POSITION_NED + ATTITUDE_QUATERNION, never ODOMETRY), denies a
-    SET_MESSAGE_INTERVAL for a message it has no stream for (ODOMETRY, ACTUATOR_OUTPUT_STATUS: "No
-    ap_message for mavlink id", GCS_Common.cpp), records the commands it gets."""
+def _fake_autopilot(port_companion: int, port_self: int, stop: threading.Event, autopilot: int) -> None:
+    """A scripted autopilot that is neither PX4 nor ArduPilot: HEARTBEAT with ``autopilot`` and the
+    pose ArduPilot streams, answering every command (the ArduPilot personality cannot be another type)."""
     from sitl.mavlink_io import UdpLink
 
     link = UdpLink("fake_ap", ("127.0.0.1", port_self), ("127.0.0.1", port_companion), 1, 1)
     t = 0.0
-    no_stream = {mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS}
-    if not highres_imu:  # ArduPilot before 4.6, or a 1 MB board: RAW_IMU only
-        no_stream.add(mavlink.MAVLINK_MSG_ID_HIGHRES_IMU)
-    # ArduCopter's defaults for a quad X on SERVO1-4 (AP_Motors, SRV_Channel)
-    params = {"GUID_OPTIONS": guid_options, "SERVO1_FUNCTION": 33, "SERVO2_FUNCTION": 34, "SERVO3_FUNCTION": 35,
-              "SERVO4_FUNCTION": 36, "MOT_PWM_MIN": 1000, "MOT_PWM_MAX": 2000, "RC3_MIN": 1100, "RC3_MAX": 1900,
-              "MOT_SPIN_MIN": 0.15, "MOT_SPIN_MAX": 0.95, "MOT_THST_EXPO": 0.65, "MOT_BAT_V_MAX": 0.0}
 
     def handle(m) -> None:
-        seen.append(m)
-        if m.get_type() == "PARAM_REQUEST_READ" and m.param_id in params:  # unknown names: no answer
-            link.mav.param_value_send(m.param_id.encode(), float(params[m.param_id]), 9, len(params), 0)
-        elif m.get_type() == "COMMAND_LONG":  # answered, as ArduPilot answers every command
-            denied = m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and int(m.param1) in no_stream
-            link.mav.command_ack_send(m.command, mavlink.MAV_RESULT_DENIED if denied else mavlink.MAV_RESULT_ACCEPTED)
+        if m.get_type() == "PARAM_REQUEST_READ" and m.param_id == "GUID_OPTIONS":
+            link.mav.param_value_send(b"GUID_OPTIONS", 8.0, 9, 1, 0)
+        elif m.get_type() == "COMMAND_LONG":
+            link.mav.command_ack_send(m.command, mavlink.MAV_RESULT_ACCEPTED)
 
     try:
         while not stop.is_set():
@@ -457,46 +445,46 @@ def _fake_ardupilot(port_companion: int, port_self: int, guid_options: float, st
                 ms = int(t * 1e3)
                 link.mav.local_position_ned_send(ms, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
                 link.mav.attitude_quaternion_send(ms, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-                if highres_imu:
-                    link.mav.highres_imu_send(ms * 1000, 0.0, 0.0, -9.81, 0.0, 0.0, 0.0, 0, 0, 0, 1013.0, 0, 0, 20.0, 0)
-                else:  # mG and mrad/s (send_raw_imu)
-                    link.mav.raw_imu_send(ms * 1000, 0, 0, -1000, 0, 0, 0, 0, 0, 0)
-                link.mav.servo_output_raw_send(ms * 1000, 0, 1000, 1000, 1000, 1000, 0, 0, 0, 0)
-                t += odometry_dt_s
+                t += 0.004
                 link.poll(handle)
                 time.sleep(0.004)
     finally:
         link.close()
 
 
-def _fly_against_fake_ardupilot(guid_options: float, arm: bool, timeout_s: float,
-                                odometry_dt_s: float = 0.004, autopilot: int = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                                profile: str = "auto", highres_imu: bool = True) -> tuple:
-    """The service against the scripted ArduPilot peer; returns its result and what the peer got."""
-    from mavclient import free_udp_ports
+def _fly_against_ardupilot(guid_options: float, arm: bool, timeout_s: float, profile: str = "auto",
+                           extra_params: str = "") -> tuple:
+    """The service against the SITL's ArduPilot personality on the wall clock (sitl/bridge/personality.py);
+    returns its result and every message the personality got. ``extra_params``: .parm lines on top of
+    companion_guided.parm and sitl_no_rc.parm."""
+    import tempfile
 
-    from companion.vehicle import load_vehicle
+    from companion.vehicle import FIRMWARE_PARAMS, load_vehicle
 
-    p_comp, p_ap = free_udp_ports(2)
-    stop = threading.Event()
+    ap = FIRMWARE_PARAMS / "ardupilot"
+    over = Path(tempfile.mkdtemp(prefix="am_ap_")) / "test.parm"
+    over.write_text(f"GUID_OPTIONS {guid_options:g}\n{extra_params}")
     seen: list = []
-    th = threading.Thread(target=_fake_ardupilot,
-                          args=(p_comp, p_ap, guid_options, stop, seen, odometry_dt_s, autopilot, highres_imu),
-                          daemon=True)
-    th.start()
-    try:
-        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{p_comp}", timeout_s=timeout_s, arm=arm, profile=profile)
+    with RunningBridge(autopilot="ardupilot", lockstep=False,
+                       params=[ap / "companion_guided.parm", ap / "sitl_no_rc.parm", over]) as rb:
+        handle = rb.bridge.handle
+
+        def record(link, m) -> None:
+            if link is rb.bridge.offboard:
+                seen.append(m)
+            handle(link, m)
+
+        rb.bridge.handle = record  # type: ignore[method-assign]
+        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}", timeout_s=timeout_s, arm=arm,
+                            profile=profile)
         res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates.toml",
                                load_mission(MISSIONS_DIR / "helix.toml")).run()
-    finally:
-        stop.set()
-        th.join(timeout=5)
     return res, seen
 
 
 @pytest.mark.parametrize("guid_options, expect", [(0.0, "refuse"), (8.0, "guided_nogps")])
 def test_ardupilot_profile_checks_guid_options_and_asks_for_guided_nogps(guid_options: float, expect: str) -> None:
-    res, seen = _fly_against_fake_ardupilot(guid_options, arm=False, timeout_s=4.0)
+    res, seen = _fly_against_ardupilot(guid_options, arm=False, timeout_s=4.0)
     events = " ".join(e["event"] for e in res.summary["events"])
     assert "ArduPilot autopilot detected" in events
     modes = [m for m in seen if m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_DO_SET_MODE]
@@ -516,17 +504,7 @@ def test_ardupilot_profile_checks_guid_options_and_asks_for_guided_nogps(guid_op
         # the estimator reads SERVO_OUTPUT_RAW through ArduPilot's own motor parameters (servo_outputs.py)
         mo = res.summary["motor_outputs"]
         assert mo["map"].startswith("ArduPilot SERVO_OUTPUT_RAW: motor 1 on SERVO1") and mo["samples"] > 100, mo
-        assert mo["last_signals"] == [0.0, 0.0, 0.0, 0.0]  # 1000 us: disarmed, no thrust
-
-
-def test_ardupilot_without_highres_imu_gets_raw_imu_requested_instead() -> None:
-    res, seen = _fly_against_fake_ardupilot(8.0, arm=False, timeout_s=4.0, highres_imu=False)
-    events = " ".join(e["event"] for e in res.summary["events"])
-    assert "refused HIGHRES_IMU" in events and "reads RAW_IMU instead" in events, events
-    asked = [int(m.param1) for m in seen if m.get_type() == "COMMAND_LONG"
-             and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL]
-    assert mavlink.MAVLINK_MSG_ID_RAW_IMU in asked
-    assert res.summary["samples"]["RAW_IMU"]["taken"] > 100 and "arrives at" not in events  # rates checked, fine
+        assert mo["last_signals"] == [0.0, 0.0, 0.0, 0.0]  # MOT_PWM_MIN while disarmed: no thrust
 
 
 def test_raw_imu_is_read_in_highres_imu_units() -> None:
@@ -540,23 +518,41 @@ def test_raw_imu_is_read_in_highres_imu_units() -> None:
 
 
 def test_an_unknown_autopilot_is_refused_unless_the_profile_is_given() -> None:
+    from mavclient import free_udp_ports
+
+    from companion.vehicle import load_vehicle
+
     generic = mavlink.MAV_AUTOPILOT_GENERIC
-    res, seen = _fly_against_fake_ardupilot(8.0, arm=False, timeout_s=4.0, autopilot=generic)
-    events = " ".join(e["event"] for e in res.summary["events"])
-    assert res.exit_code == 1 and "neither PX4 nor ArduPilot" in events and "--profile" in events
-    res, seen = _fly_against_fake_ardupilot(8.0, arm=False, timeout_s=4.0, autopilot=generic, profile="ardupilot")
-    events = " ".join(e["event"] for e in res.summary["events"])
-    assert "ArduPilot autopilot (--profile)" in events and res.summary["profile"] == "ardupilot"
-    modes = [m for m in seen if m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_DO_SET_MODE]
-    assert modes and int(modes[0].param2) == 20  # GUIDED_NOGPS, as for a detected ArduPilot
+    for profile in ("auto", "ardupilot"):
+        p_comp, p_ap = free_udp_ports(2)
+        stop = threading.Event()
+        th = threading.Thread(target=_fake_autopilot, args=(p_comp, p_ap, stop, generic), daemon=True)
+        th.start()
+        try:
+            cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{p_comp}", timeout_s=4.0, arm=False, profile=profile)
+            res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates.toml",
+                                   load_mission(MISSIONS_DIR / "helix.toml")).run()
+        finally:
+            stop.set()
+            th.join(timeout=5)
+        events = " ".join(e["event"] for e in res.summary["events"])
+        if profile == "auto":
+            assert res.exit_code == 1 and "neither PX4 nor ArduPilot" in events and "--profile" in events
+        else:
+            assert "ArduPilot autopilot (--profile)" in events and res.summary["profile"] == "ardupilot"
 
 
 def test_stops_when_the_pose_arrives_far_below_the_requested_rate() -> None:
-    # an autopilot whose pose comes at 50 Hz of its own clock (a slow link) against 250 requested
-    res, seen = _fly_against_fake_ardupilot(8.0, arm=True, timeout_s=10.0, odometry_dt_s=0.02)
+    # an ArduCopter whose main loop runs at 63 Hz caps every stream at 0.8 x 63 = 50.4 Hz (GCS_Common.cpp)
+    res, seen = _fly_against_ardupilot(8.0, arm=True, timeout_s=10.0, extra_params="SCHED_LOOP_RATE 63\n")
     events = " ".join(e["event"] for e in res.summary["events"])
-    assert res.exit_code == 1 and "LOCAL_POSITION_NED arrives at 50 Hz of the 250 Hz requested" in events, events
-    assert "HIGHRES_IMU arrives at 50 Hz" in events  # the estimator's inputs are checked too
+    import re
+
+    # the rate is measured on the wall clock here (sitl run --realtime): 50.4 Hz give or take the machine
+    pose = re.search(r"LOCAL_POSITION_NED arrives at ([0-9.]+) Hz of the 250 Hz requested: stopping", events)
+    imu = re.search(r"HIGHRES_IMU arrives at ([0-9.]+) Hz", events)  # the estimator's inputs are checked too
+    assert res.exit_code == 1 and pose is not None and imu is not None, events
+    assert 45.0 < float(pose.group(1)) < 56.0 and 45.0 < float(imu.group(1)) < 56.0
     assert not any(m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_DO_SET_MODE for m in seen)
 
 

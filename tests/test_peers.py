@@ -83,3 +83,41 @@ def test_mavproxy_downloads_all_parameters_and_changes_mode(tmp_path: Path) -> N
         sitl.wait(timeout=10)
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert any("AUTO_LAND" in e["text"] for e in summary["mode_changes"])
+
+
+@pytest.mark.skipif(not Path(MAVPROXY).exists(), reason="MAVProxy not installed (pip install mavproxy)")
+def test_mavproxy_against_the_ardupilot_personality_downloads_parameters_changes_mode_and_arms(tmp_path: Path) -> None:
+    """Issue #13 item 4: MAVProxy takes the personality for an ArduCopter (its mode names, its
+    parameters), downloads every parameter, switches to GUIDED_NOGPS by name and arms."""
+    from companion.vehicle import FIRMWARE_PARAMS
+    from sitl.autopilot.ardupilot_params import ardupilot_store
+
+    ap = FIRMWARE_PARAMS / "ardupilot"
+    ob, ob_remote, gcs, gcs_remote = free_udp_ports(4)
+    sitl = subprocess.Popen(
+        [sys.executable, "-m", "sitl.cli", "run", "--autopilot", "ardupilot", "--realtime", "--duration", "90",
+         "--params", str(ap / "companion_guided.parm"), "--params", str(ap / "sitl_no_rc.parm"),
+         "--offboard-port", str(ob), "--offboard-remote-port", str(ob_remote), "--gcs-port", str(gcs),
+         "--gcs-remote-port", str(gcs_remote), "--summary-json", str(tmp_path / "summary.json")],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    common = [f"--master=udpin:127.0.0.1:{gcs_remote}", "--non-interactive", f"--state-basedir={tmp_path}"]
+    try:
+        out = _mavproxy_until([*common, "--default-modules=param"], re.compile(r"Saved \d+ parameters"), 40)
+        got = re.search(r"Received (\d+) parameters", out)
+        assert got is not None, out[-2000:]
+        assert int(got.group(1)) == len(ardupilot_store())
+        saved = (tmp_path / "mav.parm").read_text()
+        assert re.search(r"^GUID_OPTIONS\s+8", saved, re.M) and re.search(r"^FS_THR_ENABLE\s+0", saved, re.M)
+        interactive = [f"--master=udpin:127.0.0.1:{gcs_remote}", f"--state-basedir={tmp_path}",
+                       "--default-modules=mode,arm"]
+        out = _mavproxy_until(interactive, re.compile(r"GUIDED_NOGPS"), 30, ("Detected vehicle", "mode GUIDED_NOGPS"))
+        assert "GUIDED_NOGPS" in out, out[-2000:]
+        out = _mavproxy_until(interactive, re.compile(r"ARMED"), 30, ("GUIDED_NOGPS", "arm throttle"))
+        assert "ARMED" in out, out[-2000:]
+    finally:
+        sitl.terminate()
+        sitl.wait(timeout=10)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["autopilot"] == "ardupilot"
+    assert any("GUIDED_NOGPS" in e["text"] for e in summary["mode_changes"])
+    assert any(e["kind"] == "arm" for e in summary["arming"])

@@ -77,8 +77,9 @@ def test_the_companion_flies_and_hands_back_with_every_commands_and_param_reads_
     res, counts = _fly_through_relay(1.0, {"lockstep": True}, drop_first_command=True)
     s = res.summary
     assert res.exit_code == 0 and s["phase"] == "done", [e["event"] for e in s["events"]]
-    # every distinct command lost once and resent: 6 stream intervals, OFFBOARD, arm, AUTO.LAND
-    assert counts["to_client"]["commands_dropped"] == 9
+    # every distinct command lost once and resent: the AUTOPILOT_VERSION request, 6 stream intervals,
+    # OFFBOARD, arm, AUTO.LAND
+    assert counts["to_client"]["commands_dropped"] == 10
     assert s["commands"]["resends"] >= counts["to_client"]["commands_dropped"] and s["commands"]["timeouts"] == 0
     # and every parameter read lost once (the parameters the run reads at start) and read again
     from companion.link.motor_outputs import motor_output_param_names

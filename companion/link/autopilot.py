@@ -65,6 +65,12 @@ def decode_odometry(m: Any) -> VehicleState | None:
     return VehicleState(m.time_usec * 1e-6, pos, (vel[0], vel[1], vel[2]), q, rates)
 
 
+def decode_flight_sw_version(v: int) -> tuple[int, int, int]:
+    """AUTOPILOT_VERSION.flight_sw_version: major << 24 | minor << 16 | patch << 8 | release type (PX4
+    and ArduPilot both fill it so)."""
+    return ((v >> 24) & 0xFF, (v >> 16) & 0xFF, (v >> 8) & 0xFF)
+
+
 class ImuSample(NamedTuple):
     """An IMU sample as HIGHRES_IMU carries it: FRD, m/s^2 (specific force) and rad/s."""
 
@@ -178,6 +184,10 @@ class AutopilotLink:
     def request_interval(self, msg_id: int, hz: float, on_done: Callable[[CommandWork], None] | None = None) -> None:
         self._command(mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz if hz > 0 else -1,
                       on_done=on_done)
+
+    def request_message(self, msg_id: int) -> None:
+        """MAV_CMD_REQUEST_MESSAGE (e.g. AUTOPILOT_VERSION, 148), resent until its ACK."""
+        self._command(mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, msg_id)
 
     def set_mode_offboard(self) -> None:
         self._command(mavutil.mavlink.MAV_CMD_DO_SET_MODE, mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,

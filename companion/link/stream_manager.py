@@ -51,6 +51,7 @@ class StreamManager:
         self.requested = False
         self.pose_streams: tuple[str, ...] = ("ODOMETRY",)  # the profile's (set by request)
         self.estimator_streams: tuple[str, ...] = ("HIGHRES_IMU", "ACTUATOR_OUTPUT_STATUS")
+        self.autopilot_version: tuple[int, int, int] | None = None  # from AUTOPILOT_VERSION, when it came
         self._link: Any = None
         self._profile = "px4"
         self.refused: str | None = None  # the autopilot refused a pose stream: the run cannot fly
@@ -106,8 +107,14 @@ class StreamManager:
 
     def _fall_back_to_raw_imu(self, hz: float, result: int) -> None:
         """ArduPilot before 4.6 (or on a 1 MB board) has no HIGHRES_IMU: RAW_IMU instead (same rate)."""
-        self.log(f"autopilot refused HIGHRES_IMU (result {result}): ArduPilot before 4.6 or a 1 MB board; "
-                 "the estimator reads RAW_IMU instead")
+        v = self.autopilot_version
+        if v is None:
+            why = "ArduPilot before 4.6 or a 1 MB board"
+        elif v < (4, 6, 0):
+            why = f"ArduPilot {v[0]}.{v[1]}.{v[2]} has none (HIGHRES_IMU came with 4.6)"
+        else:
+            why = f"ArduPilot {v[0]}.{v[1]}.{v[2]} on a board without it (1 MB flash)"
+        self.log(f"autopilot refused HIGHRES_IMU (result {result}): {why}; the estimator reads RAW_IMU instead")
         self.estimator_streams = tuple("RAW_IMU" if n == "HIGHRES_IMU" else n for n in self.estimator_streams)
         self._settled = None  # the rates are measured again once this request is answered too
         self._pending += 1

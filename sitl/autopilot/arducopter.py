@@ -96,6 +96,10 @@ class ArduCopterCore:
         self.hold_pos = (0.0, 0.0, 0.0)
         self.landed_since: float | None = None
         self._timed_out = False
+        self.gcs_last_t: float | None = None  # the last HEARTBEAT from SYSID_MYGCS (None: never seen)
+        self._vz_int = 0.0  # the vertical velocity loop's integral [m/s/s]
+        self._dt = 1e-3
+        self.failsafe_gcs = False
 
     def apply_params(self) -> None:
         p = self.params
@@ -120,6 +124,32 @@ class ArduCopterCore:
         self._say(MAV_SEVERITY_CRITICAL, text)
         return False, text
 
+    def gcs_seen(self, t: float) -> None:
+        """A HEARTBEAT from SYSID_MYGCS at sim time t (``GCS_MAVLINK::handle_heartbeat``)."""
+        self.gcs_last_t = t
+        if self.failsafe_gcs:  # failsafe_gcs_off_event: cleared, the mode stays as the failsafe left it
+            self.failsafe_gcs = False
+            self._event("failsafe_clear", "GCS heartbeat regained")
+
+    def _gcs_failsafe(self, t: float) -> None:
+        """``Copter::failsafe_gcs_check`` (events.cpp): FS_GCS_TIMEOUT without SYSID_MYGCS's HEARTBEAT,
+        once one has been seen; FS_GCS_ENABLE 5 and 7 land, 1/3/4/6 return (RTL is not built here:
+        LAND, as ArduPilot's RTL-or-land falls back without a position)."""
+        action = int(self.params.get("FS_GCS_ENABLE"))
+        if action == 0 or self.gcs_last_t is None or self.failsafe_gcs or not self.armed:
+            return
+        if t - self.gcs_last_t <= self.params.get("FS_GCS_TIMEOUT"):
+            return
+        self.failsafe_gcs = True
+        self._say(MAV_SEVERITY_CRITICAL, "Failsafe: GCS, Land")
+        self._event("failsafe", f"GCS heartbeat lost (FS_GCS_ENABLE {action}): LAND")
+        if self.nav_state != "LAND":
+            self._event("mode", f"{self.nav_state} -> LAND (GCS failsafe)")
+            self.nav_state = self.user_mode = "LAND"
+            self._vz_int = 0.0
+            if self._state is not None:
+                self.hold_pos = self._state.position_m
+
     def heartbeat_mode(self) -> int:
         return COPTER_MODES[self.nav_state]
 
@@ -139,6 +169,7 @@ class ArduCopterCore:
         if name != self.nav_state:
             self._event("mode", f"{self.nav_state} -> {name} (user request)")
             self.nav_state = self.user_mode = name
+            self._vz_int = 0.0
             if self._state is not None:
                 self.hold_pos = self._state.position_m
             if name == "GUIDED_NOGPS":
@@ -190,10 +221,11 @@ class ArduCopterCore:
 
     def step(self, t: float, state: Any, dt: float) -> list[float]:
         """One loop at sim time t with the (true) vehicle state; returns the plant's motor signals."""
-        self.t, self._state = t, state
+        self.t, self._state, self._dt = t, state, dt
         if self.params.changed:
             self.params.drain_changes()
             self.apply_params()
+        self._gcs_failsafe(t)
         self._land_and_disarm(t, state, dt)
         if not self.armed:
             self.rate.reset()
@@ -263,7 +295,11 @@ class ArduCopterCore:
             ax = 1.0 * (max(-2.0, min(2.0, 1.0 * (self.hold_pos[0] - pos[0]))) - vel[0])
             ay = 1.0 * (max(-2.0, min(2.0, 1.0 * (self.hold_pos[1] - pos[1]))) - vel[1])
         vz_sp = climb_m_s if climb_m_s is not None else max(-1.0, min(1.0, self.hold_pos[2] - pos[2]))
-        az = 3.0 * (vz_sp - vel[2])
+        # PI on the climb rate (AC_PosControl's vertical velocity loop has an I term): on the ground the
+        # descent demand winds the throttle down, which the land detector needs (motors at their low limit)
+        ev = vz_sp - vel[2]
+        self._vz_int = min(0.5 * g, max(-g, self._vz_int + 2.0 * ev * self._dt))
+        az = 3.0 * ev + self._vz_int
         fz = max(0.2 * g, az + g)
         tilt = math.radians(30.0)
         nxy = math.hypot(ax, ay)
@@ -286,7 +322,10 @@ class ArduCopterCore:
         acc = math.sqrt(sum(((s.velocity_m_s[i] - a[i]) / dt) ** 2 for i in range(3))) if dt > 0 else 0.0
         self._last_v = s.velocity_m_s
         was = self.land.landed
-        self.land.update(self.armed, m.throttle_lower or m.throttle_out <= 0.05, self.thrust_sp, self.hover,
+        # the motors at their low limit: the mixer's throttle_lower, or the throttle under a quarter of
+        # hover (AC_PosControl's output floor, where the descent demand pins it on the ground)
+        low = m.throttle_lower or m.throttle_out <= 0.25 * self.hover
+        self.land.update(self.armed, low, self.thrust_sp, self.hover,
                          s.velocity_m_s[2], acc, dt)
         if not self.armed:
             return

@@ -254,6 +254,9 @@ class Bridge:
         if mid in (mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, mavlink.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET):
             if self._for_us(m):
                 self._on_setpoint(m)
+        elif mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT and self.personality.name == "ardupilot":
+            if m.get_srcSystem() == int(self.params.get("SYSID_MYGCS")):
+                self.core.gcs_seen(self.t)  # what ArduPilot's GCS failsafe watches
         elif mid == mavlink.MAVLINK_MSG_ID_TIMESYNC:
             if m.tc1 == 0:  # a request: answer with sim time
                 # tc1 = 0 would make the reply look like a request: at boot (t = 0) say 1 ns
