@@ -204,6 +204,9 @@ class CompanionService:
                 link.conn.mav.timesync_send(time.monotonic_ns(), answer)
         elif typ == "EXTENDED_SYS_STATE":
             self.machine.on_landed_state(m.landed_state)
+        elif typ == "ESC_TELEMETRY_1_TO_4" and self.machine.t_last is not None:
+            # ArduPilot's has no time stamp: it is of the latest pose sample (sent in the same loop)
+            self.outputs.on_esc_status(0, int(self.machine.t_last * 1e6), m.rpm)
         elif typ in ESTIMATOR_INPUTS and self.streams.take(typ, m.time_usec):
             # (reordered or duplicated samples never reach the estimator)
             if typ == "ESC_STATUS":

@@ -195,3 +195,23 @@ def test_only_sysid_mygcs_heartbeats_feed_the_gcs_failsafe() -> None:
             c.wait(lambda m: m.get_type() == "HEARTBEAT")
             c.wait(lambda m: m.get_type() == "HEARTBEAT")
         assert rb.bridge.core.gcs_last_t is not None
+
+
+def test_esc_telemetry_1_to_4_carries_the_rotor_speeds_and_the_companion_reads_it(tmp_path) -> None:
+    """With max_rpm in the vehicle file the personality streams ArduPilot's ESC_TELEMETRY_1_TO_4 (rpm,
+    no time stamp); the companion asks for it and takes each report as of the latest pose sample."""
+    from companion.mission import load_mission
+    from companion.service import CompanionService, ServiceConfig
+    from companion.vehicle import DEFAULT_VEHICLE
+
+    text = DEFAULT_VEHICLE.read_text().replace("thr_mdl_fac = 0.0", "thr_mdl_fac = 0.0\nmax_rpm = 9000.0", 1)
+    vfile = tmp_path / "vehicle_rpm.toml"
+    vfile.write_text(text)
+    with RunningBridge(autopilot="ardupilot", lockstep=False, params=AP_FILES, vehicle=vfile) as rb:
+        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}", timeout_s=4.0, arm=False)
+        res = CompanionService(cfg, load_vehicle(vfile), FIRMWARE_PARAMS / "controllers" / "ftc_rates_ta.toml",
+                               load_mission(FIRMWARE_PARAMS / "missions" / "helix.toml")).run()
+        msg = rb.bridge.build("ESC_TELEMETRY_1_TO_4")  # (the test client's common dialect cannot decode it)
+    assert list(msg.rpm) == [0, 0, 0, 0]  # disarmed
+    assert res.summary["motor_outputs"]["esc_reports"] > 100
+    assert res.summary["stream_rates_hz"]["ESC_TELEMETRY_1_TO_4"] > 200

@@ -22,6 +22,10 @@ HIGHRES_IMU_ID = 105
 ACTUATOR_OUTPUT_STATUS_ID = 375
 ATTITUDE_ID, ATTITUDE_QUATERNION_ID, LOCAL_POSITION_NED_ID, SERVO_OUTPUT_RAW_ID = 30, 31, 32, 36
 RAW_IMU_ID = 27  # ArduPilot's IMU stream before 4.6 (HIGHRES_IMU only from 4.6, on boards over 1 MB flash)
+ESC_TELEMETRY_1_TO_4_ID = 11030  # ArduPilot's ESC telemetry (ardupilotmega.xml): rpm of ESCs 1-4, no time stamp
+# the measured rotor speeds, on a vehicle whose file gives max_rpm: PX4's ESC_STATUS, ArduPilot's own message
+ESC_STREAMS = {"px4": (("ESC_STATUS", ESC_STATUS_ID),),
+               "ardupilot": (("ESC_TELEMETRY_1_TO_4", ESC_TELEMETRY_1_TO_4_ID),)}
 # the pose: PX4 sends ODOMETRY; ArduPilot cannot (not in its streamable messages, GCS_Common.cpp), its
 # pose is LOCAL_POSITION_NED + ATTITUDE_QUATERNION (companion/link/pose.py)
 POSE_STREAMS = {"px4": (("ODOMETRY", ODOMETRY_ID),),
@@ -35,7 +39,7 @@ UNUSED_STREAMS = {"px4": (("ATTITUDE", ATTITUDE_ID), ("ATTITUDE_QUATERNION", ATT
                           ("LOCAL_POSITION_NED", LOCAL_POSITION_NED_ID)),
                   "ardupilot": (("ATTITUDE", ATTITUDE_ID),)}
 COUNTED = ("ODOMETRY", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "HIGHRES_IMU", "ACTUATOR_OUTPUT_STATUS",
-           "SERVO_OUTPUT_RAW", "RAW_IMU")
+           "SERVO_OUTPUT_RAW", "RAW_IMU", "ESC_TELEMETRY_1_TO_4")
 
 
 class StreamManager:
@@ -72,7 +76,7 @@ class StreamManager:
         self._link, self._profile = link, profile
         self.pose_streams = tuple(n for n, _ in POSE_STREAMS[profile])
         self.estimator_streams = tuple(n for n, _ in ESTIMATOR_STREAMS[profile])
-        esc = (("ESC_STATUS", ESC_STATUS_ID),) if self.with_esc_status and profile == "px4" else ()
+        esc = ESC_STREAMS[profile] if self.with_esc_status else ()
         for name, mid, rate in (*((n, i, hz) for n, i in (*POSE_STREAMS[profile], *ESTIMATOR_STREAMS[profile], *esc)),
                                 *((n, i, 0.0) for n, i in UNUSED_STREAMS[profile])):
             link.request_interval(mid, rate, on_done=self._answer(name, rate))

@@ -9,7 +9,8 @@ mode number in custom_mode, base_mode CUSTOM_MODE_ENABLED | STABILIZE | GUIDED (
 SAFETY_ARMED (``GCS_MAVLINK_Copter::base_mode``); a SET_MESSAGE_INTERVAL for a message without an
 ``ap_message`` is MAV_RESULT_DENIED ("No ap_message for mavlink id", ``GCS_Common.cpp``
 ``handle_command_set_message_interval``), and intervals faster than 0.8 x SCHED_LOOP_RATE are capped
-there (4.6); no ODOMETRY, ACTUATOR_OUTPUT_STATUS or ESC_STATUS streams; HIGHRES_IMU only from 4.6
+there (4.6); no ODOMETRY, ACTUATOR_OUTPUT_STATUS or ESC_STATUS streams, ESC_TELEMETRY_1_TO_4 instead
+(rpm where the ESCs report it: here with ``max_rpm`` in the vehicle file, ``AP_ESC_Telem``); HIGHRES_IMU only from 4.6
 (``--ardupilot-version 4.5`` leaves it out); PARAM_VALUE carries the value cast to float, not
 byte-wise; arming is forced with param2 = 2989 (``AP_Arming::MAGIC_FORCE_ARM_VALUE``).
 """
@@ -40,7 +41,7 @@ PX4_STREAMS = ("ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "ODOMETR
 AP_ONBOARD = {"ATTITUDE": 4.0, "SYS_STATUS": 2.0, "EXTENDED_SYS_STATE": 2.0}
 AP_GCS = {"ATTITUDE": 4.0, "LOCAL_POSITION_NED": 4.0, "SYS_STATUS": 2.0, "EXTENDED_SYS_STATE": 2.0}
 AP_STREAMS_46 = ("ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "HIGHRES_IMU", "RAW_IMU",
-                 "SERVO_OUTPUT_RAW", "SYS_STATUS", "EXTENDED_SYS_STATE", "ATTITUDE_TARGET")
+                 "SERVO_OUTPUT_RAW", "SYS_STATUS", "EXTENDED_SYS_STATE", "ATTITUDE_TARGET", "ESC_TELEMETRY_1_TO_4")
 ARDUPILOT_VERSIONS = {"4.6": (4, 6, 0), "4.5": (4, 5, 7)}
 
 

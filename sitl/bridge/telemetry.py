@@ -13,6 +13,8 @@ import math
 import random
 from typing import Any
 
+from pymavlink.dialects.v20 import ardupilotmega  # ESC_TELEMETRY_1_TO_4 is ArduPilot's own message
+
 from companion.link import frames
 from companion.link.dialect import ESC_STATUS_ID
 from companion.rotation import quat_to_euler, world_to_body
@@ -32,7 +34,7 @@ STREAMABLE = {"ATTITUDE": mavlink.MAVLINK_MSG_ID_ATTITUDE,
               "EXTENDED_SYS_STATE": mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
               "ACTUATOR_OUTPUT_STATUS": mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS,
               "ATTITUDE_TARGET": mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET, "TIMESYNC": mavlink.MAVLINK_MSG_ID_TIMESYNC,
-              "ESC_STATUS": ESC_STATUS_ID}
+              "ESC_STATUS": ESC_STATUS_ID, "ESC_TELEMETRY_1_TO_4": ardupilotmega.MAVLINK_MSG_ID_ESC_TELEMETRY_1_TO_4}
 ID_TO_NAME = {v: k for k, v in STREAMABLE.items()}
 
 
@@ -92,7 +94,7 @@ class TelemetryEncoder:
     def publishes(self, name: str) -> bool:
         """PX4 sends nothing on a stream whose topic nobody publishes (``get_size()`` 0): here ESC_STATUS
         without ESC telemetry (no ``max_rpm`` in the vehicle file)."""
-        return name != "ESC_STATUS" or self.vehicle.rotors.max_rpm is not None
+        return name not in ("ESC_STATUS", "ESC_TELEMETRY_1_TO_4") or self.vehicle.rotors.max_rpm is not None
 
     def heartbeat(self, core: Any) -> Any:
         return personality.heartbeat(self.personality, core)
@@ -148,6 +150,10 @@ class TelemetryEncoder:
         if name == "ESC_STATUS":
             rpm = esc_rpm(s.motor_signal, self.vehicle.rotors, core.armed)
             return ESC_STATUS(0, t_us, rpm, [16.8] * 4, [0.0] * 4)
+        if name == "ESC_TELEMETRY_1_TO_4":  # ArduPilot's: rpm (uint16), 16.80 V, no time stamp
+            rpm = [min(65535, max(0, r)) for r in esc_rpm(s.motor_signal, self.vehicle.rotors, core.armed)]
+            return ardupilotmega.MAVLink_esc_telemetry_1_to_4_message([30] * 4, [1680] * 4, [0] * 4, [0] * 4, rpm,
+                                                                      [0] * 4)
         if name == "ATTITUDE_TARGET":
             sp_rates = frames.flu_to_frd(core.rates_sp)
             return mavlink.MAVLink_attitude_target_message(t_ms, 0, frames.quat_internal_to_ned(core.q_sp),
