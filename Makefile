@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-peers lint bench crosscheck tune clean
+.PHONY: demo demo-ardupilot test test-peers lint bench crosscheck tune clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -16,6 +16,10 @@ $(STAMP): $(BIN)/python pyproject.toml
 
 demo: $(STAMP)
 	$(BIN)/sitl demo
+
+# the same flights on the SITL's ArduPilot personality (ArduCopter in GUIDED_NOGPS, issue #13)
+demo-ardupilot: $(STAMP)
+	$(BIN)/sitl demo --autopilot ardupilot
 
 test: $(STAMP) lint
 	$(BIN)/python -m pytest -q -m "not slow and not peer"

@@ -103,7 +103,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if not 0.0 <= args.effectiveness <= 1.0:
         print(f"sitl demo: --effectiveness {args.effectiveness:g} is outside [0, 1]", file=sys.stderr)
         return 2
-    return run_demo(args.speed if args.realtime else None, args.motor, args.effectiveness, vehicle=args.vehicle)
+    return run_demo(args.speed if args.realtime else None, args.motor, args.effectiveness, vehicle=args.vehicle,
+                    autopilot=args.autopilot)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -406,6 +407,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speed", type=float, default=1.0, help="with --realtime: wall-clock speed-up")
     p.add_argument("--motor", type=int, choices=(1, 2, 3, 4), default=1, help="the faulted rotor (PX4 numbering)")
     p.add_argument("--effectiveness", type=float, default=0.7, help="what the faulted rotor keeps (0..1)")
+    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
+                   help="the SITL's personality (ardupilot: ArduCopter in GUIDED_NOGPS, the rates path only)")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("bench", help="benchmarks (medians of repeated blocks)")

@@ -164,15 +164,18 @@ def _print_table(results: dict[str, dict[str, Any]]) -> None:
 
 
 def run_demo(realtime_speed: float | None = None, motor: int = 1, effectiveness: float = 0.7,
-             vehicle: Path | None = None) -> int:
-    """``vehicle``: the vehicle file both processes fly (the SITL's plant and the companion's model)."""
+             vehicle: Path | None = None, autopilot: str = "px4") -> int:
+    """``vehicle``: the vehicle file both processes fly (the SITL's plant and the companion's model);
+    ``autopilot``: the SITL's personality ("ardupilot": the rates path only, ArduPilot has no torque
+    input)."""
     clock = "--lockstep" if realtime_speed is None else f"--realtime --speed {realtime_speed:g}"
-    print(f"make demo: sitl run {clock} flying companion run over MAVLink (127.0.0.1), the paper's helix")
+    who = "" if autopilot == "px4" else f" --autopilot {autopilot}"
+    print(f"make demo: sitl run {clock}{who} flying companion run over MAVLink (127.0.0.1), the paper's helix")
     print(f"with the arm swinging; {100 * (1 - effectiveness):.0f} % loss of effectiveness on rotor {motor} "
           "from 1 s into the helix.")
     print("Rates path: FTC ftc_rates_ta.toml (thrust-axis ESO, attitude stage c1 = 8 1/s); PID pid.toml (c1 = 16)")
     print("and pid_c8.toml (c1 = 8, the FTC's attitude stage):\n")
-    for output in ("rates", "torque"):
+    for output in ("rates", "torque") if autopilot == "px4" else ("rates",):
         if output == "torque":
             print("The same flight on the torque path (--output torque: U1 and body torques through PX4's mix,")
             print("SET_ACTUATOR_CONTROL_TARGET; the bundled SITL only, PX4 >= 1.14 dropped it). "
@@ -188,7 +191,7 @@ def run_demo(realtime_speed: float | None = None, motor: int = 1, effectiveness:
         for key, ctrl, gains in runs:
             t0 = time.monotonic()
             res = fly(ctrl, motor=motor, effectiveness=effectiveness, output=output, gains=gains,
-                      realtime_speed=realtime_speed, vehicle=vehicle)
+                      realtime_speed=realtime_speed, vehicle=vehicle, autopilot=autopilot)
             res["wall_s"] = time.monotonic() - t0
             results[key] = res
         _print_table(results)
