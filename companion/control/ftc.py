@@ -67,6 +67,10 @@ class BacksteppingNtsmController:
         self.thrust_axis = pe.form == "thrust_axis"
         self._eso_a = (ae.kappa1, ae.kappa2, ae.kappa3, ae.zeta1, ae.zeta2, ae.v,
                        ae.v ** (1.0 - ae.zeta1), ae.v ** (1.0 - ae.zeta2))
+        # per axis (mu, gamma, lambda, b1, b2, mu / gamma, gamma / mu, mu - 1, 2 - mu): the NTSM laws'
+        # constants looked up once (the same values and operations as reading the gain tables each step)
+        self._ntsm_p = _ntsm_axes(gains.position)
+        self._ntsm_a = _ntsm_axes(gains.attitude)
         self.reset()
 
     def reset(self) -> None:
@@ -165,23 +169,25 @@ class BacksteppingNtsmController:
         up = [0.0, 0.0, 0.0]
         sp = self.s_position
         Np = [0.0, 0.0, 0.0]
+        copysign = math.copysign
+        eso_on = use_eso and not self.thrust_axis
+        zp = self.eso_position
         for i in range(3):
+            mu, gi, lam, b1, b2, mu_g, g_mu, mu_1, mu_2 = self._ntsm_p[i]
             e3 = pos[i] - rp[i]
             e4 = vel[i] - rv[i]
-            mu = gp.mu[i]
             ae4 = abs(e4)
-            gi = gp.gamma[i]
-            sig_mu = math.copysign(ae4**mu, e4) if e4 != 0.0 else 0.0
+            sig_mu = copysign(ae4**mu, e4) if e4 != 0.0 else 0.0
             s = e3 + sig_mu / gi
             sp[i] = s
-            Np[i] = mu / gi * ae4 ** (mu - 1.0)
-            sig_2mu = math.copysign(ae4 ** (2.0 - mu), e4) if e4 != 0.0 else 0.0
-            sig_lam = math.copysign(abs(s) ** gp.lam[i], s) if s != 0.0 else 0.0
-            vp = ra[i] - gi / mu * sig_2mu - gp.b1[i] * s - gp.b2[i] * sig_lam
+            Np[i] = mu_g * ae4**mu_1
+            sig_2mu = copysign(ae4**mu_2, e4) if e4 != 0.0 else 0.0
+            sig_lam = copysign(abs(s) ** lam, s) if s != 0.0 else 0.0
+            vp = ra[i] - g_mu * sig_2mu - b1 * s - b2 * sig_lam
             if i == 2:
                 vp += g
-            if use_eso and not self.thrust_axis:
-                vp -= self.eso_position[i][2]
+            if eso_on:
+                vp -= zp[i][2]
             up[i] = m * vp
         if self.thrust_axis:
             # the thrust error acts along b3: cancel it there; rho_hat1 (the estimator's collective
@@ -257,23 +263,24 @@ class BacksteppingNtsmController:
         ua = [0.0, 0.0, 0.0]
         sa = self.s_attitude
         Na = [0.0, 0.0, 0.0]
+        copysign = math.copysign
+        za = self.eso_attitude
         for i in range(3):
+            mu, gi, lam, b1, b2, mu_g, g_mu, mu_1, mu_2 = self._ntsm_a[i]
             e1 = eta[i] - x1d[i]
             if i == 2:
                 e1 = wrap_pi(e1)
             e2 = x2[i] - x1d_dot[i]
-            mu = ga.mu[i]
-            gi = ga.gamma[i]
             ae2 = abs(e2)
-            sig_mu = math.copysign(ae2**mu, e2) if e2 != 0.0 else 0.0
+            sig_mu = copysign(ae2**mu, e2) if e2 != 0.0 else 0.0
             s = e1 + sig_mu / gi
             sa[i] = s
-            Na[i] = mu / gi * ae2 ** (mu - 1.0)
-            sig_2mu = math.copysign(ae2 ** (2.0 - mu), e2) if e2 != 0.0 else 0.0
-            sig_lam = math.copysign(abs(s) ** ga.lam[i], s) if s != 0.0 else 0.0
-            va = x1d_ddot[i] - f1[i] - gi / mu * sig_2mu - ga.b1[i] * s - ga.b2[i] * sig_lam
+            Na[i] = mu_g * ae2**mu_1
+            sig_2mu = copysign(ae2**mu_2, e2) if e2 != 0.0 else 0.0
+            sig_lam = copysign(abs(s) ** lam, s) if s != 0.0 else 0.0
+            va = x1d_ddot[i] - f1[i] - g_mu * sig_2mu - b1 * s - b2 * sig_lam
             if use_eso:
-                va -= self.eso_attitude[i][2]
+                va -= za[i][2]
             u = J[i] * va
             if adaptive:
                 u = (u - bh[i + 1]) / rho[i + 1]
@@ -319,3 +326,12 @@ class BacksteppingNtsmController:
             db = ad.sigma * k - ad.leakage * self.b_hat[j]
             self.rho_hat[j] = min(1.0, max(ad.rho_min, self.rho_hat[j] + dt * drho))
             self.b_hat[j] = min(ad.bias_max, max(-ad.bias_max, self.b_hat[j] + dt * db))
+
+
+def _ntsm_axes(g: object) -> tuple[tuple[float, ...], ...]:
+    """(mu, gamma, lambda, b1, b2, mu / gamma, gamma / mu, mu - 1, 2 - mu) per axis of an NTSM stage."""
+    out = []
+    for i in range(3):
+        mu, gi = g.mu[i], g.gamma[i]  # type: ignore[attr-defined]
+        out.append((mu, gi, g.lam[i], g.b1[i], g.b2[i], mu / gi, gi / mu, mu - 1.0, 2.0 - mu))  # type: ignore[attr-defined]
+    return tuple(out)
