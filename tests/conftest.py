@@ -20,6 +20,8 @@ def compiled_kernels_warm() -> None:
     from companion import jit
 
     if jit.available():
+        from sitl.autopilot.compiled import kernel
         from sitl.plant.compiled import kernels
 
         kernels()
+        kernel()

@@ -153,3 +153,44 @@ def test_kernel_cache_folder_follows_the_laws_source(monkeypatch: pytest.MonkeyP
     finally:
         jit._LAWS.remove(mod.f)
     jit.numba_cache_dir()  # back to the real laws' folder
+
+
+@needs_numba
+@pytest.mark.parametrize("kind", ["rates", "torque"])
+def test_compiled_core_inner_loop_equals_cpython_to_the_bit(vehicle: VehicleModel, kind: str) -> None:
+    """sitl/autopilot/compiled.py: the PX4-like core's rate loop, mixer and output curve compiled from
+    the same laws: the same signals, torques, integrator and saturation flags on every step, through
+    saturation (a hard roll demand at full thrust) and the landed integrator freeze."""
+    from sitl.autopilot.core import AutopilotCore, Setpoint
+    from sitl.autopilot.params import ParamStore, vehicle_params
+
+    def core(compiled: bool) -> AutopilotCore:
+        ps = ParamStore()
+        vehicle_params(ps, vehicle)
+        c = AutopilotCore(vehicle, ps, compiled=compiled)
+        c.armed = True
+        c.nav_state = c.user_mode = "OFFBOARD"
+        return c
+
+    a, b = core(False), core(True)
+    assert a._inner is None and b._inner is not None
+    pa, pb = Plant(vehicle), Plant(vehicle)
+    sa = pa.initial_state(position_m=(0.0, 0.0, 0.0))
+    sb = pb.initial_state(position_m=(0.0, 0.0, 0.0))
+    saturated = False
+    for k in range(2500):
+        t = k * 1e-3
+        thrust = 0.0 if k < 200 else (0.95 if k < 1200 else 0.5)
+        if kind == "rates":
+            sp = Setpoint(t, "rates", thrust, rates=(3.0 * math.sin(0.004 * k), -1.0 if k > 1500 else 0.5, 0.8))
+        else:
+            sp = Setpoint(t, "torque", thrust, torque=(0.6 * math.sin(0.003 * k), 0.2, -0.3))
+        a.offboard_setpoint(sp)
+        b.offboard_setpoint(sp)
+        ua, ub = a.step(t, sa, 1e-3), b.step(t, sb, 1e-3)
+        assert ua == ub and a.torque == b.torque and a.motor_rel == b.motor_rel, k
+        assert a.rate.integral == b.rate.integral and a.rate.sat_pos == b.rate.sat_pos, k
+        assert a.rate.sat_neg == b.rate.sat_neg, k
+        saturated = saturated or any(a.rate.sat_pos) or any(a.rate.sat_neg)
+        sa, sb = pa.step_rotor(sa, ua, 1e-3), pb.step_rotor(sb, ub, 1e-3)
+    assert saturated  # the allocator's saturation and the integrator's anti-windup were exercised

@@ -121,7 +121,6 @@ class BacksteppingNtsmController:
         """Steps 1-3 of spec 2.5: position ESO, NTSM and adaptation -> U1 [N] and the filtered
         desired attitude (x1d, x1d_dot, x1d_ddot). Also the position stage of the rates cascade."""
         m, g = self.m, self.g
-        gp = self.gains.position
         bz = meas.body_z
         pos, vel = meas.position_m, meas.velocity_m_s
         eta, x2 = meas.euler_rad, meas.euler_rates_rad_s
@@ -241,7 +240,6 @@ class BacksteppingNtsmController:
                        x1d_dot: tuple[float, float, float], x1d_ddot: tuple[float, float, float],
                        dt: float) -> list[float]:
         """Step 4 of spec 2.5: attitude ESO, NTSM (Eq. 32) and adaptation -> body torques [N*m]."""
-        ga = self.gains.attitude
         eta, x2 = meas.euler_rad, meas.euler_rates_rad_s
         rho, bh = self.rho_hat, self.b_hat
         use_eso, adaptive = self.use_eso, self.adaptive

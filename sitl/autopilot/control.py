@@ -17,9 +17,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
+from companion.jit import law
 from companion.vehicle import VehicleModel
 
 Quat = tuple[float, float, float, float]
@@ -93,7 +95,7 @@ def attitude_rates(q: Sequence[float], q_sp: Sequence[float], gains: Sequence[fl
 class RateControl:
     """PX4 rate controller (one instance per vehicle, three axes)."""
 
-    I_REDUCTION_RATE = math.radians(400.0)
+    I_REDUCTION_RATE = math.radians(400.0)  # the integrator's gain shrinks for errors of this size (rad/s)
 
     def __init__(self) -> None:
         self.P = [0.15, 0.15, 0.2]
@@ -125,28 +127,47 @@ class RateControl:
 
     def update(self, rate: Sequence[float], rate_sp: Sequence[float], accel: Sequence[float], dt: float,
                landed: bool) -> tuple[float, float, float]:
-        out = []
-        for i in range(3):
-            sp = rate_sp[i] if math.isfinite(rate_sp[i]) else rate[i]  # NaN -> no error on that axis
-            e = sp - rate[i]
-            K = self.K[i]
-            # PX4 scales P, I and D by K once, in MulticopterRateControl::parameters_updated()
-            # (rate_k.emult(P/I/D)); rate_control.cpp then adds the integrator as it stands, which
-            # already holds K * I: tau = K P e + int - K D w_dot + FF sp (PX4_CORE 2.1). Multiplying the
-            # integral by K again here (as before) was harmless at K = 1 only.
-            tau = K * (self.P[i] * e - self.D[i] * accel[i]) + self.integral[i] + self.FF[i] * sp
-            out.append(tau if math.isfinite(tau) else 0.0)
-            if not landed:
-                ei = e
-                if self.sat_pos[i]:
-                    ei = min(ei, 0.0)
-                if self.sat_neg[i]:
-                    ei = max(ei, 0.0)
-                f = max(0.0, 1.0 - (ei / self.I_REDUCTION_RATE) ** 2)
-                v = self.integral[i] + f * K * self.I[i] * ei * dt
-                if math.isfinite(v):
-                    self.integral[i] = max(-self.lim[i], min(self.lim[i], v))
-        return (out[0], out[1], out[2])
+        return rate_control(rate, rate_sp, accel, dt, landed, self.P, self.I, self.D, self.FF, self.K, self.lim,
+                            self.integral, self.sat_pos, self.sat_neg)
+
+
+I_REDUCTION_RATE = RateControl.I_REDUCTION_RATE
+
+
+@law
+def rate_control(rate: Sequence[float], rate_sp: Sequence[float], accel: Sequence[float], dt: float, landed: bool,
+                 P: Sequence[float], Ki: Sequence[float], D: Sequence[float], FF: Sequence[float],
+                 K: Sequence[float], lim: Sequence[float], integral: Any, sat_pos: Sequence[bool],
+                 sat_neg: Sequence[bool]) -> tuple[float, float, float]:
+    """PX4's rate controller for the three axes (``rate_control.cpp``); ``integral`` is updated in place.
+
+    PX4 scales P, I and D by K once, in MulticopterRateControl::parameters_updated() (rate_k.emult(P/I/D));
+    rate_control.cpp then adds the integrator as it stands, which already holds K * I: tau = K P e + int -
+    K D w_dot + FF sp (PX4_CORE 2.1). A NaN setpoint means no error on that axis."""
+    t0 = t1 = t2 = 0.0
+    for i in range(3):
+        sp = rate_sp[i] if math.isfinite(rate_sp[i]) else rate[i]
+        e = sp - rate[i]
+        k = K[i]
+        tau = k * (P[i] * e - D[i] * accel[i]) + integral[i] + FF[i] * sp
+        tau = tau if math.isfinite(tau) else 0.0
+        if i == 0:
+            t0 = tau
+        elif i == 1:
+            t1 = tau
+        else:
+            t2 = tau
+        if not landed:
+            ei = e
+            if sat_pos[i]:
+                ei = min(ei, 0.0)
+            if sat_neg[i]:
+                ei = max(ei, 0.0)
+            f = max(0.0, 1.0 - (ei / I_REDUCTION_RATE) ** 2)
+            v = integral[i] + f * k * Ki[i] * ei * dt
+            if math.isfinite(v):
+                integral[i] = max(-lim[i], min(lim[i], v))
+    return (t0, t1, t2)
 
 
 class Mixer:
@@ -177,67 +198,92 @@ class Mixer:
         self.B = B
         self.max_thrust_n = rs.max_thrust_n
 
-    def _gain(self, d: Sequence[float], u: Sequence[float], lo: float, hi: Sequence[float]) -> float:
-        k_min = k_max = 0.0
-        for i in range(self.n):
-            if abs(d[i]) < 0.2:
-                continue
-            if u[i] < lo:
-                k = (lo - u[i]) / d[i]
-                k_min, k_max = min(k_min, k), max(k_max, k)
-            if u[i] > hi[i]:
-                k = (hi[i] - u[i]) / d[i]
-                k_min, k_max = min(k_min, k), max(k_max, k)
-        return k_min + k_max
-
-    def _desaturate(self, u: list[float], d: Sequence[float], hi: Sequence[float], increase_only: bool) -> None:
-        g = self._gain(d, u, 0.0, hi)
-        if increase_only and g < 0.0:
-            return
-        for i in range(self.n):
-            u[i] += g * d[i]
-        g = self._gain(d, u, 0.0, hi)
-        for i in range(self.n):
-            u[i] += 0.5 * g * d[i]
-
     def allocate(self, torque: Sequence[float], thrust: float) -> tuple[list[float], list[bool], list[bool]]:
         """Relative motor thrusts in [0, 1] for normalized torque (FLU) and collective thrust,
         plus the per-axis saturation flags the rate controller's anti-windup needs
         (the sign of control_setpoint - allocated_control, as PX4's control_allocator_status)."""
-        n = self.n
-        c_r, c_p, c_y, c_t = self._cols
-        tr, tp, ty = torque[0], torque[1], torque[2]
-        u = [c_r[i] * tr + c_p[i] * tp + c_t[i] * thrust for i in range(n)]
-        hi = self._hi
-        if min(u) < 0.0 or max(u) > 1.0:
-            self._desaturate(u, self._neg_t, hi, increase_only=True)  # only lower thrust
-            self._desaturate(u, c_r, hi, increase_only=False)
-            self._desaturate(u, c_p, hi, increase_only=False)
-        # yaw, with 15 % headroom at the top, then thrust reduce-only again (mixYaw)
-        for i in range(n):
-            u[i] += c_y[i] * ty
-        if min(u) < 0.0 or max(u) > 1.0:
-            self._desaturate(u, c_y, self._hi_yaw, increase_only=False)
-            self._desaturate(u, self._neg_t, hi, increase_only=True)
-        out = [0.0 if x < 0.0 else (1.0 if x > 1.0 else x) for x in u]
-        Bn = self._Bn
+        out = [0.0] * self.n
         sat_pos = [False, False, False]
         sat_neg = [False, False, False]
-        for r, want in enumerate((tr, tp, ty)):
-            row = Bn[r]
-            un = want - (row[0] * out[0] + row[1] * out[1] + row[2] * out[2] + row[3] * out[3])
-            sat_pos[r] = un > 1e-6
-            sat_neg[r] = un < -1e-6
+        c_r, c_p, c_y, c_t = self._cols
+        mix_allocate(torque[0], torque[1], torque[2], thrust, c_r, c_p, c_y, c_t, self._neg_t, self._hi,
+                     self._hi_yaw, self._Bn, out, sat_pos, sat_neg)
         return out, sat_pos, sat_neg
 
     def signal(self, rel_thrust: float) -> float:
         """THR_MDL_FAC inverse (PX4 output driver): motor signal for a relative thrust."""
-        k = self.thr_fac
-        y = min(max(rel_thrust, 0.0), 1.0)
-        if k <= 1e-9:
-            return y
-        b = 1.0 - k
-        return -b / (2.0 * k) + math.sqrt(b * b / (4.0 * k * k) + y / k)
+        return thrust_model_signal(rel_thrust, self.thr_fac)
+
+
+@law
+def thrust_model_signal(rel_thrust: float, k: float) -> float:
+    """THR_MDL_FAC inverse (PX4 output driver): the motor signal u whose thrust k u^2 + (1 - k) u is
+    ``rel_thrust`` (clipped to [0, 1])."""
+    y = min(max(rel_thrust, 0.0), 1.0)
+    if k <= 1e-9:
+        return y
+    b = 1.0 - k
+    return -b / (2.0 * k) + math.sqrt(b * b / (4.0 * k * k) + y / k)
+
+
+@law
+def desaturation_gain(d: Sequence[float], u: Sequence[float], lo: float, hi: Sequence[float]) -> float:
+    """PX4's ``computeDesaturationGain``: how much of direction d brings u back into [lo, hi]."""
+    k_min = k_max = 0.0
+    for i in range(len(u)):
+        if abs(d[i]) < 0.2:
+            continue
+        if u[i] < lo:
+            k = (lo - u[i]) / d[i]
+            k_min, k_max = min(k_min, k), max(k_max, k)
+        if u[i] > hi[i]:
+            k = (hi[i] - u[i]) / d[i]
+            k_min, k_max = min(k_min, k), max(k_max, k)
+    return k_min + k_max
+
+
+@law
+def desaturate(u: Any, d: Sequence[float], hi: Sequence[float], increase_only: bool) -> None:
+    """PX4's ``desaturateActuators`` along d, in place: the full gain, then half of what is left."""
+    g = desaturation_gain(d, u, 0.0, hi)
+    if increase_only and g < 0.0:
+        return
+    for i in range(len(u)):
+        u[i] += g * d[i]
+    g = desaturation_gain(d, u, 0.0, hi)
+    for i in range(len(u)):
+        u[i] += 0.5 * g * d[i]
+
+
+@law
+def mix_allocate(tr: float, tp: float, ty: float, thrust: float, c_r: Sequence[float], c_p: Sequence[float],
+                 c_y: Sequence[float], c_t: Sequence[float], neg_t: Sequence[float], hi: Sequence[float],
+                 hi_yaw: Sequence[float], Bn: Any, out: Any, sat_pos: Any, sat_neg: Any) -> None:
+    """PX4's multirotor allocation with sequential desaturation (airmode 0, ``ActuatorEffectivenessMultirotor``
+    mixAirmodeDisabled): roll/pitch/thrust, thrust reduce-only, roll, pitch, then yaw with 15 % headroom
+    at the top and thrust reduce-only again; clipped to [0, 1] into ``out``; the saturation flags from
+    the torque the clipped outputs realize (Bn: the normalized effectiveness rows)."""
+    n = len(out)
+    for i in range(n):
+        out[i] = c_r[i] * tr + c_p[i] * tp + c_t[i] * thrust
+    if min(out) < 0.0 or max(out) > 1.0:
+        desaturate(out, neg_t, hi, True)  # only lower thrust
+        desaturate(out, c_r, hi, False)
+        desaturate(out, c_p, hi, False)
+    for i in range(n):
+        out[i] += c_y[i] * ty
+    if min(out) < 0.0 or max(out) > 1.0:
+        desaturate(out, c_y, hi_yaw, False)
+        desaturate(out, neg_t, hi, True)
+    for i in range(n):
+        x = out[i]
+        out[i] = 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
+    for r in range(3):
+        want = tr if r == 0 else (tp if r == 1 else ty)
+        row = Bn[r]
+        un = want - (row[0] * out[0] + row[1] * out[1] + row[2] * out[2] + row[3] * out[3])
+        sat_pos[r] = un > 1e-6
+        sat_neg[r] = un < -1e-6
 
 
 class LandDetector:

@@ -96,12 +96,22 @@ class AutopilotCore:
     nav_state: str = "AUTO_LOITER"
     events: list[Event] = field(default_factory=list)
     outbox: list[tuple[int, str]] = field(default_factory=list)  # STATUSTEXT (severity, text)
+    # the rate loop + mixer compiled (sitl/autopilot/compiled.py, the same laws): None = when numba is
+    # installed and AM_NO_JIT is unset
+    compiled: bool | None = None
 
     def __post_init__(self) -> None:
         self.rate = RateControl()
         self.mixer = Mixer(self.vehicle)
         self.land = LandDetector()
+        self._inner: Any = None
         self.apply_params()
+        from companion import jit
+
+        if self.compiled or (self.compiled is None and jit.available()):
+            from sitl.autopilot.compiled import CompiledInnerLoop
+
+            self._inner = CompiledInnerLoop(self.rate, self.mixer)
         self.offboard_t = -math.inf  # last proof of life
         self.setpoint: Setpoint | None = None
         self.armed_t = 0.0
@@ -138,6 +148,8 @@ class AutopilotCore:
         self.att_gains = (p.get("MC_ROLL_P"), p.get("MC_PITCH_P"), p.get("MC_YAW_P"))
         self.rate_max = tuple(math.radians(p.get(n)) for n in ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX",
                                                                 "MC_YAWRATE_MAX"))
+        if self._inner is not None:
+            self._inner.refresh()
 
     # -- messages from the link (already in internal frames) ----------------------------------
 
@@ -320,6 +332,10 @@ class AutopilotCore:
             self.rates_sp = attitude_rates(state.attitude_q, self.q_sp, self.att_gains,
                                            self.yaw_weight, self.rate_max)
         landed = self.land.maybe_landed or self.land.landed
+        if self._inner is not None:  # the same laws, compiled
+            self.torque, self.motor_rel, self.motor_signal = self._inner.step(
+                w, self.rates_sp, self._accel, dt, landed, torque_direct, self.thrust_sp)
+            return self.motor_signal
         if torque_direct is None:
             tau = self.rate.update(w, self.rates_sp, self._accel, dt, landed)
         else:
