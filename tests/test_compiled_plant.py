@@ -11,7 +11,7 @@ import sys
 import pytest
 
 from companion import jit
-from companion.vehicle import VehicleModel
+from companion.vehicle import FIRMWARE_PARAMS, VehicleModel
 from sitl.plant.faults import FaultSchedule, Profile, RotorFault
 from sitl.plant.jsbsim_engine import make_plant
 from sitl.plant.plant import Plant
@@ -194,3 +194,33 @@ def test_compiled_core_inner_loop_equals_cpython_to_the_bit(vehicle: VehicleMode
         saturated = saturated or any(a.rate.sat_pos) or any(a.rate.sat_neg)
         sa, sb = pa.step_rotor(sa, ua, 1e-3), pb.step_rotor(sb, ub, 1e-3)
     assert saturated  # the allocator's saturation and the integrator's anti-windup were exercised
+
+
+@needs_numba
+@pytest.mark.parametrize("gains", ["ftc.toml", "ntsm.toml", "ftc_rotor.toml", "ftc_rates_ta.toml"])
+def test_compiled_ftc_step_equals_the_controller_to_the_bit(vehicle: VehicleModel, gains: str) -> None:
+    """sitl/fast/controllers.py: the FTC/NTSM laws compiled give the controller's outputs and estimates
+    to the bit, flying the paper's Case 1 plant in closed loop (adaptation, ESOs, command filter)."""
+    from companion.control.common import measure
+    from companion.control.factory import make_controller
+    from companion.control.gains import CONTROLLERS_DIR
+    from sitl.fast.controllers import CompiledFtc
+    from sitl.scenario import load_scenario
+
+    sc = load_scenario(FIRMWARE_PARAMS / "scenarios" / "case1.toml")
+    a = make_controller(CONTROLLERS_DIR / gains, vehicle)
+    a.set_actuator_model(0.03 if "rotor" in gains or "rates" in gains else 0.0)
+    b = CompiledFtc(make_controller(CONTROLLERS_DIR / gains, vehicle))
+    b.set_actuator_model(a.actuator_time_constant_s)
+    plant = Plant(vehicle, faults=sc.faults("paper"), ground_z_m=None, coupling="lumped")
+    s = plant.initial_state(position_m=sc.initial_position_m, velocity_m_s=sc.trajectory(0.0).velocity_m_s)
+    for k in range(3000):
+        t = k * 1e-3
+        m = measure(t, s.position_m, s.velocity_m_s, s.attitude_q, s.body_rates_rad_s)
+        ref = sc.trajectory(t)
+        oa, ob = a.step(m, ref, 1e-3), b.step(m, ref, 1e-3)
+        assert oa == ob, (k, oa, ob)
+        a.note_applied(oa.u)
+        b.note_applied(ob.u)
+        s = plant.step_generalized(s, oa.u, 1e-3)
+    assert a.rho_hat == b.rho_hat

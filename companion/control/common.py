@@ -15,6 +15,7 @@ import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
+from companion.jit import law
 from companion.rotation import euler_rates_from_body, quat_to_euler
 
 
@@ -32,6 +33,7 @@ def fal(e: float, zeta: float, v: float) -> float:
     return e / v ** (1.0 - zeta)
 
 
+@law
 def eso_step(z: list[float], e: float, model: float, dt: float, k1: float, k2: float, k3: float,
              zeta1: float, zeta2: float, v: float, v1: float, v2: float) -> None:
     """One forward-Euler step of the third-order nonlinear ESO (Eqs. 30-31, 37), in place:
@@ -46,6 +48,7 @@ def eso_step(z: list[float], e: float, model: float, dt: float, k1: float, k2: f
     z[2] = zz - dt * k3 * fe2
 
 
+@law
 def wrap_pi(a: float) -> float:
     """Angle wrapped into [-pi, pi)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
@@ -89,6 +92,7 @@ class ControlOutput(NamedTuple):
         return (self.thrust_n, self.torque_nm[0], self.torque_nm[1], self.torque_nm[2])
 
 
+@law
 def extract_thrust_attitude(
     upx: float, upy: float, upz: float, yaw_d: float, body_z: Sequence[float],
     upz_min: float, tilt_max_rad: float,
@@ -118,6 +122,7 @@ def extract_thrust_attitude(
     return U1, phi, theta
 
 
+@law
 def advance_command_filter(xi: list[float], xi_dot: list[float], raw0: float, raw1: float, wf: float,
                            zeta: float, dt: float) -> None:
     """Advance the two-channel command filter xi_ddot = wf^2 (raw - xi) - 2 zeta wf xi_dot

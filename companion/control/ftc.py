@@ -27,14 +27,8 @@ from __future__ import annotations
 
 import math
 
-from companion.control.common import (
-    ControlOutput,
-    Measurement,
-    advance_command_filter,
-    eso_step,
-    extract_thrust_attitude,
-    wrap_pi,
-)
+from companion.control.common import ControlOutput, Measurement
+from companion.control.ftc_laws import ftc_attitude_stage, ftc_position_stage, thrust_axis_eso
 from companion.control.gains import FtcGains
 from companion.trajectory import Reference
 from companion.vehicle import VehicleModel
@@ -71,7 +65,17 @@ class BacksteppingNtsmController:
         # constants looked up once (the same values and operations as reading the gain tables each step)
         self._ntsm_p = _ntsm_axes(gains.position)
         self._ntsm_a = _ntsm_axes(gains.attitude)
+        self._ad_p = _adaptation(gains.position_adaptation)
+        self._ad_a = _adaptation(gains.attitude_adaptation)
+        self._build_constants()
         self.reset()
+
+    def _build_constants(self) -> None:
+        """The laws' constant tuple C (ftc_laws.py), again when the actuator model changes."""
+        g = self.gains
+        self._C = (self.m, self.g, self.tilt_max, self._wf, self._wf2, self._2zw, g.filter_zeta,
+                   self.actuator_time_constant_s, self.yaw_from_measurement, self.use_eso, self.adaptive,
+                   self.thrust_axis, self.variant == "A")
 
     def reset(self) -> None:
         """Back to the initial estimates: rho_hat = 1, b_hat = 0, ESOs re-seeded at the next step."""
@@ -82,7 +86,7 @@ class BacksteppingNtsmController:
         self.eso_position = [[0.0, 0.0, 0.0] for _ in range(3)]  # [axis] -> [z1, z2, z3]
         self.ta_z1 = [0.0, 0.0, 0.0]  # thrust-axis ESO (spec 2.6.1): position, velocity estimates
         self.ta_z2 = [0.0, 0.0, 0.0]
-        self.dT_hat = 0.0  # thrust error along b3 [N], negative after a loss
+        self._dT = [0.0]  # thrust error along b3 [N], negative after a loss (dT_hat)
         self.eso_attitude = [[0.0, 0.0, 0.0] for _ in range(3)]
         self.s_position = [0.0, 0.0, 0.0]
         self.s_attitude = [0.0, 0.0, 0.0]
@@ -90,7 +94,7 @@ class BacksteppingNtsmController:
         self.produced = [self.m * self.g, 0.0, 0.0, 0.0]  # applied, through the actuator lag model
         self._xi = [0.0, 0.0]
         self._xi_dot = [0.0, 0.0]
-        self._started = False  # ESOs and the command filter start from the first measurement
+        self._started = [0.0]  # 1: started (the ESOs and the command filter start from the first measurement)
 
     def note_applied(self, u: tuple[float, float, float, float] | list[float]) -> None:
         """The input actually applied after saturation/allocation (fed to the ESOs, spec 5.2.3)."""
@@ -104,6 +108,7 @@ class BacksteppingNtsmController:
         if not (time_constant_s >= 0.0 and math.isfinite(time_constant_s)):
             raise ValueError(f"actuator time constant must be >= 0 s, got {time_constant_s}")
         self.actuator_time_constant_s = time_constant_s
+        self._build_constants()
 
     # ------------------------------------------------------------------------------------------
 
@@ -119,211 +124,38 @@ class BacksteppingNtsmController:
     ) -> tuple[float, float, float, tuple[float, float, float], tuple[float, float, float],
                tuple[float, float, float]]:
         """Steps 1-3 of spec 2.5: position ESO, NTSM and adaptation -> U1 [N] and the filtered
-        desired attitude (x1d, x1d_dot, x1d_ddot). Also the position stage of the rates cascade."""
-        m, g = self.m, self.g
-        bz = meas.body_z
-        pos, vel = meas.position_m, meas.velocity_m_s
-        eta, x2 = meas.euler_rad, meas.euler_rates_rad_s
-        first = not self._started
-        if first:
-            for i in range(3):
-                self.eso_position[i] = [pos[i], vel[i], 0.0]
-                self.eso_attitude[i] = [eta[i], x2[i], 0.0]
-            self.ta_z1, self.ta_z2 = list(pos), list(vel)
-            self._started = True
-        use_eso, adaptive = self.use_eso, self.adaptive
-        rho, bh = self.rho_hat, self.b_hat
-        tau_act = self.actuator_time_constant_s
-        if tau_act > 0.0:
-            a = 1.0 - math.exp(-dt / tau_act)
-            prod, app = self.produced, self.applied
-            for i in range(4):
-                prod[i] += a * (app[i] - prod[i])
-            applied = prod
-        else:
-            applied = self.applied
-        self._applied_now = applied
-        varA = self.variant == "A"
-
-        # 1. position ESO (previous applied thrust, current R b3)
-        if use_eso and self.thrust_axis:
-            self._thrust_axis_eso(pos, bz, rho[0] * applied[0], dt)
-        elif use_eso:
-            k1, k2, k3, z1e, z2e, v, v1, v2 = self._eso_p
-            U1a = applied[0]
-            for i in range(3):
-                z = self.eso_position[i]
-                if varA:
-                    model = (self.rho_p[i] * U1a * bz[i] + self.b_p[i]) / m
-                else:
-                    model = (rho[0] * U1a + bh[0]) * bz[i] / m
-                if i == 2:
-                    model -= g
-                eso_step(z, z[0] - pos[i], model, dt, k1[i], k2[i], k3[i], z1e, z2e, v, v1, v2)
-
-        # 2. position NTSM -> u_p
-        rp = ref.position_m
-        rv = ref.velocity_m_s
-        ra = ref.acceleration_m_s2
-        up = [0.0, 0.0, 0.0]
-        sp = self.s_position
-        Np = [0.0, 0.0, 0.0]
-        copysign = math.copysign
-        eso_on = use_eso and not self.thrust_axis
-        zp = self.eso_position
-        for i in range(3):
-            mu, gi, lam, b1, b2, mu_g, g_mu, mu_1, mu_2 = self._ntsm_p[i]
-            e3 = pos[i] - rp[i]
-            e4 = vel[i] - rv[i]
-            ae4 = abs(e4)
-            sig_mu = copysign(ae4**mu, e4) if e4 != 0.0 else 0.0
-            s = e3 + sig_mu / gi
-            sp[i] = s
-            Np[i] = mu_g * ae4**mu_1
-            sig_2mu = copysign(ae4**mu_2, e4) if e4 != 0.0 else 0.0
-            sig_lam = copysign(abs(s) ** lam, s) if s != 0.0 else 0.0
-            vp = ra[i] - g_mu * sig_2mu - b1 * s - b2 * sig_lam
-            if i == 2:
-                vp += g
-            if eso_on:
-                vp -= zp[i][2]
-            up[i] = m * vp
-        if self.thrust_axis:
-            # the thrust error acts along b3: cancel it there; rho_hat1 (the estimator's collective
-            # effectiveness, set by the companion after an alarm) scales what the rotors deliver
-            dT = self.dT_hat if use_eso else 0.0
-            for i in range(3):
-                up[i] = (up[i] - dT * bz[i]) / rho[0]
-        elif adaptive:
-            if varA:
-                for i in range(3):
-                    up[i] = (up[i] - self.b_p[i]) / self.rho_p[i]
-            else:
-                for i in range(3):
-                    up[i] = (up[i] - bh[0] * bz[i]) / rho[0]
-            self._adapt_position(up, sp, Np, bz, dt)
-
-        # 3. thrust and desired attitude, command filter
-        yaw_x = meas.euler_rad[2] if self.yaw_from_measurement else ref.yaw_rad
-        U1, phi_d, theta_d = extract_thrust_attitude(up[0], up[1], up[2], yaw_x, bz, 0.1 * m * g, self.tilt_max)
-        xi, xid = self._xi, self._xi_dot
-        if first:
-            xi[0], xi[1] = phi_d, theta_d
-        x1d = (xi[0], xi[1], ref.yaw_rad)
-        x1d_dot = (xid[0], xid[1], ref.yaw_rate_rad_s)
-        acc0 = self._wf2 * (phi_d - xi[0]) - self._2zw * xid[0]
-        acc1 = self._wf2 * (theta_d - xi[1]) - self._2zw * xid[1]
-        x1d_ddot = (acc0, acc1, 0.0)
-        advance_command_filter(xi, xid, phi_d, theta_d, self._wf, self.gains.filter_zeta, dt)
-        return U1, phi_d, theta_d, x1d, x1d_dot, x1d_ddot
-
-    def _thrust_axis_eso(self, pos: tuple[float, float, float], bz: tuple[float, float, float],
-                         thrust_n: float, dt: float) -> None:
-        """CONTROL_SPEC 2.6.1: z1' = z2 - k1 e, z2' = (U1a + dT) b3 / m - g e_z - k2 fal(e),
-        dT' = -m k3 fal(e . b3), with e = z1 - p; one scalar extended state, no world-frame one."""
-        k1, k2, k3, z1e, z2e, v, v1, v2 = self._eso_p
-        K1, K2, K3 = k1[0], k2[0], k3[0]
-        z1, z2, m = self.ta_z1, self.ta_z2, self.m
-        e = (z1[0] - pos[0], z1[1] - pos[1], z1[2] - pos[2])
-        eT = e[0] * bz[0] + e[1] * bz[1] + e[2] * bz[2]
-        f = (thrust_n + self.dT_hat) / m
-        for i in range(3):
-            ei = e[i]
-            fe = ei**z1e if ei > v else (-((-ei) ** z1e) if ei < -v else ei / v1)
-            acc = f * bz[i] - (self.g if i == 2 else 0.0)
-            z1[i] += dt * (z2[i] - K1 * ei)
-            z2[i] += dt * (acc - K2 * fe)
-        feT = eT**z2e if eT > v else (-((-eT) ** z2e) if eT < -v else eT / v2)
-        self.dT_hat -= dt * m * K3 * feT
+        desired attitude (x1d, x1d_dot, x1d_ddot). Also the position stage of the rates cascade.
+        The laws: ftc_laws.ftc_position_stage."""
+        return ftc_position_stage(
+            self._C, self._eso_p, self._ntsm_p, self._ad_p, meas.position_m, meas.velocity_m_s, meas.euler_rad,
+            meas.euler_rates_rad_s, meas.body_z, ref.position_m, ref.velocity_m_s, ref.acceleration_m_s2,
+            ref.yaw_rad, ref.yaw_rate_rad_s, meas.euler_rad[2], dt, self.rho_hat, self.b_hat, self.rho_p, self.b_p,
+            self.eso_position, self.eso_attitude, self.ta_z1, self.ta_z2, self._dT, self.s_position, self.applied,
+            self.produced, self._xi, self._xi_dot, self._started)
 
     def attitude_stage(self, meas: Measurement, x1d: tuple[float, float, float],
                        x1d_dot: tuple[float, float, float], x1d_ddot: tuple[float, float, float],
                        dt: float) -> list[float]:
-        """Step 4 of spec 2.5: attitude ESO, NTSM (Eq. 32) and adaptation -> body torques [N*m]."""
-        eta, x2 = meas.euler_rad, meas.euler_rates_rad_s
-        rho, bh = self.rho_hat, self.b_hat
-        use_eso, adaptive = self.use_eso, self.adaptive
-        applied = self._applied_now
-        # 4. attitude ESO (previous applied torques), NTSM, adaptation
-        J = self.J
-        c = self._f1c
-        f1 = (c[0] * x2[1] * x2[2], c[1] * x2[0] * x2[2], c[2] * x2[0] * x2[1])
-        if use_eso:
-            k1, k2, k3, z1e, z2e, v, v1, v2 = self._eso_a
-            ap = applied
-            for i in range(3):
-                z = self.eso_attitude[i]
-                model = f1[i] + (rho[i + 1] * ap[i + 1] + bh[i + 1]) / J[i]
-                e = z[0] - eta[i]
-                if i == 2:
-                    e = wrap_pi(e)
-                eso_step(z, e, model, dt, k1[i], k2[i], k3[i], z1e, z2e, v, v1, v2)
-        ua = [0.0, 0.0, 0.0]
-        sa = self.s_attitude
-        Na = [0.0, 0.0, 0.0]
-        copysign = math.copysign
-        za = self.eso_attitude
-        for i in range(3):
-            mu, gi, lam, b1, b2, mu_g, g_mu, mu_1, mu_2 = self._ntsm_a[i]
-            e1 = eta[i] - x1d[i]
-            if i == 2:
-                e1 = wrap_pi(e1)
-            e2 = x2[i] - x1d_dot[i]
-            ae2 = abs(e2)
-            sig_mu = copysign(ae2**mu, e2) if e2 != 0.0 else 0.0
-            s = e1 + sig_mu / gi
-            sa[i] = s
-            Na[i] = mu_g * ae2**mu_1
-            sig_2mu = copysign(ae2**mu_2, e2) if e2 != 0.0 else 0.0
-            sig_lam = copysign(abs(s) ** lam, s) if s != 0.0 else 0.0
-            va = x1d_ddot[i] - f1[i] - g_mu * sig_2mu - b1 * s - b2 * sig_lam
-            if use_eso:
-                va -= za[i][2]
-            u = J[i] * va
-            if adaptive:
-                u = (u - bh[i + 1]) / rho[i + 1]
-            ua[i] = u
-        if adaptive:
-            self._adapt_attitude(ua, sa, Na, dt)
-        return ua
+        """Step 4 of spec 2.5: attitude ESO, NTSM (Eq. 32) and adaptation -> body torques [N*m].
+        The laws: ftc_laws.ftc_attitude_stage."""
+        ua = ftc_attitude_stage(self._C, self._eso_a, self._ntsm_a, self._ad_a, self.J, self._f1c, meas.euler_rad,
+                                meas.euler_rates_rad_s, x1d, x1d_dot, x1d_ddot, dt, self.rho_hat, self.b_hat,
+                                self.eso_attitude, self.s_attitude, self.applied, self.produced)
+        return [ua[0], ua[1], ua[2]]
 
-    # -- adaptive laws with projection ---------------------------------------------------------
+    def _thrust_axis_eso(self, pos: tuple[float, float, float], bz: tuple[float, float, float],
+                         thrust_n: float, dt: float) -> None:
+        """One step of the thrust-axis ESO (CONTROL_SPEC 2.6.1; the law: ftc_laws.thrust_axis_eso)."""
+        thrust_axis_eso(self._eso_p, self.m, self.g, pos, bz, thrust_n, dt, self.ta_z1, self.ta_z2, self._dT)
 
-    def _adapt_position(self, up: list[float], sp: list[float], Np: list[float],
-                        bz: tuple[float, float, float], dt: float) -> None:
-        ad = self.gains.position_adaptation
-        m = self.m
-        dz = ad.dead_zone
-        if self.variant == "A":
-            for i in range(3):
-                if abs(sp[i]) < dz:
-                    continue
-                drho = ad.delta * Np[i] * up[i] * sp[i] / m - ad.leakage * (self.rho_p[i] - 1.0)
-                db = ad.sigma * Np[i] * sp[i] / m - ad.leakage * self.b_p[i]
-                self.rho_p[i] = min(1.0, max(ad.rho_min, self.rho_p[i] + dt * drho))
-                self.b_p[i] = min(ad.bias_max, max(-ad.bias_max, self.b_p[i] + dt * db))
-            return
-        if dz > 0.0 and math.sqrt(sp[0] ** 2 + sp[1] ** 2 + sp[2] ** 2) < dz:
-            return
-        U1c = up[0] * bz[0] + up[1] * bz[1] + up[2] * bz[2]
-        sNb = sp[0] * Np[0] * bz[0] + sp[1] * Np[1] * bz[1] + sp[2] * Np[2] * bz[2]
-        drho = ad.delta * sNb * U1c / m - ad.leakage * (self.rho_hat[0] - 1.0)
-        db = ad.sigma * sNb / m - ad.leakage * self.b_hat[0]
-        self.rho_hat[0] = min(1.0, max(ad.rho_min, self.rho_hat[0] + dt * drho))
-        self.b_hat[0] = min(ad.bias_max, max(-ad.bias_max, self.b_hat[0] + dt * db))
+    @property
+    def dT_hat(self) -> float:
+        """The thrust-axis ESO's thrust error along b3 [N] (negative after a loss)."""
+        return self._dT[0]
 
-    def _adapt_attitude(self, ua: list[float], sa: list[float], Na: list[float], dt: float) -> None:
-        ad = self.gains.attitude_adaptation
-        J = self.J
-        for i in range(3):
-            if abs(sa[i]) < ad.dead_zone:
-                continue
-            k = Na[i] * sa[i] / J[i]
-            j = i + 1
-            drho = ad.delta * k * ua[i] - ad.leakage * (self.rho_hat[j] - 1.0)
-            db = ad.sigma * k - ad.leakage * self.b_hat[j]
-            self.rho_hat[j] = min(1.0, max(ad.rho_min, self.rho_hat[j] + dt * drho))
-            self.b_hat[j] = min(ad.bias_max, max(-ad.bias_max, self.b_hat[j] + dt * db))
+    @dT_hat.setter
+    def dT_hat(self, value: float) -> None:
+        self._dT[0] = value
 
 
 def _ntsm_axes(g: object) -> tuple[tuple[float, ...], ...]:
@@ -333,3 +165,8 @@ def _ntsm_axes(g: object) -> tuple[tuple[float, ...], ...]:
         mu, gi = g.mu[i], g.gamma[i]  # type: ignore[attr-defined]
         out.append((mu, gi, g.lam[i], g.b1[i], g.b2[i], mu / gi, gi / mu, mu - 1.0, 2.0 - mu))  # type: ignore[attr-defined]
     return tuple(out)
+
+
+def _adaptation(a: object) -> tuple[float, float, float, float, float, float]:
+    """(delta, sigma, leakage, dead zone, rho_min, bias_max) of an adaptation table."""
+    return (a.delta, a.sigma, a.leakage, a.dead_zone, a.rho_min, a.bias_max)  # type: ignore[attr-defined]
