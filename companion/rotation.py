@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+from companion.jit import law
+
 Quat = tuple[float, float, float, float]
 
 
@@ -32,6 +34,7 @@ def world_to_body(q: Sequence[float], v: Sequence[float]) -> tuple[float, float,
             2 * (x * z + w * y) * v[0] + 2 * (y * z - w * x) * v[1] + (1 - 2 * (x * x + y * y)) * v[2])
 
 
+@law
 def quat_to_euler(q: Sequence[float]) -> tuple[float, float, float]:
     """(roll, pitch, yaw) [rad] of a unit quaternion, ZYX convention."""
     w, x, y, z = q[0], q[1], q[2], q[3]
@@ -54,6 +57,7 @@ def euler_to_quat(roll: float, pitch: float, yaw: float) -> Quat:
     )
 
 
+@law
 def euler_rates_from_body(
     roll: float, pitch: float, p: float, q: float, r: float
 ) -> tuple[float, float, float]:

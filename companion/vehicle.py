@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from companion.config import ConfigError, Table
+from companion.jit import law
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 FIRMWARE_PARAMS = REPO_ROOT / "firmware_params"
@@ -56,16 +57,7 @@ class RotorSet:
 
     def signal_from_thrust(self, thrust_n: float) -> float:
         """Inverse of :meth:`thrust_from_signal`, clipped to [0, 1]."""
-        y = thrust_n / self.max_thrust_n
-        if y <= 0.0:
-            return 0.0
-        if y >= 1.0:
-            return 1.0
-        k = self.thr_mdl_fac
-        if k <= 1e-9:
-            return y
-        b = 1.0 - k
-        return (-b + math.sqrt(b * b + 4.0 * k * y)) / (2.0 * k)
+        return signal_from_thrust(thrust_n, self.max_thrust_n, self.thr_mdl_fac)
 
 
 @dataclass(frozen=True, slots=True)
@@ -285,3 +277,17 @@ def load_vehicle(path: str | Path = DEFAULT_VEHICLE) -> VehicleModel:
                           f"more total thrust than the weight {vm.total_mass_kg * g:.2f} N",
                           rotors.max_thrust_n)
     return vm
+
+
+@law
+def signal_from_thrust(thrust_n: float, max_thrust_n: float, k: float) -> float:
+    """The motor signal u in [0, 1] whose thrust T_max (k u^2 + (1 - k) u) is ``thrust_n`` [N]."""
+    y = thrust_n / max_thrust_n
+    if y <= 0.0:
+        return 0.0
+    if y >= 1.0:
+        return 1.0
+    if k <= 1e-9:
+        return y
+    b = 1.0 - k
+    return (-b + math.sqrt(b * b + 4.0 * k * y)) / (2.0 * k)

@@ -224,3 +224,33 @@ def test_compiled_ftc_step_equals_the_controller_to_the_bit(vehicle: VehicleMode
         b.note_applied(ob.u)
         s = plant.step_generalized(s, oa.u, 1e-3)
     assert a.rho_hat == b.rho_hat
+
+
+@needs_numba
+@pytest.mark.parametrize("controller", ["ftc_rotor", "ntsm", "ftc_rotor_jc"])
+def test_fast_torque_run_agrees_with_run_one_on_a_sampled_fault_with_wind(controller: str) -> None:
+    """sitl/fast/torque_run.py: a whole torque-path run in one kernel against ``run_one`` on the same
+    sampled conditions (30 % loss on rotor 1 at 1 s, 2 m/s wind with gusts, arm swinging, 4 s):
+    issue #12 asks <= 1e-6 m and <= 1e-6 in every estimate; measured ~1e-16 (not to the bit: one of
+    the transcendental paths rounds differently compiled), asserted at 1e-9."""
+    from companion.control.factory import make_controller
+    from companion.control.gains import load_gains
+    from sitl.campaign.run import RunTask, prepare
+    from sitl.fast.torque_run import fast_run_one
+    from sitl.harness.experiment import Limits, run_one
+
+    fp = FIRMWARE_PARAMS
+    cond = {"fault.kind": "loe", "fault.rotor": 1, "fault.effectiveness": 0.7, "fault.onset_s": 1.0,
+            "wind.mean_m_s": 2.0, "wind.gust_m_s": 0.5}
+    task = RunTask(0, cond, str(fp / "scenarios" / "nofault.toml"), str(fp / "vehicles" / "aerial_manipulator.toml"),
+                   (), "rotor", "torque", 4.0, 1.0, "sampled", 1)
+    pr = prepare(task)
+    lim = Limits(0.5, 60.0, pr.scenario.initial_position_m[2] - 1.0)
+    g = load_gains(fp / "controllers" / f"{controller}.toml")
+    a = run_one(make_controller(g, pr.ctrl_vehicle), pr.plant_vehicle, pr.scenario, "rotor", limits=lim)
+    b = fast_run_one(make_controller(g, pr.ctrl_vehicle), pr.plant_vehicle, pr.scenario, lim)
+    assert a.steps == b.steps == 4000 and a.diverged == b.diverged
+    assert b.rmse_m == pytest.approx(a.rmse_m, abs=1e-9) and b.mae_m == pytest.approx(a.mae_m, abs=1e-9)
+    assert b.max_error_m == pytest.approx(a.max_error_m, abs=1e-9)
+    assert b.final_rho_hat == pytest.approx(a.final_rho_hat, abs=1e-9)
+    assert b.final_b_hat == pytest.approx(a.final_b_hat, abs=1e-9)

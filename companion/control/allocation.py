@@ -9,6 +9,9 @@ Pure function of floats; the realized U = B T is returned too, for the ESOs ("ap
 
 from __future__ import annotations
 
+from typing import Any
+
+from companion.jit import law
 from companion.vehicle import VehicleModel
 
 
@@ -28,25 +31,41 @@ class QuadXAllocator:
         self, U: tuple[float, float, float, float] | list[float]
     ) -> tuple[list[float], tuple[float, float, float, float]]:
         """Rotor thrusts [N] for U, and the U they realize."""
-        tmax = self.t_max
-        c0, c1, c2, c3 = self.col
-        U1 = min(max(U[0], 0.0), 4.0 * tmax)
-        base = [c0[i] * U1 for i in range(4)]
-        rp = [c1[i] * U[1] + c2[i] * U[2] for i in range(4)]
-        k = _scale(base, rp, tmax)
-        T = [base[i] + k * rp[i] for i in range(4)]
-        yaw = [c3[i] * U[3] for i in range(4)]
-        k = _scale(T, yaw, tmax)
-        T = [min(max(T[i] + k * yaw[i], 0.0), tmax) for i in range(4)]
-        B = self.B
-        realized = tuple(sum(B[r][i] * T[i] for i in range(4)) for r in range(4))
-        return T, (realized[0], realized[1], realized[2], realized[3])
+        T0, T1, T2, T3, r0, r1, r2, r3 = allocate_quadx(U[0], U[1], U[2], U[3], self.col, self.B, self.t_max)
+        return [T0, T1, T2, T3], (r0, r1, r2, r3)
 
 
-def _scale(base: list[float], extra: list[float], tmax: float) -> float:
+@law
+def allocate_quadx(U0: float, U1_: float, U2: float, U3: float, col: Any, B: Any, tmax: float
+                   ) -> tuple[float, float, float, float, float, float, float, float]:
+    """Rotor thrusts [N] T for U = (U1 [N], tau [N*m]) with priority desaturation (collective, then
+    roll/pitch, then yaw, each scaled down to fit [0, T_max]), and the U = B T they realize.
+    ``col``: the columns of B^-1."""
+    c0, c1, c2, c3 = col[0], col[1], col[2], col[3]
+    U1 = min(max(U0, 0.0), 4.0 * tmax)
+    b0, b1, b2, b3 = c0[0] * U1, c0[1] * U1, c0[2] * U1, c0[3] * U1
+    p0, p1, p2, p3 = (c1[0] * U1_ + c2[0] * U2, c1[1] * U1_ + c2[1] * U2, c1[2] * U1_ + c2[2] * U2,
+                      c1[3] * U1_ + c2[3] * U2)
+    k = scale_into_limits((b0, b1, b2, b3), (p0, p1, p2, p3), tmax)
+    t0, t1, t2, t3 = b0 + k * p0, b1 + k * p1, b2 + k * p2, b3 + k * p3
+    y0, y1, y2, y3 = c3[0] * U3, c3[1] * U3, c3[2] * U3, c3[3] * U3
+    k = scale_into_limits((t0, t1, t2, t3), (y0, y1, y2, y3), tmax)
+    T0 = min(max(t0 + k * y0, 0.0), tmax)
+    T1 = min(max(t1 + k * y1, 0.0), tmax)
+    T2 = min(max(t2 + k * y2, 0.0), tmax)
+    T3 = min(max(t3 + k * y3, 0.0), tmax)
+    r = [0.0, 0.0, 0.0, 0.0]
+    for i in range(4):
+        r[i] = 0.0 + B[i][0] * T0 + B[i][1] * T1 + B[i][2] * T2 + B[i][3] * T3
+    return T0, T1, T2, T3, r[0], r[1], r[2], r[3]
+
+
+@law
+def scale_into_limits(base: Any, extra: Any, tmax: float) -> float:
     """Largest k in [0, 1] with 0 <= base + k*extra <= tmax for every rotor."""
     k = 1.0
-    for b, d in zip(base, extra, strict=True):
+    for i in range(4):
+        b, d = base[i], extra[i]
         if d > 0.0 and b + d > tmax:
             k = min(k, max(0.0, (tmax - b) / d))
         elif d < 0.0 and b + d < 0.0:

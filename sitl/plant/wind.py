@@ -11,6 +11,9 @@ from __future__ import annotations
 import math
 import random
 from dataclasses import dataclass, field
+from typing import Any
+
+from companion.jit import law
 
 N_COMPONENTS = 16
 
@@ -52,10 +55,23 @@ class Wind:
 
     def force(self, t: float) -> tuple[float, float, float]:
         """World-frame wind force [N] at time t [s]."""
-        out = list(self.force_n)
-        for axis, comps in enumerate(self._terms):
-            s = 0.0
-            for a, w, ph in comps:
-                s += a * math.sin(w * t + ph)
-            out[axis] += s
-        return (out[0], out[1], out[2])
+        return wind_force(t, self.force_n, self._terms)
+
+
+@law
+def wind_force(t: float, force_n: Any, terms: Any) -> tuple[float, float, float]:
+    """The constant force plus each axis's sum of sines a sin(w t + phase); ``terms[axis]`` holds its
+    (a, w, phase) rows (a compiled engine pads the rows with a = 0, which adds nothing)."""
+    f0, f1, f2 = force_n[0], force_n[1], force_n[2]
+    for axis in range(3):
+        s = 0.0
+        comps = terms[axis]
+        for j in range(len(comps)):
+            s += comps[j][0] * math.sin(comps[j][1] * t + comps[j][2])
+        if axis == 0:
+            f0 += s
+        elif axis == 1:
+            f1 += s
+        else:
+            f2 += s
+    return (f0, f1, f2)

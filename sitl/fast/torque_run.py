@@ -1,0 +1,171 @@
+"""A whole torque-path run in one compiled kernel (issue #12, first engine): the FTC/NTSM controller,
+the quad-X allocation, the rotor signals and the plant's rotor step with faults and wind, tracked as
+``sitl.harness.experiment.run_one`` tracks it, from the very laws those call (``companion.jit.law``).
+``fast_run_one`` takes what ``run_one`` takes and returns the same ``RunResult``; tests hold the two
+equal. Not yet: the PID, the per-rotor estimator, the rates path, batches of runs per kernel call.
+
+The fault effects are evaluated per step before the kernel (``FaultSchedule.rotor_effects``, in
+CPython); the wind and the helix are laws evaluated inside.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from companion import jit
+from companion.control.allocation import QuadXAllocator, allocate_quadx
+from companion.control.ftc import BacksteppingNtsmController
+from companion.rotation import euler_rates_from_body, quat_to_euler
+from companion.trajectory import Helix, helix_reference
+from companion.vehicle import VehicleModel, signal_from_thrust
+from sitl.fast.controllers import CompiledFtc, ftc_step
+from sitl.harness.experiment import Limits, RunResult
+from sitl.plant.compiled import FX, N_OUT, N_S, N_WK, CompiledPlant, coupled_terms, lumped_terms, rotor_step
+from sitl.plant.rigid_body import derivative_planar, derivative_planar_lumped
+from sitl.plant.wind import wind_force
+from sitl.scenario import Scenario, start_state
+
+REASONS = ("", "non-finite", "error", "tilt", "ground")
+
+
+@jit.law
+def run_torque(deriv: Any, terms_at: Any, C: Any, EP: Any, EA: Any, NP: Any, NA: Any, AP: Any, AA: Any, J: Any,
+               F1: Any, col: Any, B: Any, tmax: float, k_thr: float, H: Any, yaw_ref: float, prm: Any,
+               fx: Any, wind_on: bool, wind_f: Any, wind_terms: Any, s: Any, S: Any, Z: Any, n: int, dt: float,
+               t_from: float, lim: Any, metrics: Any) -> None:
+    """``n`` steps of ``run_one`` (rotor fault model) from the plant work array ``s`` (compiled.py's
+    layout) and the controller state ``S``/``Z`` (controllers.py). ``fx[k]``: the step's rotor
+    effects (eff 4, bias 4, stuck 4); ``H``: the helix (r, w, climb, origin 3, t0, ramp); ``lim``:
+    (error [m], cos of the tilt limit, floor z [m]). ``metrics``: sum of squares (3), max |e| (3),
+    max |e| norm, count, steps, diverged at [s] (-1: no), reason index."""
+    po = np.zeros(N_OUT)
+    ctrl_out = np.zeros(6)
+    sq0 = sq1 = sq2 = mx0 = mx1 = mx2 = mxn = 0.0
+    count = 0
+    k = 0
+    at, reason = -1.0, 0
+    for k in range(n):
+        t = k * dt
+        p0, p1, p2 = s[0], s[1], s[2]
+        q = (s[6], s[7], s[8], s[9])
+        roll, pitch, yaw = quat_to_euler(q)
+        er = euler_rates_from_body(roll, pitch, s[10], s[11], s[12])
+        w_, x_, y_, z_ = q
+        bz = (2.0 * (x_ * z_ + w_ * y_), 2.0 * (y_ * z_ - w_ * x_), 1.0 - 2.0 * (x_ * x_ + y_ * y_))
+        rp, rv, ra = helix_reference(t, H[0], H[1], H[2], H[3], H[4], H[5], H[6], H[7])
+        ftc_step(C, EP, EA, NP, NA, AP, AA, J, F1, (p0, p1, p2), (s[3], s[4], s[5]), (roll, pitch, yaw), er, bz,
+                 rp, rv, ra, yaw_ref, 0.0, dt, S, Z, ctrl_out)
+        u0, u1, u2, u3 = ctrl_out[0], ctrl_out[1], ctrl_out[2], ctrl_out[3]
+        if not (math.isfinite(u0) and math.isfinite(u1) and math.isfinite(u2) and math.isfinite(u3)):
+            at, reason = t, 1
+            break
+        T0, T1, T2, T3, a0, a1, a2, a3 = allocate_quadx(u0, u1, u2, u3, col, B, tmax)
+        S[2][0], S[2][1], S[2][2], S[2][3] = a0, a1, a2, a3  # note_applied
+        for i in range(12):
+            s[FX + i] = fx[k][i]
+        if wind_on:
+            wf = wind_force(t, wind_f, wind_terms)
+            s[FX + 12], s[FX + 13], s[FX + 14], s[FX + 15] = wf[0], wf[1], wf[2], 1.0
+        rotor_step(deriv, terms_at, s, prm, signal_from_thrust(T0, tmax, k_thr), signal_from_thrust(T1, tmax, k_thr),
+                   signal_from_thrust(T2, tmax, k_thr), signal_from_thrust(T3, tmax, k_thr), t, dt, po)
+        e0, e1, e2 = rp[0] - p0, rp[1] - p1, rp[2] - p2  # Tracking.add, on the step's start
+        if t >= t_from - 1e-12:
+            sq0 += e0 * e0
+            sq1 += e1 * e1
+            sq2 += e2 * e2
+            mx0, mx1, mx2 = max(mx0, abs(e0)), max(mx1, abs(e1)), max(mx2, abs(e2))
+            mxn = max(mxn, math.sqrt(e0 * e0 + e1 * e1 + e2 * e2))
+            count += 1
+        # Tracking.check on the new state at t + dt
+        finite = True
+        for i in range(10):
+            if not math.isfinite(s[i]) and (i < 3 or i >= 6):
+                finite = False
+        if not finite:
+            at, reason = t + dt, 1
+            break
+        if max(abs(e0), abs(e1), abs(e2)) > lim[0]:
+            at, reason = t + dt, 2
+            break
+        if 1.0 - 2.0 * (s[7] * s[7] + s[8] * s[8]) < lim[1]:
+            at, reason = t + dt, 3
+            break
+        if s[2] < lim[2]:
+            at, reason = t + dt, 4
+            break
+    metrics[0], metrics[1], metrics[2] = sq0, sq1, sq2
+    metrics[3], metrics[4], metrics[5] = mx0, mx1, mx2
+    metrics[6], metrics[7], metrics[8] = mxn, count, k + 1
+    metrics[9], metrics[10] = at, reason
+
+
+def run_torque_coupled(*args: Any) -> None:
+    run_torque(derivative_planar, coupled_terms, *args)
+
+
+def run_torque_lumped(*args: Any) -> None:
+    run_torque(derivative_planar_lumped, lumped_terms, *args)
+
+
+_KERNELS: dict[str, Any] = {}
+
+
+def kernels() -> dict[str, Any]:
+    if not _KERNELS:
+        _KERNELS["coupled"] = jit.kernel(run_torque_coupled)
+        _KERNELS["lumped"] = jit.kernel(run_torque_lumped)
+    return _KERNELS
+
+
+def fast_run_one(controller: Any, vehicle: VehicleModel, scenario: Scenario,
+                 limits: Limits | None = None) -> RunResult:
+    """``run_one(controller, vehicle, scenario, "rotor", limits=limits)`` on the compiled kernel."""
+    if not isinstance(controller, BacksteppingNtsmController):
+        raise ValueError(f"the fast engine flies the FTC and NTSM only so far, not {type(controller).__name__} "
+                         "(issue #12: the PID and the estimator are not compiled yet)")
+    veh = scenario.vehicle_for(vehicle)
+    traj = scenario.trajectory
+    if not isinstance(traj, Helix):
+        raise ValueError(f"the fast engine flies helix references only, got {type(traj).__name__}")
+    faults = scenario.faults("rotor")
+    plant = CompiledPlant(veh, faults=faults, wind=scenario.wind, ground_z_m=None, coupling=veh.arm.coupling)
+    if not plant.compiled:
+        raise ValueError("the fast engine needs the planar plant (arm in the body x-z plane, no drag)")
+    alloc = QuadXAllocator(veh)
+    rs = veh.rotors
+    dt = scenario.dt_s
+    n = round(scenario.duration_s / dt)
+    state = start_state(plant, veh, scenario, "rotor")
+    controller.reset()
+    controller.set_actuator_model(rs.motor_time_constant_s)
+    cf = CompiledFtc(controller)
+    s = np.zeros(N_WK)
+    s[:N_S] = (*state.position_m, *state.velocity_m_s, *state.attitude_q, *state.body_rates_rad_s,
+               *state.motor_signal, *state.arm_joint, 1.0 if state.landed else 0.0)
+    fx = np.array([[*e[0], *e[1], *e[2]] for e in (faults.rotor_effects(k * dt) for k in range(n))], dtype=float)
+    wind = scenario.wind
+    wterms = np.zeros((3, max(1, max(len(c) for c in wind._terms)), 3))
+    for axis, comps in enumerate(wind._terms):
+        for j, c in enumerate(comps):
+            wterms[axis, j] = c
+    lim = limits or Limits()
+    cos_tilt = math.cos(math.radians(lim.tilt_deg))
+    o = traj.origin_m
+    H = (traj.radius_m, traj.omega_rad_s, traj.climb_m_s, o[0], o[1], o[2], traj.t0_s, traj.ramp_s)
+    coupled = plant.coupling == "coupled" and plant.arm.enabled
+    metrics = np.zeros(11)
+    kernels()["coupled" if coupled else "lumped"](
+             *cf.consts, tuple(tuple(r) for r in alloc.col), tuple(tuple(r) for r in alloc.B), rs.max_thrust_n,
+             rs.thr_mdl_fac, H, traj.yaw_rad, plant.prm, fx, wind.active, tuple(wind.force_n), wterms, s, cf.S, cf.Z,
+             n, dt, scenario.metrics_from_s, (lim.error_m, cos_tilt, lim.floor_z_m), metrics)
+    count = int(metrics[7])
+    rmse = [math.sqrt(metrics[i] / count) if count else math.nan for i in range(3)]
+    diverged = metrics[9] >= 0.0
+    rho = [float(x) for x in cf.S[0]]
+    return RunResult(controller.name, scenario.name, "rotor", rmse, [float(metrics[i]) for i in (3, 4, 5)], diverged,
+                     float(metrics[9]) if diverged else None, int(metrics[8]),
+                     rho if controller.adaptive else [], [float(x) for x in cf.S[1]] if controller.adaptive else [],
+                     None, REASONS[int(metrics[10])] if diverged else None, float(metrics[6]))
