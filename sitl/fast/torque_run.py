@@ -4,8 +4,7 @@ the quad-X allocation, the rotor signals and the plant's rotor step with faults 
 ``fast_run_one`` takes what ``run_one`` takes and returns the same ``RunResult``; tests hold the two
 equal. Not yet: the PID, the per-rotor estimator, the rates path, batches of runs per kernel call.
 
-The fault effects are evaluated per step before the kernel (``FaultSchedule.rotor_effects``, in
-CPython); the wind and the helix are laws evaluated inside.
+The rotor faults (``rotor_effects``), the wind and the helix are laws evaluated inside the kernel.
 """
 
 from __future__ import annotations
@@ -24,6 +23,7 @@ from companion.vehicle import VehicleModel, signal_from_thrust
 from sitl.fast.controllers import CompiledFtc, ftc_step
 from sitl.harness.experiment import Limits, RunResult
 from sitl.plant.compiled import FX, N_OUT, N_S, N_WK, CompiledPlant, coupled_terms, lumped_terms, rotor_step
+from sitl.plant.faults import rotor_effects
 from sitl.plant.rigid_body import derivative_planar, derivative_planar_lumped
 from sitl.plant.wind import wind_force
 from sitl.scenario import Scenario, start_state
@@ -34,11 +34,11 @@ REASONS = ("", "non-finite", "error", "tilt", "ground")
 @jit.law
 def run_torque(deriv: Any, terms_at: Any, C: Any, EP: Any, EA: Any, NP: Any, NA: Any, AP: Any, AA: Any, J: Any,
                F1: Any, col: Any, B: Any, tmax: float, k_thr: float, H: Any, yaw_ref: float, prm: Any,
-               fx: Any, wind_on: bool, wind_f: Any, wind_terms: Any, s: Any, S: Any, Z: Any, n: int, dt: float,
+               faults: Any, wind_on: bool, wind_f: Any, wind_terms: Any, s: Any, S: Any, Z: Any, n: int, dt: float,
                t_from: float, lim: Any, metrics: Any) -> None:
     """``n`` steps of ``run_one`` (rotor fault model) from the plant work array ``s`` (compiled.py's
-    layout) and the controller state ``S``/``Z`` (controllers.py). ``fx[k]``: the step's rotor
-    effects (eff 4, bias 4, stuck 4); ``H``: the helix (r, w, climb, origin 3, t0, ramp); ``lim``:
+    layout) and the controller state ``S``/``Z`` (controllers.py). ``faults``: the rotor faults as
+    ``sitl.plant.faults.rotor_effects`` rows; ``H``: the helix (r, w, climb, origin 3, t0, ramp); ``lim``:
     (error [m], cos of the tilt limit, floor z [m]). ``metrics``: sum of squares (3), max |e| (3),
     max |e| norm, count, steps, diverged at [s] (-1: no), reason index."""
     po = np.zeros(N_OUT)
@@ -64,8 +64,9 @@ def run_torque(deriv: Any, terms_at: Any, C: Any, EP: Any, EA: Any, NP: Any, NA:
             break
         T0, T1, T2, T3, a0, a1, a2, a3 = allocate_quadx(u0, u1, u2, u3, col, B, tmax)
         S[2][0], S[2][1], S[2][2], S[2][3] = a0, a1, a2, a3  # note_applied
-        for i in range(12):
-            s[FX + i] = fx[k][i]
+        eff, bias, stuck = rotor_effects(t, faults)
+        for i in range(4):
+            s[FX + i], s[FX + 4 + i], s[FX + 8 + i] = eff[i], bias[i], stuck[i]
         if wind_on:
             wf = wind_force(t, wind_f, wind_terms)
             s[FX + 12], s[FX + 13], s[FX + 14], s[FX + 15] = wf[0], wf[1], wf[2], 1.0
@@ -145,7 +146,7 @@ def fast_run_one(controller: Any, vehicle: VehicleModel, scenario: Scenario,
     s = np.zeros(N_WK)
     s[:N_S] = (*state.position_m, *state.velocity_m_s, *state.attitude_q, *state.body_rates_rad_s,
                *state.motor_signal, *state.arm_joint, 1.0 if state.landed else 0.0)
-    fx = np.array([[*e[0], *e[1], *e[2]] for e in (faults.rotor_effects(k * dt) for k in range(n))], dtype=float)
+    rows = np.array(faults.rotor_rows(), dtype=float).reshape(-1, 11)
     wind = scenario.wind
     wterms = np.zeros((3, max(1, max(len(c) for c in wind._terms)), 3))
     for axis, comps in enumerate(wind._terms):
@@ -159,7 +160,7 @@ def fast_run_one(controller: Any, vehicle: VehicleModel, scenario: Scenario,
     metrics = np.zeros(11)
     kernels()["coupled" if coupled else "lumped"](
              *cf.consts, tuple(tuple(r) for r in alloc.col), tuple(tuple(r) for r in alloc.B), rs.max_thrust_n,
-             rs.thr_mdl_fac, H, traj.yaw_rad, plant.prm, fx, wind.active, tuple(wind.force_n), wterms, s, cf.S, cf.Z,
+             rs.thr_mdl_fac, H, traj.yaw_rad, plant.prm, rows, wind.active, tuple(wind.force_n), wterms, s, cf.S, cf.Z,
              n, dt, scenario.metrics_from_s, (lim.error_m, cos_tilt, lim.floor_z_m), metrics)
     count = int(metrics[7])
     rmse = [math.sqrt(metrics[i] / count) if count else math.nan for i in range(3)]

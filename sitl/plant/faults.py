@@ -21,6 +21,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
+
+from companion.jit import law
 
 INF = math.inf
 
@@ -58,15 +61,64 @@ class Profile:
             )
 
     def level(self, t: float) -> float:
-        if t < self.start_s or t >= self.end_s:
-            return 0.0
-        if self.kind == "step":
-            return 1.0
-        if self.kind == "ramp":
-            x = (t - self.start_s) / self.ramp_s
-            return 1.0 if x >= 1.0 else x
-        phase = math.fmod(t - self.start_s, self.period_s) / self.period_s
-        return 1.0 if phase < self.duty else 0.0
+        return profile_level(PROFILE_KINDS[self.kind], self.start_s, self.end_s, self.ramp_s, self.period_s,
+                             self.duty, t)
+
+    def row(self) -> tuple[float, float, float, float, float, float]:
+        """(kind code, start, end, ramp, period, duty): what the laws take."""
+        return (float(PROFILE_KINDS[self.kind]), self.start_s, self.end_s, self.ramp_s, self.period_s, self.duty)
+
+
+PROFILE_KINDS = {"step": 0, "ramp": 1, "intermittent": 2}
+
+
+@law
+def profile_level(kind: float, start: float, end: float, ramp: float, period: float, duty: float, t: float) -> float:
+    """The fraction of a fault applied at t [s]: 0 outside [start, end); step (kind 0) 1; ramp (1)
+    from 0 to 1 over ``ramp`` s; intermittent (2) 1 for the first ``duty`` of each ``period``."""
+    if t < start or t >= end:
+        return 0.0
+    if kind == 0:
+        return 1.0
+    if kind == 1:
+        x = (t - start) / ramp
+        return 1.0 if x >= 1.0 else x
+    phase = ((t - start) % period) / period  # t >= start here: the same as fmod (numba has no math.fmod)
+    return 1.0 if phase < duty else 0.0
+
+
+@law
+def rotor_effects(t: float, F: Any) -> tuple[tuple[float, float, float, float], tuple[float, float, float, float],
+                                             tuple[float, float, float, float]]:
+    """(effectiveness, bias [N], stuck thrust [N], -1 = not stuck) of the four rotors at t from the
+    fault rows F: (rotor index 0..3, effectiveness, bias, stuck (-1: none), off (0/1), kind, start,
+    end, ramp, period, duty) each. Faults on one rotor compose (effectiveness multiplies, bias adds)."""
+    e0 = e1 = e2 = e3 = 1.0
+    b0 = b1 = b2 = b3 = 0.0
+    s0 = s1 = s2 = s3 = -1.0
+    for j in range(len(F)):
+        f = F[j]
+        lev = profile_level(f[5], f[6], f[7], f[8], f[9], f[10], t)
+        if lev <= 0.0:
+            continue
+        i = int(f[0])
+        m = 1.0 - lev * (1.0 - f[1])
+        b = lev * f[2]
+        st = -1.0
+        if lev >= 1.0:
+            if f[4] > 0.5:
+                st = 0.0
+            elif f[3] >= 0.0:
+                st = f[3]
+        if i == 0:
+            e0, b0, s0 = e0 * m, b0 + b, st if st >= 0.0 else s0
+        elif i == 1:
+            e1, b1, s1 = e1 * m, b1 + b, st if st >= 0.0 else s1
+        elif i == 2:
+            e2, b2, s2 = e2 * m, b2 + b, st if st >= 0.0 else s2
+        else:
+            e3, b3, s3 = e3 * m, b3 + b, st if st >= 0.0 else s3
+    return (e0, e1, e2, e3), (b0, b1, b2, b3), (s0, s1, s2, s3)
 
 
 @dataclass(frozen=True, slots=True)
@@ -168,22 +220,18 @@ class FaultSchedule:
     ) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
         if not self.rotor:
             return NO_ROTOR_EFFECT
-        eff = [1.0, 1.0, 1.0, 1.0]
-        bias = [0.0, 0.0, 0.0, 0.0]
-        stuck = [-1.0, -1.0, -1.0, -1.0]
-        for f in self.rotor:
-            lev = f.profile.level(t)
-            if lev <= 0.0:
-                continue
-            i = f.rotor - 1
-            eff[i] *= 1.0 - lev * (1.0 - f.effectiveness)
-            bias[i] += lev * f.bias_n
-            if lev >= 1.0:
-                if f.off:
-                    stuck[i] = 0.0
-                elif f.stuck_thrust_n is not None:
-                    stuck[i] = f.stuck_thrust_n
-        return tuple(eff), tuple(bias), tuple(stuck)
+        return rotor_effects(t, self.rotor_rows())
+
+    def rotor_rows(self) -> tuple[tuple[float, ...], ...]:
+        """The rotor faults as the ``rotor_effects`` law's rows (kept while the list is unchanged)."""
+        key = tuple(map(id, self.rotor))
+        if getattr(self, "_rows_key", None) != key:
+            self._rows = tuple(
+                (float(f.rotor - 1), f.effectiveness, f.bias_n,
+                 -1.0 if f.stuck_thrust_n is None else f.stuck_thrust_n, 1.0 if f.off else 0.0, *f.profile.row())
+                for f in self.rotor)
+            self._rows_key = key
+        return self._rows
 
     def virtual_effects(self, t: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
         if not self.virtual:
