@@ -19,6 +19,7 @@ Anti-windup, as PX4 does where its loops saturate (issue #11):
 from __future__ import annotations
 
 import math
+from typing import Any
 
 from companion.control.allocation import normalized_torque_scale_nm
 from companion.control.common import (
@@ -29,6 +30,7 @@ from companion.control.common import (
     wrap_pi,
 )
 from companion.control.gains import PidGains
+from companion.jit import law
 from companion.trajectory import Reference
 from companion.vehicle import VehicleModel
 
@@ -53,6 +55,7 @@ class PidController:
                                  if gains.ki_attitude[i] > 0 else math.inf for i in range(3)]
         self._wf2 = gains.filter_omega_rad_s**2
         self._2zw = 2.0 * gains.filter_zeta * gains.filter_omega_rad_s
+        self._K = self._constants()
         self.reset()
 
     def reset(self) -> None:
@@ -60,7 +63,7 @@ class PidController:
         self.int_attitude = [0.0, 0.0, 0.0]
         self._xi = [0.0, 0.0]
         self._xi_dot = [0.0, 0.0]
-        self._filter_started = False
+        self._filter_started = [0.0]  # 1 once the command filter started from the first measurement
         # estimates a logger may ask every controller for: PID has none
         self.rho_hat = [1.0, 1.0, 1.0, 1.0]
         self.b_hat = [0.0, 0.0, 0.0, 0.0]
@@ -68,20 +71,18 @@ class PidController:
     def note_applied(self, u: tuple[float, float, float, float] | list[float]) -> None:
         """PID has no model-based estimator to feed."""
 
+    def _constants(self) -> tuple[float, ...]:
+        """The laws' constant tuple: (m, g, tilt_max, tan(tilt_max), max total thrust, wf, wf^2,
+        2 zeta wf, zeta, yaw_from_measurement)."""
+        gn = self.gains
+        return (self.m, self.g, self.tilt_max, self._tan_tilt_max, self.max_total_thrust_n, gn.filter_omega_rad_s,
+                self._wf2, self._2zw, gn.filter_zeta, 1.0 if self.yaw_from_measurement else 0.0)
+
     def step(self, meas: Measurement, ref: Reference, dt: float) -> ControlOutput:
         U1, phi_d, theta_d, x1d, x1d_dot, _ = self.position_stage(meas, ref, dt)
         gn = self.gains
-        eta, x2 = meas.euler_rad, meas.euler_rates_rad_s
-        ia = self.int_attitude
-        ua = [0.0, 0.0, 0.0]
-        for i in range(3):
-            e = x1d[i] - eta[i]
-            if i == 2:
-                e = wrap_pi(e)
-            ua[i] = gn.kp_attitude[i] * e + gn.kd_attitude[i] * (x1d_dot[i] - x2[i]) \
-                + gn.ki_attitude[i] * ia[i]
-            lim, v = self.int_attitude_max[i], ia[i] + dt * e
-            ia[i] = lim if v > lim else (-lim if v < -lim else v)
+        ua = pid_attitude(gn.kp_attitude, gn.kd_attitude, gn.ki_attitude, self.int_attitude_max, meas.euler_rad,
+                          meas.euler_rates_rad_s, x1d, x1d_dot, dt, self.int_attitude)
         return ControlOutput(U1, (ua[0], ua[1], ua[2]), (phi_d, theta_d, ref.yaw_rad))
 
     def position_stage(
@@ -90,44 +91,72 @@ class PidController:
                tuple[float, float, float]]:
         """Position PID -> U1 [N] and the filtered desired attitude (x1d, x1d_dot, x1d_ddot)."""
         gn = self.gains
-        m, g = self.m, self.g
-        pos, vel = meas.position_m, meas.velocity_m_s
-        rp, rv, ra = ref.position_m, ref.velocity_m_s, ref.acceleration_m_s2
-        ip = self.int_position
-        up = [0.0, 0.0, 0.0]
-        err = [0.0, 0.0, 0.0]
-        for i in range(3):
-            e = err[i] = rp[i] - pos[i]
-            up[i] = m * ra[i] + gn.kp_position[i] * e + gn.kd_position[i] * (rv[i] - vel[i]) \
-                + gn.ki_position[i] * ip[i]
-        up[2] += m * g
-        yaw_x = meas.euler_rad[2] if self.yaw_from_measurement else ref.yaw_rad
-        upz_min = 0.1 * m * g
-        U1, phi_d, theta_d = extract_thrust_attitude(up[0], up[1], up[2], yaw_x, meas.body_z, upz_min,
-                                                     self.tilt_max)
-        self._integrate_position(up, err, U1, upz_min, dt)
-        xi, xid = self._xi, self._xi_dot
-        if not self._filter_started:
-            xi[0], xi[1] = phi_d, theta_d
-            self._filter_started = True
-        x1d = (xi[0], xi[1], ref.yaw_rad)
-        x1d_dot = (xid[0], xid[1], ref.yaw_rate_rad_s)
-        acc0 = self._wf2 * (phi_d - xi[0]) - self._2zw * xid[0]
-        acc1 = self._wf2 * (theta_d - xi[1]) - self._2zw * xid[1]
-        advance_command_filter(xi, xid, phi_d, theta_d, self.gains.filter_omega_rad_s, self.gains.filter_zeta, dt)
-        return U1, phi_d, theta_d, x1d, x1d_dot, (acc0, acc1, 0.0)
+        return pid_position_stage(self._K, gn.kp_position, gn.kd_position, gn.ki_position, meas.position_m,
+                                  meas.velocity_m_s, meas.euler_rad[2], meas.body_z, ref.position_m, ref.velocity_m_s,
+                                  ref.acceleration_m_s2, ref.yaw_rad, ref.yaw_rate_rad_s, dt, self.int_position,
+                                  self._xi, self._xi_dot, self._filter_started)
 
-    def _integrate_position(self, up: list[float], err: list[float], thrust_n: float, upz_min: float,
-                            dt: float) -> None:
-        """The position integrators, each frozen while its force is clipped and its error pushes
-        further into the clip (the module docstring)."""
-        ip = self.int_position
-        low, high = up[2] < upz_min, thrust_n > self.max_total_thrust_n
-        if not ((low and err[2] < 0.0) or (high and err[2] > 0.0)):
-            ip[2] += dt * err[2]
-        lim = (up[2] if up[2] > upz_min else upz_min) * self._tan_tilt_max
-        tilted = up[0] * up[0] + up[1] * up[1] > lim * lim
-        if not (tilted and err[0] * up[0] > 0.0):
-            ip[0] += dt * err[0]
-        if not (tilted and err[1] * up[1] > 0.0):
-            ip[1] += dt * err[1]
+
+@law
+def pid_position_stage(K: Any, kp: Any, kd: Any, ki: Any, pos: Any, vel: Any, yaw_meas: float, bz: Any, rp: Any,
+                       rv: Any, ra: Any, yaw_ref: float, yaw_rate_ref: float, dt: float, ip: Any, xi: Any, xid: Any,
+                       started: Any) -> tuple[float, float, float, tuple[float, float, float],
+                                              tuple[float, float, float], tuple[float, float, float]]:
+    """Position PID with gravity and reference feed-forward -> U1 [N], (phi_d, theta_d), and the
+    command-filtered attitude; the integrators are updated in place (``pid_integrate_position``)."""
+    m, g, tilt_max, tan_tilt, max_thrust, wf, wf2, two_zw, zeta, yaw_meas_on = K
+    e0, e1, e2 = rp[0] - pos[0], rp[1] - pos[1], rp[2] - pos[2]
+    up0 = m * ra[0] + kp[0] * e0 + kd[0] * (rv[0] - vel[0]) + ki[0] * ip[0]
+    up1 = m * ra[1] + kp[1] * e1 + kd[1] * (rv[1] - vel[1]) + ki[1] * ip[1]
+    up2 = m * ra[2] + kp[2] * e2 + kd[2] * (rv[2] - vel[2]) + ki[2] * ip[2]
+    up2 += m * g
+    yaw_x = yaw_meas if yaw_meas_on > 0.5 else yaw_ref
+    upz_min = 0.1 * m * g
+    U1, phi_d, theta_d = extract_thrust_attitude(up0, up1, up2, yaw_x, bz, upz_min, tilt_max)
+    pid_integrate_position(up0, up1, up2, e0, e1, e2, U1, upz_min, max_thrust, tan_tilt, dt, ip)
+    if started[0] == 0.0:
+        xi[0], xi[1] = phi_d, theta_d
+        started[0] = 1.0
+    x1d = (xi[0], xi[1], yaw_ref)
+    x1d_dot = (xid[0], xid[1], yaw_rate_ref)
+    acc0 = wf2 * (phi_d - xi[0]) - two_zw * xid[0]
+    acc1 = wf2 * (theta_d - xi[1]) - two_zw * xid[1]
+    advance_command_filter(xi, xid, phi_d, theta_d, wf, zeta, dt)
+    return U1, phi_d, theta_d, x1d, x1d_dot, (acc0, acc1, 0.0)
+
+
+@law
+def pid_integrate_position(up0: float, up1: float, up2: float, e0: float, e1: float, e2: float, thrust_n: float,
+                           upz_min: float, max_thrust: float, tan_tilt: float, dt: float, ip: Any) -> None:
+    """The position integrators, each frozen while its force is clipped and its error pushes further
+    into the clip (the module docstring)."""
+    low, high = up2 < upz_min, thrust_n > max_thrust
+    if not ((low and e2 < 0.0) or (high and e2 > 0.0)):
+        ip[2] += dt * e2
+    lim = (up2 if up2 > upz_min else upz_min) * tan_tilt
+    tilted = up0 * up0 + up1 * up1 > lim * lim
+    if not (tilted and e0 * up0 > 0.0):
+        ip[0] += dt * e0
+    if not (tilted and e1 * up1 > 0.0):
+        ip[1] += dt * e1
+
+
+@law
+def pid_attitude(kp: Any, kd: Any, ki: Any, int_max: Any, eta: Any, x2: Any, x1d: Any, x1d_dot: Any, dt: float,
+                 ia: Any) -> tuple[float, float, float]:
+    """Attitude PID -> body torques [N*m]; the integral (clamped to ``int_max``) updated in place."""
+    u0 = u1 = u2 = 0.0
+    for i in range(3):
+        e = x1d[i] - eta[i]
+        if i == 2:
+            e = wrap_pi(e)
+        u = kp[i] * e + kd[i] * (x1d_dot[i] - x2[i]) + ki[i] * ia[i]
+        if i == 0:
+            u0 = u
+        elif i == 1:
+            u1 = u
+        else:
+            u2 = u
+        lim, v = int_max[i], ia[i] + dt * e
+        ia[i] = lim if v > lim else (-lim if v < -lim else v)
+    return (u0, u1, u2)

@@ -2,7 +2,8 @@
 the quad-X allocation, the rotor signals and the plant's rotor step with faults and wind, tracked as
 ``sitl.harness.experiment.run_one`` tracks it, from the very laws those call (``companion.jit.law``).
 ``fast_run_one`` takes what ``run_one`` takes and returns the same ``RunResult``; tests hold the two
-equal. Not yet: the PID, the per-rotor estimator, the rates path, batches of runs per kernel call.
+equal. Controllers: FTC, NTSM and PID. Not yet: the per-rotor estimator, the rates path, batches of
+runs per kernel call.
 
 The rotor faults (``rotor_effects``), the wind and the helix are laws evaluated inside the kernel.
 """
@@ -17,6 +18,7 @@ import numpy as np
 from companion import jit
 from companion.control.allocation import QuadXAllocator, allocate_quadx
 from companion.control.ftc import BacksteppingNtsmController
+from companion.control.pid import PidController, pid_attitude, pid_position_stage
 from companion.rotation import euler_rates_from_body, quat_to_euler
 from companion.trajectory import Helix, helix_reference
 from companion.vehicle import VehicleModel, signal_from_thrust
@@ -32,10 +34,32 @@ REASONS = ("", "non-finite", "error", "tilt", "ground")
 
 
 @jit.law
-def run_torque(deriv: Any, terms_at: Any, C: Any, EP: Any, EA: Any, NP: Any, NA: Any, AP: Any, AA: Any, J: Any,
-               F1: Any, col: Any, B: Any, tmax: float, k_thr: float, H: Any, yaw_ref: float, prm: Any,
-               faults: Any, wind_on: bool, wind_f: Any, wind_terms: Any, s: Any, S: Any, Z: Any, n: int, dt: float,
-               t_from: float, lim: Any, metrics: Any) -> None:
+def ftc_kstep(K: Any, S: Any, Z: Any, applied: Any, pos: Any, vel: Any, eta: Any, er: Any, bz: Any, rp: Any, rv: Any,
+              ra: Any, yaw_ref: float, dt: float, out: Any) -> None:
+    """The FTC/NTSM behind the run kernel's controller interface (``applied``: the last step's
+    realized input, None-like (NaN) on the first step: ``note_applied``)."""
+    C, EP, EA, NP, NA, AP, AA, J, F1 = K
+    if applied[0] == applied[0]:  # not NaN
+        S[2][0], S[2][1], S[2][2], S[2][3] = applied[0], applied[1], applied[2], applied[3]
+    ftc_step(C, EP, EA, NP, NA, AP, AA, J, F1, pos, vel, eta, er, bz, rp, rv, ra, yaw_ref, 0.0, dt, S, Z, out)
+
+
+@jit.law
+def pid_kstep(K: Any, S: Any, Z: Any, applied: Any, pos: Any, vel: Any, eta: Any, er: Any, bz: Any, rp: Any, rv: Any,
+              ra: Any, yaw_ref: float, dt: float, out: Any) -> None:
+    """The PID behind the run kernel's controller interface. ``S`` rows: position integrators,
+    attitude integrators, xi|xi_dot, [started]."""
+    Kc, kpp, kdp, kip, kpa, kda, kia, int_max = K
+    U1, phi_d, theta_d, x1d, x1d_dot, _ = pid_position_stage(Kc, kpp, kdp, kip, pos, vel, eta[2], bz, rp, rv, ra,
+                                                             yaw_ref, 0.0, dt, S[0], S[2][0:2], S[2][2:4], S[3])
+    ua = pid_attitude(kpa, kda, kia, int_max, eta, er, x1d, x1d_dot, dt, S[1])
+    out[0], out[1], out[2], out[3], out[4], out[5] = U1, ua[0], ua[1], ua[2], phi_d, theta_d
+
+
+@jit.law
+def run_torque(deriv: Any, terms_at: Any, ctrl_step: Any, K: Any, col: Any, B: Any, tmax: float, k_thr: float, H: Any,
+               yaw_ref: float, prm: Any, faults: Any, wind_on: bool, wind_f: Any, wind_terms: Any, s: Any, S: Any,
+               Z: Any, n: int, dt: float, t_from: float, lim: Any, metrics: Any) -> None:
     """``n`` steps of ``run_one`` (rotor fault model) from the plant work array ``s`` (compiled.py's
     layout) and the controller state ``S``/``Z`` (controllers.py). ``faults``: the rotor faults as
     ``sitl.plant.faults.rotor_effects`` rows; ``H``: the helix (r, w, climb, origin 3, t0, ramp); ``lim``:
@@ -43,6 +67,7 @@ def run_torque(deriv: Any, terms_at: Any, C: Any, EP: Any, EA: Any, NP: Any, NA:
     max |e| norm, count, steps, diverged at [s] (-1: no), reason index."""
     po = np.zeros(N_OUT)
     ctrl_out = np.zeros(6)
+    applied = (math.nan, 0.0, 0.0, 0.0)
     sq0 = sq1 = sq2 = mx0 = mx1 = mx2 = mxn = 0.0
     count = 0
     k = 0
@@ -56,14 +81,14 @@ def run_torque(deriv: Any, terms_at: Any, C: Any, EP: Any, EA: Any, NP: Any, NA:
         w_, x_, y_, z_ = q
         bz = (2.0 * (x_ * z_ + w_ * y_), 2.0 * (y_ * z_ - w_ * x_), 1.0 - 2.0 * (x_ * x_ + y_ * y_))
         rp, rv, ra = helix_reference(t, H[0], H[1], H[2], H[3], H[4], H[5], H[6], H[7])
-        ftc_step(C, EP, EA, NP, NA, AP, AA, J, F1, (p0, p1, p2), (s[3], s[4], s[5]), (roll, pitch, yaw), er, bz,
-                 rp, rv, ra, yaw_ref, 0.0, dt, S, Z, ctrl_out)
+        ctrl_step(K, S, Z, applied, (p0, p1, p2), (s[3], s[4], s[5]), (roll, pitch, yaw), er, bz, rp, rv, ra,
+                  yaw_ref, dt, ctrl_out)
         u0, u1, u2, u3 = ctrl_out[0], ctrl_out[1], ctrl_out[2], ctrl_out[3]
         if not (math.isfinite(u0) and math.isfinite(u1) and math.isfinite(u2) and math.isfinite(u3)):
             at, reason = t, 1
             break
         T0, T1, T2, T3, a0, a1, a2, a3 = allocate_quadx(u0, u1, u2, u3, col, B, tmax)
-        S[2][0], S[2][1], S[2][2], S[2][3] = a0, a1, a2, a3  # note_applied
+        applied = (a0, a1, a2, a3)  # note_applied, at the next step
         eff, bias, stuck = rotor_effects(t, faults)
         for i in range(4):
             s[FX + i], s[FX + 4 + i], s[FX + 8 + i] = eff[i], bias[i], stuck[i]
@@ -103,30 +128,41 @@ def run_torque(deriv: Any, terms_at: Any, C: Any, EP: Any, EA: Any, NP: Any, NA:
     metrics[9], metrics[10] = at, reason
 
 
-def run_torque_coupled(*args: Any) -> None:
-    run_torque(derivative_planar, coupled_terms, *args)
+def run_ftc_coupled(*args: Any) -> None:
+    run_torque(derivative_planar, coupled_terms, ftc_kstep, *args)
 
 
-def run_torque_lumped(*args: Any) -> None:
-    run_torque(derivative_planar_lumped, lumped_terms, *args)
+def run_ftc_lumped(*args: Any) -> None:
+    run_torque(derivative_planar_lumped, lumped_terms, ftc_kstep, *args)
 
 
-_KERNELS: dict[str, Any] = {}
+def run_pid_coupled(*args: Any) -> None:
+    run_torque(derivative_planar, coupled_terms, pid_kstep, *args)
 
 
-def kernels() -> dict[str, Any]:
-    if not _KERNELS:
-        _KERNELS["coupled"] = jit.kernel(run_torque_coupled)
-        _KERNELS["lumped"] = jit.kernel(run_torque_lumped)
-    return _KERNELS
+def run_pid_lumped(*args: Any) -> None:
+    run_torque(derivative_planar_lumped, lumped_terms, pid_kstep, *args)
+
+
+_KERNELS: dict[tuple[str, str], Any] = {}
+_DRIVERS = {("ftc", "coupled"): run_ftc_coupled, ("ftc", "lumped"): run_ftc_lumped,
+            ("pid", "coupled"): run_pid_coupled, ("pid", "lumped"): run_pid_lumped}
+
+
+def kernel_for(kind: str, coupling: str) -> Any:
+    """The run kernel for a controller kind ("ftc": FTC and NTSM, "pid") and an arm coupling."""
+    key = (kind, coupling)
+    if key not in _KERNELS:
+        _KERNELS[key] = jit.kernel(_DRIVERS[key])
+    return _KERNELS[key]
 
 
 def fast_run_one(controller: Any, vehicle: VehicleModel, scenario: Scenario,
                  limits: Limits | None = None) -> RunResult:
-    """``run_one(controller, vehicle, scenario, "rotor", limits=limits)`` on the compiled kernel."""
-    if not isinstance(controller, BacksteppingNtsmController):
-        raise ValueError(f"the fast engine flies the FTC and NTSM only so far, not {type(controller).__name__} "
-                         "(issue #12: the PID and the estimator are not compiled yet)")
+    """``run_one(controller, vehicle, scenario, "rotor", limits=limits)`` on the compiled kernel (the FTC,
+    NTSM or PID controller objects; their state comes back into them only as the result's estimates)."""
+    if not isinstance(controller, BacksteppingNtsmController | PidController):
+        raise ValueError(f"the fast engine flies the FTC, NTSM and PID, not {type(controller).__name__}")
     veh = scenario.vehicle_for(vehicle)
     traj = scenario.trajectory
     if not isinstance(traj, Helix):
@@ -141,8 +177,19 @@ def fast_run_one(controller: Any, vehicle: VehicleModel, scenario: Scenario,
     n = round(scenario.duration_s / dt)
     state = start_state(plant, veh, scenario, "rotor")
     controller.reset()
-    controller.set_actuator_model(rs.motor_time_constant_s)
-    cf = CompiledFtc(controller)
+    if isinstance(controller, BacksteppingNtsmController):
+        controller.set_actuator_model(rs.motor_time_constant_s)
+        cf = CompiledFtc(controller)
+        kind, S, Z = "ftc", cf.S, cf.Z
+        K: tuple[Any, ...] = cf.consts
+        adaptive = controller.adaptive
+    else:
+        gn = controller.gains
+        kind, S, Z = "pid", np.zeros((4, 4)), np.zeros((1, 1))
+        K = (controller._K, *(tuple(float(x) for x in v) for v in (gn.kp_position, gn.kd_position, gn.ki_position,
+                                                                 gn.kp_attitude, gn.kd_attitude, gn.ki_attitude,
+                                                                 controller.int_attitude_max)))
+        adaptive = False
     s = np.zeros(N_WK)
     s[:N_S] = (*state.position_m, *state.velocity_m_s, *state.attitude_q, *state.body_rates_rad_s,
                *state.motor_signal, *state.arm_joint, 1.0 if state.landed else 0.0)
@@ -156,17 +203,16 @@ def fast_run_one(controller: Any, vehicle: VehicleModel, scenario: Scenario,
     cos_tilt = math.cos(math.radians(lim.tilt_deg))
     o = traj.origin_m
     H = (traj.radius_m, traj.omega_rad_s, traj.climb_m_s, o[0], o[1], o[2], traj.t0_s, traj.ramp_s)
-    coupled = plant.coupling == "coupled" and plant.arm.enabled
+    coupling = "coupled" if plant.coupling == "coupled" and plant.arm.enabled else "lumped"
     metrics = np.zeros(11)
-    kernels()["coupled" if coupled else "lumped"](
-             *cf.consts, tuple(tuple(r) for r in alloc.col), tuple(tuple(r) for r in alloc.B), rs.max_thrust_n,
-             rs.thr_mdl_fac, H, traj.yaw_rad, plant.prm, rows, wind.active, tuple(wind.force_n), wterms, s, cf.S, cf.Z,
-             n, dt, scenario.metrics_from_s, (lim.error_m, cos_tilt, lim.floor_z_m), metrics)
+    kernel_for(kind, coupling)(K, tuple(tuple(r) for r in alloc.col), tuple(tuple(r) for r in alloc.B),
+                               rs.max_thrust_n, rs.thr_mdl_fac, H, traj.yaw_rad, plant.prm, rows, wind.active,
+                               tuple(wind.force_n), wterms, s, S, Z, n, dt, scenario.metrics_from_s,
+                               (lim.error_m, cos_tilt, lim.floor_z_m), metrics)
     count = int(metrics[7])
     rmse = [math.sqrt(metrics[i] / count) if count else math.nan for i in range(3)]
     diverged = metrics[9] >= 0.0
-    rho = [float(x) for x in cf.S[0]]
     return RunResult(controller.name, scenario.name, "rotor", rmse, [float(metrics[i]) for i in (3, 4, 5)], diverged,
                      float(metrics[9]) if diverged else None, int(metrics[8]),
-                     rho if controller.adaptive else [], [float(x) for x in cf.S[1]] if controller.adaptive else [],
+                     [float(x) for x in S[0]] if adaptive else [], [float(x) for x in S[1]] if adaptive else [],
                      None, REASONS[int(metrics[10])] if diverged else None, float(metrics[6]))
