@@ -68,17 +68,9 @@ def ftc_position_stage(C: Any, EP: Any, NP: Any, AP: Any, pos: Any, vel: Any, et
     N0, N1, N2 = 0.0, 0.0, 0.0
     eso_on = use_eso and not thrust_axis
     for i in range(3):
-        mu, gi, lam, b1, b2, mu_g, g_mu, mu_1, mu_2 = NP[i]
-        e3 = pos[i] - rp[i]
-        e4 = vel[i] - rv[i]
-        ae4 = abs(e4)
-        sig_mu = math.copysign(ae4**mu, e4) if e4 != 0.0 else 0.0
-        s = e3 + sig_mu / gi
+        s, Ni, r1, r2, r3 = ntsm_surface(NP[i], pos[i] - rp[i], vel[i] - rv[i])
         sp[i] = s
-        Ni = mu_g * ae4**mu_1
-        sig_2mu = math.copysign(ae4**mu_2, e4) if e4 != 0.0 else 0.0
-        sig_lam = math.copysign(abs(s) ** lam, s) if s != 0.0 else 0.0
-        vp = ra[i] - g_mu * sig_2mu - b1 * s - b2 * sig_lam
+        vp = ra[i] - r1 - r2 - r3
         if i == 2:
             vp += g
         if eso_on:
@@ -113,6 +105,21 @@ def ftc_position_stage(C: Any, EP: Any, NP: Any, AP: Any, pos: Any, vel: Any, et
     x1d_ddot = (acc0, acc1, 0.0)
     advance_command_filter(xi, xid, phi_d, theta_d, wf, zeta_f, dt)
     return U1, phi_d, theta_d, x1d, x1d_dot, x1d_ddot
+
+
+@law
+def ntsm_surface(N: Any, e: float, ed: float) -> tuple[float, float, float, float, float]:
+    """One axis of the non-singular terminal sliding mode (Eqs. 20, 32, 36): with N = (mu, gamma,
+    lambda, b1, b2, mu / gamma, gamma / mu, mu - 1, 2 - mu), the surface s = e + sig^mu(ed) / gamma,
+    the adaptive laws' factor mu / gamma |ed|^(mu - 1), and the three terms the stage subtracts from its
+    feed-forward, in this order: gamma / mu sig^(2 - mu)(ed), b1 s, b2 sig^lambda(s)."""
+    mu, gi, lam, b1, b2, mu_g, g_mu, mu_1, mu_2 = N
+    ae = abs(ed)
+    sig_mu = math.copysign(ae**mu, ed) if ed != 0.0 else 0.0
+    s = e + sig_mu / gi
+    sig_2mu = math.copysign(ae**mu_2, ed) if ed != 0.0 else 0.0
+    sig_lam = math.copysign(abs(s) ** lam, s) if s != 0.0 else 0.0
+    return s, mu_g * ae**mu_1, g_mu * sig_2mu, b1 * s, b2 * sig_lam
 
 
 @law
@@ -158,20 +165,13 @@ def ftc_attitude_stage(C: Any, EA: Any, NA: Any, AA: Any, J: Any, F1: Any, eta: 
     u0, u1, u2 = 0.0, 0.0, 0.0
     N0, N1, N2 = 0.0, 0.0, 0.0
     for i in range(3):
-        mu, gi, lam, b1, b2, mu_g, g_mu, mu_1, mu_2 = NA[i]
         e1 = eta[i] - x1d[i]
         if i == 2:
             e1 = wrap_pi(e1)
-        e2 = x2[i] - x1d_dot[i]
-        ae2 = abs(e2)
-        sig_mu = math.copysign(ae2**mu, e2) if e2 != 0.0 else 0.0
-        s = e1 + sig_mu / gi
+        s, Ni, r1, r2, r3 = ntsm_surface(NA[i], e1, x2[i] - x1d_dot[i])
         sa[i] = s
-        Ni = mu_g * ae2**mu_1
-        sig_2mu = math.copysign(ae2**mu_2, e2) if e2 != 0.0 else 0.0
-        sig_lam = math.copysign(abs(s) ** lam, s) if s != 0.0 else 0.0
         f1i = f10 if i == 0 else (f11 if i == 1 else f12)
-        va = x1d_ddot[i] - f1i - g_mu * sig_2mu - b1 * s - b2 * sig_lam
+        va = x1d_ddot[i] - f1i - r1 - r2 - r3
         if use_eso:
             va -= za[i][2]
         u = J[i] * va
