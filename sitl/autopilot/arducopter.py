@@ -26,7 +26,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from companion.rotation import quat_to_euler
+from companion.rotation import euler_to_quat, quat_to_euler
 from companion.vehicle import VehicleModel
 from sitl.autopilot.ardupilot_control import AcPid, LandDetector, MotorsMatrix, shape_rate
 from sitl.autopilot.control import attitude_rates
@@ -99,6 +99,7 @@ class ArduCopterCore:
         self.gcs_last_t: float | None = None  # the last HEARTBEAT from SYSID_MYGCS (None: never seen)
         self._vz_int = 0.0  # the vertical velocity loop's integral [m/s/s]
         self._dt = 1e-3
+        self._last_v: tuple[float, float, float] | None = None  # the velocity a step ago (acceleration)
         self.failsafe_gcs = False
 
     def apply_params(self) -> None:
@@ -310,15 +311,13 @@ class ArduCopterCore:
         cy, sy = math.cos(yaw), math.sin(yaw)
         phi = math.asin(max(-1.0, min(1.0, (ax * sy - ay * cy) / n)))
         theta = math.atan2(ax * cy + ay * sy, fz)
-        from companion.rotation import euler_to_quat
-
         landed_idle = self.land.landed and (climb_m_s is not None and climb_m_s <= 0.0)
         throttle = 0.0 if landed_idle else min(1.0, self.hover * n / g)
         return _Target(q=euler_to_quat(phi, theta, yaw), throttle=throttle, boost=False)
 
     def _land_and_disarm(self, t: float, s: Any, dt: float) -> None:
         m = self.motors
-        a = getattr(self, "_last_v", s.velocity_m_s)
+        a = self._last_v if self._last_v is not None else s.velocity_m_s
         acc = math.sqrt(sum(((s.velocity_m_s[i] - a[i]) / dt) ** 2 for i in range(3))) if dt > 0 else 0.0
         self._last_v = s.velocity_m_s
         was = self.land.landed
