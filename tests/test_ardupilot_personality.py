@@ -235,3 +235,25 @@ def test_without_guid_options_bit_3_the_thrust_field_is_a_climb_rate(vehicle: Ve
         s = plant.step_rotor(s, core.step(t, s, 1e-3), 1e-3)
     # measured -0.013 and 1.291 m/s after 3 s (the arm swinging); within 0.1 m/s
     assert s.velocity_m_s[2] == pytest.approx(climb_m_s, abs=0.1)
+
+
+def test_demo_flight_on_the_ardupilot_personality_meets_issue_13s_targets(tmp_path) -> None:
+    """`make demo-ardupilot`'s flights (lockstep, subprocesses, a 30 % loss on rotor 1 from 1 s into the
+    helix): the FTC within 1.3x of the PX4 personality's RMSE on every axis (measured there 8.1 / 7.4 /
+    15.4 mm, test_end_to_end.py), beating the PID on z, and the estimator naming rotor 1 from
+    SERVO_OUTPUT_RAW. Measured here: FTC 9.6 / 6.6 / 13.4 mm, pid_c8 12.9 / 12.8 / 27.6 mm, rotor 1 at
+    0.96 s with rho_hat 0.698."""
+    from sitl.harness.demo import fly
+
+    ftc = fly("ftc", workdir=tmp_path, gains=FIRMWARE_PARAMS / "controllers" / "ftc_rates_ta.toml",
+              autopilot="ardupilot")
+    (tmp_path / "pid").mkdir()
+    pid = fly("pid", workdir=tmp_path / "pid", gains=FIRMWARE_PARAMS / "controllers" / "pid_c8.toml",
+              autopilot="ardupilot")
+    for r in (ftc, pid):
+        assert r["exit_code"] == 0 and r["phase"] == "done" and r["fault"]["confirmed"]
+        assert r["profile"] == "ardupilot" and r["alarms"] and r["alarms"][0]["rotor"] == 1
+        assert abs(r["rho_hat"][0] - 0.7) < 0.03 and min(r["rho_hat"][1:]) > 0.97, r["rho_hat"]
+    px4 = (0.0081, 0.0074, 0.0154)
+    assert all(a < 1.3 * p for a, p in zip(ftc["rmse_m"], px4, strict=True)), ftc["rmse_m"]
+    assert ftc["rmse_m"][2] < 0.6 * pid["rmse_m"][2]  # 13.4 against 27.6 mm
