@@ -25,7 +25,7 @@ MOT_SPIN_MIN), on which its thrust curve is ArduPilot's model with MOT_THST_EXPO
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from companion.vehicle import VehicleModel
 
@@ -113,14 +113,14 @@ class MotorsMatrix:
         self.thrust_out = [0.0] * self.n
         self.throttle_out = 0.0
 
-    def set_params(self, get: object) -> None:
-        g = get  # ParamStore.get
-        self.spin_arm, self.spin_min, self.spin_max = g("MOT_SPIN_ARM"), g("MOT_SPIN_MIN"), g("MOT_SPIN_MAX")  # type: ignore[operator]
-        self.expo = g("MOT_THST_EXPO")  # type: ignore[operator]
-        pmin, pmax = g("MOT_PWM_MIN"), g("MOT_PWM_MAX")  # type: ignore[operator]
-        self.pwm_min = pmin if pmin > 0 else g("RC3_MIN")  # type: ignore[operator]
-        self.pwm_max = pmax if pmax > 0 else g("RC3_MAX")  # type: ignore[operator]
-        self.yaw_headroom, self.spool_time = g("MOT_YAW_HEADROOM"), g("MOT_SPOOL_TIME")  # type: ignore[operator]
+    def set_params(self, g: Callable[[str], float]) -> None:
+        """From the parameter store's ``get``."""
+        self.spin_arm, self.spin_min, self.spin_max = g("MOT_SPIN_ARM"), g("MOT_SPIN_MIN"), g("MOT_SPIN_MAX")
+        self.expo = g("MOT_THST_EXPO")
+        pmin, pmax = g("MOT_PWM_MIN"), g("MOT_PWM_MAX")
+        self.pwm_min = pmin if pmin > 0 else g("RC3_MIN")
+        self.pwm_max = pmax if pmax > 0 else g("RC3_MAX")
+        self.yaw_headroom, self.spool_time = g("MOT_YAW_HEADROOM"), g("MOT_SPOOL_TIME")
 
     def output(self, armed: bool, roll: float, pitch: float, yaw: float, throttle: float, dt: float) -> list[float]:
         """The plant's motor signals (throttle ratios 0..1) for roll/pitch/yaw (FRD, -1..1) and the
@@ -146,7 +146,7 @@ class MotorsMatrix:
             throttle, self.throttle_lower = 0.0, True
         if throttle >= thr_max:
             throttle, self.throttle_upper = thr_max, True
-        avg_max = min(thr_max, max(throttle, throttle))  # throttle_avg_max = the throttle (no mix boost)
+        avg_max = throttle  # throttle_avg_max: the throttle (no ATC_THR_MIX boost), already <= thr_max
         best = min(0.5, avg_max)
         n, rf, pf, yf = self.n, self.roll_f, self.pitch_f, self.yaw_f
         rp = [roll * rf[i] + pitch * pf[i] for i in range(n)]

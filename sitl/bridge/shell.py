@@ -287,8 +287,7 @@ class Bridge:
             sp, stamp_us = offboard_input.attitude_target(m, self.t), m.time_boot_ms * 1000
         else:
             if not self.personality.accepts_torque:
-                self.ignored_other_system += 0  # ArduPilot ignores SET_ACTUATOR_CONTROL_TARGET
-                return
+                return  # ArduPilot ignores SET_ACTUATOR_CONTROL_TARGET
             if m.group_mlx == 0 and not self.params.get("SIM_TORQUE_EN"):
                 self.torque_refused += 1
                 if self.torque_refused == 1:

@@ -23,14 +23,12 @@ from companion.rotation import euler_rates_from_body, quat_to_euler
 from companion.trajectory import Helix, helix_reference
 from companion.vehicle import VehicleModel, signal_from_thrust
 from sitl.fast.controllers import CompiledFtc, ftc_step
-from sitl.harness.experiment import Limits, RunResult
+from sitl.harness.experiment import LOST_REASONS, Limits, RunResult, tracking_add, tracking_lost, tracking_rmse
 from sitl.plant.compiled import FX, N_OUT, N_S, N_WK, CompiledPlant, coupled_terms, lumped_terms, rotor_step
 from sitl.plant.faults import rotor_effects
 from sitl.plant.rigid_body import derivative_planar, derivative_planar_lumped
 from sitl.plant.wind import wind_force
 from sitl.scenario import Scenario, start_state
-
-REASONS = ("", "non-finite", "error", "tilt", "ground")
 
 
 @jit.law
@@ -63,13 +61,11 @@ def run_torque(deriv: Any, terms_at: Any, ctrl_step: Any, K: Any, col: Any, B: A
     """``n`` steps of ``run_one`` (rotor fault model) from the plant work array ``s`` (compiled.py's
     layout) and the controller state ``S``/``Z`` (controllers.py). ``faults``: the rotor faults as
     ``sitl.plant.faults.rotor_effects`` rows; ``H``: the helix (r, w, climb, origin 3, t0, ramp); ``lim``:
-    (error [m], cos of the tilt limit, floor z [m]). ``metrics``: sum of squares (3), max |e| (3),
-    max |e| norm, count, steps, diverged at [s] (-1: no), reason index."""
+    (error [m], cos of the tilt limit, floor z [m]). ``metrics`` (zeros in): ``tracking_add``'s
+    accumulator (8), steps, diverged at [s] (-1: no), the ``tracking_lost`` code."""
     po = np.zeros(N_OUT)
     ctrl_out = np.zeros(6)
     applied = (math.nan, 0.0, 0.0, 0.0)
-    sq0 = sq1 = sq2 = mx0 = mx1 = mx2 = mxn = 0.0
-    count = 0
     k = 0
     at, reason = -1.0, 0
     for k in range(n):
@@ -98,33 +94,13 @@ def run_torque(deriv: Any, terms_at: Any, ctrl_step: Any, K: Any, col: Any, B: A
         rotor_step(deriv, terms_at, s, prm, signal_from_thrust(T0, tmax, k_thr), signal_from_thrust(T1, tmax, k_thr),
                    signal_from_thrust(T2, tmax, k_thr), signal_from_thrust(T3, tmax, k_thr), t, dt, po)
         e0, e1, e2 = rp[0] - p0, rp[1] - p1, rp[2] - p2  # Tracking.add, on the step's start
-        if t >= t_from - 1e-12:
-            sq0 += e0 * e0
-            sq1 += e1 * e1
-            sq2 += e2 * e2
-            mx0, mx1, mx2 = max(mx0, abs(e0)), max(mx1, abs(e1)), max(mx2, abs(e2))
-            mxn = max(mxn, math.sqrt(e0 * e0 + e1 * e1 + e2 * e2))
-            count += 1
+        tracking_add(t, t_from, e0, e1, e2, metrics)
         # Tracking.check on the new state at t + dt
-        finite = True
-        for i in range(10):
-            if not math.isfinite(s[i]) and (i < 3 or i >= 6):
-                finite = False
-        if not finite:
-            at, reason = t + dt, 1
+        code = tracking_lost(s[0], s[1], s[2], s[6], s[7], s[8], s[9], e0, e1, e2, lim[0], lim[1], lim[2])
+        if code != 0:
+            at, reason = t + dt, code
             break
-        if max(abs(e0), abs(e1), abs(e2)) > lim[0]:
-            at, reason = t + dt, 2
-            break
-        if 1.0 - 2.0 * (s[7] * s[7] + s[8] * s[8]) < lim[1]:
-            at, reason = t + dt, 3
-            break
-        if s[2] < lim[2]:
-            at, reason = t + dt, 4
-            break
-    metrics[0], metrics[1], metrics[2] = sq0, sq1, sq2
-    metrics[3], metrics[4], metrics[5] = mx0, mx1, mx2
-    metrics[6], metrics[7], metrics[8] = mxn, count, k + 1
+    metrics[8] = k + 1
     metrics[9], metrics[10] = at, reason
 
 
@@ -209,10 +185,9 @@ def fast_run_one(controller: Any, vehicle: VehicleModel, scenario: Scenario,
                                rs.max_thrust_n, rs.thr_mdl_fac, H, traj.yaw_rad, plant.prm, rows, wind.active,
                                tuple(wind.force_n), wterms, s, S, Z, n, dt, scenario.metrics_from_s,
                                (lim.error_m, cos_tilt, lim.floor_z_m), metrics)
-    count = int(metrics[7])
-    rmse = [math.sqrt(metrics[i] / count) if count else math.nan for i in range(3)]
+    rmse = tracking_rmse(metrics)
     diverged = metrics[9] >= 0.0
     return RunResult(controller.name, scenario.name, "rotor", rmse, [float(metrics[i]) for i in (3, 4, 5)], diverged,
                      float(metrics[9]) if diverged else None, int(metrics[8]),
                      [float(x) for x in S[0]] if adaptive else [], [float(x) for x in S[1]] if adaptive else [],
-                     None, REASONS[int(metrics[10])] if diverged else None, float(metrics[6]))
+                     None, LOST_REASONS[int(metrics[10])] if diverged else None, float(metrics[6]))

@@ -25,6 +25,7 @@ from companion.control.common import measure
 from companion.control.factory import Controller, make_controller
 from companion.control.ftc import BacksteppingNtsmController
 from companion.control.gains import FtcGains, PidGains, default_gains_path, load_gains
+from companion.jit import law
 from companion.vehicle import VehicleModel
 from sitl.plant.jsbsim_engine import make_plant
 from sitl.scenario import Scenario, start_state
@@ -155,49 +156,52 @@ class Limits:
     floor_z_m: float = -math.inf  # world z below which the vehicle has touched the ground
 
 
+LOST_REASONS = ("", "non-finite", "error", "tilt", "ground")  # tracking_lost's codes
+
+
 class Tracking:
     """Tracking metrics (spec 4.3: RMSE and the maximum absolute error per axis over t >= t_from) and
-    the divergence check of a run; shared by every in-process path."""
+    the divergence check of a run; shared by every in-process path (the laws below, which the
+    compiled runs call too: sitl/fast/torque_run.py)."""
 
     def __init__(self, t_from: float, limits: Limits) -> None:
         self.t_from = t_from
         self.limits = limits
         self.cos_tilt_min = math.cos(math.radians(limits.tilt_deg))
-        self.sq = [0.0, 0.0, 0.0]
-        self.mx = [0.0, 0.0, 0.0]
-        self.max_norm = 0.0
-        self.count = 0
+        self.acc = [0.0] * 8  # tracking_add's accumulator
         self.diverged_at: float | None = None
         self.reason: str | None = None
+
+    @property
+    def sq(self) -> list[float]:
+        return self.acc[0:3]
+
+    @property
+    def mx(self) -> list[float]:
+        return self.acc[3:6]
+
+    @property
+    def max_norm(self) -> float:
+        return self.acc[6]
+
+    @property
+    def count(self) -> int:
+        return int(self.acc[7])
 
     def add(self, t: float, p: tuple[float, float, float], rp: tuple[float, float, float]
             ) -> tuple[float, float, float]:
         """One sample at time t; returns the error p_d - p [m]."""
         e = (rp[0] - p[0], rp[1] - p[1], rp[2] - p[2])
-        if t >= self.t_from - 1e-12:
-            sq, mx = self.sq, self.mx
-            for i in range(3):
-                sq[i] += e[i] * e[i]
-                if abs(e[i]) > mx[i]:
-                    mx[i] = abs(e[i])
-            self.max_norm = max(self.max_norm, math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]))
-            self.count += 1
+        tracking_add(t, self.t_from, e[0], e[1], e[2], self.acc)
         return e
 
     def check(self, t: float, p: tuple[float, float, float], q: tuple[float, float, float, float],
               e: tuple[float, float, float]) -> bool:
         """True (and the run stops, at time t) when the new state is lost."""
-        if not all(math.isfinite(c) for c in (*p, *q)):
-            return self.stop(t, "non-finite")
         lim = self.limits
-        if max(abs(c) for c in e) > lim.error_m:
-            return self.stop(t, "error")
-        x, y = q[1], q[2]
-        if 1.0 - 2.0 * (x * x + y * y) < self.cos_tilt_min:  # body z . world z
-            return self.stop(t, "tilt")
-        if p[2] < lim.floor_z_m:
-            return self.stop(t, "ground")
-        return False
+        code = tracking_lost(p[0], p[1], p[2], q[0], q[1], q[2], q[3], e[0], e[1], e[2], lim.error_m,
+                             self.cos_tilt_min, lim.floor_z_m)
+        return self.stop(t, LOST_REASONS[code]) if code else False
 
     def stop(self, t: float, reason: str) -> bool:
         self.diverged_at = t
@@ -205,7 +209,48 @@ class Tracking:
         return True
 
     def rmse(self) -> list[float]:
-        return [math.sqrt(s / self.count) if self.count else math.nan for s in self.sq]
+        return tracking_rmse(self.acc)
+
+
+@law
+def tracking_add(t: float, t_from: float, e0: float, e1: float, e2: float, acc: Any) -> None:
+    """Accumulate one error sample p_d - p [m] at t if t >= t_from: ``acc`` = sum of squares (3),
+    max |e| per axis (3), max |e| norm, count."""
+    if t >= t_from - 1e-12:
+        acc[0] += e0 * e0
+        acc[1] += e1 * e1
+        acc[2] += e2 * e2
+        if abs(e0) > acc[3]:
+            acc[3] = abs(e0)
+        if abs(e1) > acc[4]:
+            acc[4] = abs(e1)
+        if abs(e2) > acc[5]:
+            acc[5] = abs(e2)
+        acc[6] = max(acc[6], math.sqrt(e0 * e0 + e1 * e1 + e2 * e2))
+        acc[7] += 1.0
+
+
+@law
+def tracking_lost(px: float, py: float, pz: float, qw: float, qx: float, qy: float, qz: float, e0: float,
+                  e1: float, e2: float, error_m: float, cos_tilt_min: float, floor_z_m: float) -> int:
+    """Why a state is lost (an index into LOST_REASONS, 0: it is not): non-finite, an error past
+    ``error_m`` on an axis, body z tilted past the limit, below the floor."""
+    for c in (px, py, pz, qw, qx, qy, qz):
+        if not math.isfinite(c):
+            return 1
+    if max(abs(e0), abs(e1), abs(e2)) > error_m:
+        return 2
+    if 1.0 - 2.0 * (qx * qx + qy * qy) < cos_tilt_min:  # body z . world z
+        return 3
+    if pz < floor_z_m:
+        return 4
+    return 0
+
+
+def tracking_rmse(acc: Any) -> list[float]:
+    """RMSE per axis [m] from ``tracking_add``'s accumulator (NaN without a sample)."""
+    n = acc[7]
+    return [math.sqrt(acc[i] / n) if n else math.nan for i in range(3)]
 
 
 def _record(series: dict[str, list[Any]], t: float, state: Any, new: Any, meas: Any, ref: Any, out: Any,
