@@ -24,6 +24,7 @@ def quat_to_matrix(q: Sequence[float]) -> tuple[tuple[float, float, float], ...]
     )
 
 
+@law
 def world_to_body(q: Sequence[float], v: Sequence[float]) -> tuple[float, float, float]:
     """R^T v: a world-frame vector (z up) in the body frame (FLU), for the body-to-world quaternion q.
     Written out: it runs for every telemetry sample (the SITL's ODOMETRY and HIGHRES_IMU, and the

@@ -51,9 +51,7 @@ class RotorSet:
 
     def thrust_from_signal(self, u: float) -> float:
         """Rotor thrust [N] for a normalized motor signal u in [0, 1] (PX4 THR_MDL_FAC curve)."""
-        u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
-        k = self.thr_mdl_fac
-        return self.max_thrust_n * (k * u * u + (1.0 - k) * u)
+        return thrust_from_signal(u, self.max_thrust_n, self.thr_mdl_fac)
 
     def signal_from_thrust(self, thrust_n: float) -> float:
         """Inverse of :meth:`thrust_from_signal`, clipped to [0, 1]."""
@@ -277,6 +275,13 @@ def load_vehicle(path: str | Path = DEFAULT_VEHICLE) -> VehicleModel:
                           f"more total thrust than the weight {vm.total_mass_kg * g:.2f} N",
                           rotors.max_thrust_n)
     return vm
+
+
+@law
+def thrust_from_signal(u: float, max_thrust_n: float, k: float) -> float:
+    """Rotor thrust [N] at the normalized signal u, clipped to [0, 1]: T_max (k u^2 + (1 - k) u)."""
+    u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+    return max_thrust_n * (k * u * u + (1.0 - k) * u)
 
 
 @law

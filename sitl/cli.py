@@ -22,6 +22,12 @@ def _vehicle_arg(p: argparse.ArgumentParser) -> None:
                    help="vehicle model TOML (default: %(default)s)")
 
 
+def _engine_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--engine", choices=("scalar", "fast", "auto"), default="scalar",
+                   help="scalar: CPython; fast: the compiled kernels of sitl/fast (needs numba, the fast extra; "
+                        "same records); auto: fast where it flies (default: %(default)s)")
+
+
 def cmd_crosscheck(args: argparse.Namespace) -> int:
     from sitl.harness.crosscheck import run_crosscheck
 
@@ -154,7 +160,7 @@ def cmd_campaign_run(args: argparse.Namespace) -> int:
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     opts = CampaignOptions(runs=args.runs or spec.runs, seed=spec.seed if args.seed is None else args.seed,
                            path=path, transport=args.transport, workers=workers, dask=args.dask, quiet=args.quiet,
-                           estimator=args.estimator)
+                           estimator=args.estimator, engine=args.engine)
     try:
         summary = run_campaign(spec, args.out, opts)
     except CampaignError as exc:
@@ -178,7 +184,7 @@ def cmd_campaign_tune(args: argparse.Namespace) -> int:
     spec = load_spec(args.spec)
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     opts = CampaignOptions(runs=args.runs or spec.runs, seed=spec.seed if args.seed is None else args.seed,
-                           path=args.path or spec.path, workers=workers, quiet=args.quiet)
+                           path=args.path or spec.path, workers=workers, quiet=args.quiet, engine=args.engine)
     try:
         result = tune(spec, args.gains, parse_grid(args.grid), args.out, opts)
     except (TuneError, CampaignError) as exc:
@@ -381,6 +387,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="mavlink: each run through sitl run --lockstep + companion run (slow; for a subset)")
     p.add_argument("--estimator", choices=ESTIMATORS, default=None,
                    help="the per-rotor estimator the runs carry (default: the spec's, else box_ls_track)")
+    _engine_arg(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar, no table")
     p.set_defaults(func=cmd_campaign_run)
     p = csub.add_parser("tune", help="grid-search a gain file's keys on a campaign (same search for every controller)")
@@ -393,6 +400,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs", type=int, default=None, help="sampled conditions (default: the spec's)")
     p.add_argument("--seed", type=int, default=None, help="campaign seed (default: the spec's)")
     p.add_argument("--path", choices=("torque", "rates"), default=None, help="default: the spec's")
+    _engine_arg(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_campaign_tune)
     p = csub.add_parser("report", help="the table (and figures) of a campaign directory")

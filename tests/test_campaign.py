@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 
+from companion import jit
 from companion.config import ConfigError
 from companion.vehicle import FIRMWARE_PARAMS, load_vehicle
 from sitl.campaign.conditions import feasible, scaled_vehicle, scenario_for, thrust_to_weight
@@ -223,6 +224,28 @@ def test_summary_statistics_on_a_hand_made_runs_jsonl(tmp_path: Path) -> None:
     assert e["rho_abs_error_p50"] == pytest.approx(0.02)
 
 
+@pytest.mark.parametrize("bounds", [
+    [(0.0, 10.0)] * 4,  # healthy: 40 N
+    [(0.0, 6.0), (0.0, 10.0), (0.0, 10.0), (0.0, 10.0)],  # a 40 % loss: 24 N
+    [(5.0, 5.0), (0.0, 10.0), (0.0, 10.0), (1.0, 10.0)],  # stuck at 5 N
+    [(7.0, 7.0), (0.0, 3.0), (0.0, 10.0), (0.0, 10.0)],  # stuck above what another rotor can match: infeasible
+])
+def test_the_closed_form_max_collective_equals_linprog(bounds: list[tuple[float, float]]) -> None:
+    """conditions.max_on_torque_free_line against HiGHS on a quad-X with the arms made unequal (the
+    null space is then not (1, 1, 1, 1)), and on a non-zero torque target; measured over the 1475
+    programs of the three shipped campaigns: 3e-14 N apart, the same infeasible ones."""
+    from scipy.optimize import linprog
+
+    from sitl.campaign.conditions import max_on_torque_free_line
+
+    rows = [[-0.17, 0.19, 0.17, -0.19], [0.17, -0.19, 0.17, -0.19], [0.016, 0.016, -0.016, -0.016]]
+    for b in ([0.0, 0.0, 0.0], [0.1, -0.05, 0.01]):
+        res = linprog([-1.0] * 4, A_eq=rows, b_eq=b, bounds=bounds, method="highs")
+        want = -res.fun if res.status == 0 else -math.inf
+        got = max_on_torque_free_line([-1.0] * 4, rows, b, bounds)
+        assert got == pytest.approx(want, abs=1e-9) if math.isfinite(want) else got == -math.inf
+
+
 def test_executors_and_worker_counts_agree_bit_for_bit(tmp_path: Path) -> None:
     spec = load_spec(write_spec(tmp_path, FAULTS))
     out = {}
@@ -233,6 +256,41 @@ def test_executors_and_worker_counts_agree_bit_for_bit(tmp_path: Path) -> None:
         out[name] = _records(read_records(tmp_path / name / "runs.jsonl"))
     assert len(out["one"]) == 8
     assert out["one"] == out["pool"] == out["dask"]
+
+
+@pytest.mark.skipif(not jit.available(), reason="numba not installed or AM_NO_JIT set")
+def test_the_fast_engine_writes_the_scalar_engines_records_on_every_executor(tmp_path: Path) -> None:
+    """Issue #12's agreement test: the shipped rotor_faults campaign (every torque-path controller, every
+    fault kind, wind, the arm and the estimator) on the scalar engine and on sitl/fast's kernels, in
+    process, in a pool and on Dask. Records are rounded to 1e-6 (m) and 1e-4 (estimates): measured
+    equal in all 200 records of a 40-run campaign, so equality is asserted."""
+    spec = load_spec(FP / "campaigns" / "rotor_faults.toml")
+    out = {}
+    for name, opts in {"scalar": CampaignOptions(4, 1, "torque", quiet=True),
+                       "fast": CampaignOptions(4, 1, "torque", quiet=True, engine="fast"),
+                       "fast_pool": CampaignOptions(4, 1, "torque", workers=2, quiet=True, engine="fast"),
+                       "fast_dask": CampaignOptions(4, 1, "torque", workers=2, dask="local", quiet=True,
+                                                    engine="fast")}.items():
+        summary = run_campaign(spec, tmp_path / name, opts)
+        assert summary["engine"] == name.split("_")[0]
+        out[name] = _records(read_records(tmp_path / name / "runs.jsonl"))
+    assert len(out["scalar"]) == 20 and sum(bool(r["alarms"]) for r in out["scalar"]) >= 5
+    assert out["scalar"] == out["fast"] == out["fast_pool"] == out["fast_dask"]
+
+
+def test_an_engine_that_cannot_fly_the_campaign_is_refused_with_the_reason(tmp_path: Path,
+                                                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    spec = load_spec(write_spec(tmp_path, FAULTS))
+    with pytest.raises(CampaignError, match="--engine fast: the rates path is not compiled yet"):
+        run_campaign(spec, tmp_path / "r", CampaignOptions(1, 7, "rates", quiet=True, engine="fast"))
+    with pytest.raises(CampaignError, match="--engine fast: the fast engine carries the box_ls estimators"):
+        run_campaign(spec, tmp_path / "e", CampaignOptions(1, 7, "torque", quiet=True, engine="fast", estimator="rls"))
+    monkeypatch.setenv(jit.DISABLE_ENV, "1")
+    with pytest.raises(CampaignError, match="--engine fast: numba is disabled"):
+        run_campaign(spec, tmp_path / "n", CampaignOptions(1, 7, "torque", quiet=True, engine="fast"))
+    assert run_campaign(spec, tmp_path / "a", CampaignOptions(1, 7, "torque", quiet=True, engine="auto"))["engine"] \
+        == "scalar"
+    assert not any((tmp_path / d).exists() for d in "ren")
 
 
 def test_a_flight_that_raises_is_recorded_and_the_campaign_goes_on(tmp_path: Path,

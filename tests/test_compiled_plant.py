@@ -229,13 +229,15 @@ def test_compiled_ftc_step_equals_the_controller_to_the_bit(vehicle: VehicleMode
 @needs_numba
 @pytest.mark.parametrize("controller", ["ftc_rotor", "ntsm", "ftc_rotor_jc", "pid_rotor", "pid_rotor_tuned"])
 def test_fast_torque_run_agrees_with_run_one_on_a_sampled_fault_with_wind(controller: str) -> None:
-    """sitl/fast/torque_run.py: a whole torque-path run in one kernel against ``run_one`` on the same
-    sampled conditions (30 % loss on rotor 1 at 1 s, 2 m/s wind with gusts, arm swinging, 4 s):
-    issue #12 asks <= 1e-6 m and <= 1e-6 in every estimate; measured ~1e-16 (not to the bit: one of
-    the transcendental paths rounds differently compiled), asserted at 1e-9."""
+    """sitl/fast/torque_run.py: a whole torque-path run in one kernel, the per-rotor estimator riding
+    along, against ``run_one`` with ``EstimatorTap`` on the same sampled conditions (30 % loss on rotor 1
+    at 1 s, 2 m/s wind with gusts, arm swinging, 5 s): issue #12 asks <= 1e-6 m and <= 1e-6 in every
+    estimate; measured ~1e-16 (not to the bit: one of the transcendental paths rounds differently
+    compiled), asserted at 1e-9."""
     from companion.control.factory import make_controller
     from companion.control.gains import load_gains
-    from sitl.campaign.run import RunTask, prepare
+    from companion.estimation.rotor_fault import make_estimator
+    from sitl.campaign.run import EstimatorTap, RunTask, prepare
     from sitl.fast.torque_run import fast_run_one
     from sitl.harness.experiment import Limits, run_one
 
@@ -243,14 +245,21 @@ def test_fast_torque_run_agrees_with_run_one_on_a_sampled_fault_with_wind(contro
     cond = {"fault.kind": "loe", "fault.rotor": 1, "fault.effectiveness": 0.7, "fault.onset_s": 1.0,
             "wind.mean_m_s": 2.0, "wind.gust_m_s": 0.5}
     task = RunTask(0, cond, str(fp / "scenarios" / "nofault.toml"), str(fp / "vehicles" / "aerial_manipulator.toml"),
-                   (), "rotor", "torque", 4.0, 1.0, "sampled", 1)
+                   (), "rotor", "torque", 5.0, 1.0, "sampled", 1)
     pr = prepare(task)
     lim = Limits(0.5, 60.0, pr.scenario.initial_position_m[2] - 1.0)
     g = load_gains(fp / "controllers" / f"{controller}.toml")
-    a = run_one(make_controller(g, pr.ctrl_vehicle), pr.plant_vehicle, pr.scenario, "rotor", limits=lim)
-    b = fast_run_one(make_controller(g, pr.ctrl_vehicle), pr.plant_vehicle, pr.scenario, lim)
-    assert a.steps == b.steps == 4000 and a.diverged == b.diverged
+    taps = [EstimatorTap(make_estimator("box_ls_track", pr.ctrl_vehicle), 9.81, 1.0, 1) for _ in range(2)]
+    a = run_one(make_controller(g, pr.ctrl_vehicle), pr.plant_vehicle, pr.scenario, "rotor", limits=lim,
+                on_step=taps[0].on_step)
+    b = fast_run_one(make_controller(g, pr.ctrl_vehicle), pr.plant_vehicle, pr.scenario, lim, tap=taps[1])
+    assert a.steps == b.steps == 5000 and a.diverged == b.diverged
     assert b.rmse_m == pytest.approx(a.rmse_m, abs=1e-9) and b.mae_m == pytest.approx(a.mae_m, abs=1e-9)
     assert b.max_error_m == pytest.approx(a.max_error_m, abs=1e-9)
     assert b.final_rho_hat == pytest.approx(a.final_rho_hat, abs=1e-9)
     assert b.final_b_hat == pytest.approx(a.final_b_hat, abs=1e-9)
+    ea, eb = taps[0].estimator, taps[1].estimator
+    assert eb.rho_hat == pytest.approx(ea.rho_hat, abs=1e-9) and ea.alarms[0][0] == 1  # measured: rotor 1 named
+    assert [(r, t) for r, t, _ in eb.alarms] == [(r, t) for r, t, _ in ea.alarms]
+    assert [v for *_, v in eb.alarms] == pytest.approx([v for *_, v in ea.alarms], abs=1e-9)
+    assert taps[1].rho_after_onset == taps[0].rho_after_onset

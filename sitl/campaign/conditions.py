@@ -16,7 +16,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from typing import Any
+
+import numpy as np
 
 from companion.vehicle import Link, VehicleModel
 from sitl.plant.faults import FaultSchedule, Profile, RotorFault
@@ -120,8 +123,6 @@ def thrust_to_weight(vehicle: VehicleModel, schedule: FaultSchedule, duration_s:
 
 
 def _max_collective(vehicle: VehicleModel, schedule: FaultSchedule, t: float, fault_model: str) -> float:
-    from scipy.optimize import linprog
-
     from companion.control.allocation import QuadXAllocator
 
     B = QuadXAllocator(vehicle).B
@@ -131,9 +132,9 @@ def _max_collective(vehicle: VehicleModel, schedule: FaultSchedule, t: float, fa
         rho, ub = schedule.virtual_effects(t)
         if min(rho) <= 0.0:
             return -math.inf
-        res = linprog([-rho[0]] * 4, A_eq=[[rho[r] * x for x in B[r]] for r in (1, 2, 3)],
-                      b_eq=[-ub[r] for r in (1, 2, 3)], bounds=[(0.0, tmax)] * 4, method="highs")
-        return -res.fun + ub[0] if res.status == 0 else -math.inf
+        best = max_on_torque_free_line([-rho[0]] * 4, [[rho[r] * x for x in B[r]] for r in (1, 2, 3)],
+                                       [-ub[r] for r in (1, 2, 3)], [(0.0, tmax)] * 4)
+        return best + ub[0]
     eff, bias, stuck = schedule.rotor_effects(t)
     bounds = []
     for i in range(4):
@@ -142,5 +143,37 @@ def _max_collective(vehicle: VehicleModel, schedule: FaultSchedule, t: float, fa
             bounds.append((x, x))
         else:  # thrust = clip(eff T + bias, 0, T_max) for T in [0, T_max]
             bounds.append((min(max(bias[i], 0.0), tmax), min(max(eff[i] * tmax + bias[i], 0.0), tmax)))
-    res = linprog([-1.0] * 4, A_eq=[B[1], B[2], B[3]], b_eq=[0.0, 0.0, 0.0], bounds=bounds, method="highs")
-    return -res.fun if res.status == 0 else -math.inf
+    return max_on_torque_free_line([-1.0] * 4, [B[1], B[2], B[3]], [0.0, 0.0, 0.0], bounds)
+
+
+def max_on_torque_free_line(cost: Sequence[float], a_eq: Sequence[Sequence[float]], b_eq: Sequence[float],
+                            bounds: Sequence[tuple[float, float]]) -> float:
+    """max -cost . T subject to a_eq T = b_eq (three torque rows) and the bounds on the four thrusts
+    [N]; -inf when infeasible. With the three rows independent the solutions form a line,
+    T = T_p + s n (n spanning the null space), so the linear program is an interval of s, solved
+    exactly; a degenerate geometry goes to scipy's linprog (HiGHS). The closed form is what made
+    a fast-engine run cheap: three linprog calls cost about as much as 2000 compiled vehicle-steps."""
+    A = np.asarray(a_eq, dtype=float)
+    b = np.asarray(b_eq, dtype=float)
+    _, sv, vt = np.linalg.svd(A)
+    if sv[-1] <= 1e-9 * sv[0]:
+        from scipy.optimize import linprog
+
+        res = linprog(list(cost), A_eq=A, b_eq=b, bounds=list(bounds), method="highs")
+        return -res.fun if res.status == 0 else -math.inf
+    n = vt[3]
+    tp = np.linalg.pinv(A) @ b
+    s_lo, s_hi = -math.inf, math.inf
+    tol = 1e-9 * max(1.0, max(abs(x) for bd in bounds for x in bd))
+    for i, (lo, hi) in enumerate(bounds):
+        if abs(n[i]) <= 1e-12:
+            if not lo - tol <= tp[i] <= hi + tol:
+                return -math.inf
+            continue
+        a, c = float((lo - tp[i]) / n[i]), float((hi - tp[i]) / n[i])
+        s_lo, s_hi = max(s_lo, min(a, c)), min(s_hi, max(a, c))
+    if s_lo > s_hi + tol:
+        return -math.inf
+    slope = -float(np.dot(cost, n))
+    s = float(s_hi if slope > 0.0 else s_lo)
+    return -float(np.dot(cost, tp)) + slope * s

@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 import signal
@@ -44,10 +45,13 @@ class CampaignOptions:
     dask: str | None = None  # scheduler address, or "local"
     quiet: bool = False
     estimator: str | None = None  # None: the spec's
+    engine: str = "scalar"  # "fast": sitl.fast's compiled kernels, "auto": fast where it can fly (issue #12)
 
 
 # what a run into a directory measured about itself; `report` keeps them from the last run
-SPEED_KEYS = ("wall_s", "runs_flown", "runs_per_s", "vehicle_steps_per_s", "workers", "executor")
+SPEED_KEYS = ("wall_s", "runs_flown", "runs_per_s", "vehicle_steps_per_s", "workers", "executor", "engine")
+FAST_PATHS = ("torque",)  # what sitl.fast flies so far
+FAST_BATCH_RUNS = 20  # runs per pool or Dask task on the fast engine (one run is ~20 ms of kernel)
 
 
 def check_options(spec: CampaignSpec, opts: CampaignOptions) -> None:
@@ -58,6 +62,31 @@ def check_options(spec: CampaignSpec, opts: CampaignOptions) -> None:
     if opts.transport == "mavlink" and opts.path != "rates":
         raise CampaignError("--transport mavlink confirms the rates path (--path rates): the companion's torque "
                             "output runs at 250 Hz, not at the in-process torque path's 1 kHz")
+    if opts.engine not in ("scalar", "fast", "auto"):
+        raise CampaignError(f"engine must be scalar, fast or auto, got {opts.engine!r}")
+    engine_for(spec, opts)
+
+
+def engine_for(spec: CampaignSpec, opts: CampaignOptions) -> str:
+    """The engine the runs fly: "scalar" or "fast"; a CampaignError for a fast engine asked where it
+    cannot fly (with what to install when numba is missing). "auto" is fast wherever it can be."""
+    from companion import jit
+
+    reason = None
+    if spec.fault_model != "rotor":
+        reason = "the paper's fault model (Eq. 8 on U1..U4) flies on the scalar engine only"
+    elif opts.transport != "inprocess":
+        reason = "--transport mavlink flies the real processes"
+    elif opts.path not in FAST_PATHS:
+        reason = f"the {opts.path} path is not compiled yet (fast paths: {', '.join(FAST_PATHS)})"
+    elif not (opts.estimator or spec.estimator).startswith("box_ls"):
+        reason = "the fast engine carries the box_ls estimators (--estimator box_ls_track or box_ls)"
+    elif not jit.available():
+        reason = (f"numba is disabled ({jit.DISABLE_ENV})" if jit.disabled()
+                  else f"the fast engine needs numba: {jit.INSTALL_HINT}")
+    if opts.engine == "fast" and reason is not None:
+        raise CampaignError(f"--engine fast: {reason}")
+    return "fast" if opts.engine != "scalar" and reason is None else "scalar"
 
 
 def identity(spec: CampaignSpec, opts: CampaignOptions) -> dict[str, Any]:
@@ -108,6 +137,7 @@ def tasks_to_fly(spec: CampaignSpec, opts: CampaignOptions, done: set[tuple[int,
     controllers = [str(p) for p in spec.controllers_for(opts.path)]
     names = {c: cached_gains(c).name for c in controllers}
     tasks = []
+    engine = engine_for(spec, opts)
     sample_spec = dataclasses.replace(spec, seed=opts.seed)  # --seed overrides the spec's
     for run in range(opts.runs):
         missing = tuple(c for c in controllers if (run, names[c]) not in done)
@@ -116,7 +146,7 @@ def tasks_to_fly(spec: CampaignSpec, opts: CampaignOptions, done: set[tuple[int,
         cond = sample_spec.sample(run)
         tasks.append(RunTask(run, cond, str(spec.scenario_path(cond)), str(spec.vehicle), missing, spec.fault_model,
                              opts.path, spec.duration_s, spec.ground_clearance_m, spec.controller_vehicle,
-                             opts.seed, opts.estimator or spec.estimator))
+                             opts.seed, opts.estimator or spec.estimator, engine))
     return tasks
 
 
@@ -166,7 +196,7 @@ def run_campaign(spec: CampaignSpec, out: Path, opts: CampaignOptions,
              "runs_per_s": round(len(tasks) / wall, 3) if tasks and wall > 0 else None,
              "vehicle_steps_per_s": round(steps / wall) if tasks and wall > 0 else None,
              "workers": 1 if opts.dask is None and opts.workers <= 1 else opts.workers,
-             "executor": _executor_name(opts)}
+             "executor": _executor_name(opts), "engine": engine_for(spec, opts)}
     summary = summarize(read_records(jsonl), identity(spec, opts), speed)
     write_summary(out, summary)
     return summary
@@ -199,40 +229,52 @@ def _flyer(opts: CampaignOptions) -> Callable[[RunTask], list[dict[str, Any]]]:
     return run_task
 
 
+def fly_batch(fly: Callable[[RunTask], list[dict[str, Any]]], tasks: list[RunTask]) -> list[list[dict[str, Any]]]:
+    """One pool or Dask task: several runs in a row (a worker's kernels and files stay warm)."""
+    return [fly(t) for t in tasks]
+
+
+def batches(tasks: list[RunTask]) -> list[list[RunTask]]:
+    """Runs per pool or Dask task: ``FAST_BATCH_RUNS`` on the fast engine, one on the scalar one
+    (a scalar run is seconds long, and one run per task keeps the progress bar live)."""
+    size = FAST_BATCH_RUNS if tasks and tasks[0].engine == "fast" else 1
+    return [tasks[i:i + size] for i in range(0, len(tasks), size)]
+
+
 def _execute(tasks: list[RunTask], fly: Callable[[RunTask], list[dict[str, Any]]],
              opts: CampaignOptions) -> Iterator[list[dict[str, Any]]]:
     if not tasks:
         return
     if opts.dask is not None:
-        yield from _execute_dask(tasks, fly, opts)
+        yield from _execute_dask(batches(tasks), fly, opts)
     elif opts.workers <= 1:
         for t in tasks:
             yield fly(t)
     else:
-        yield from _execute_pool(tasks, fly, opts.workers)
+        yield from _execute_pool(batches(tasks), fly, opts.workers)
 
 
-def _execute_pool(tasks: list[RunTask], fly: Callable[[RunTask], list[dict[str, Any]]],
+def _execute_pool(tasks: list[list[RunTask]], fly: Callable[[RunTask], list[dict[str, Any]]],
                   workers: int) -> Iterator[list[dict[str, Any]]]:
     import multiprocessing
 
     # spawn: a fork of a process with threads (tqdm's monitor, a Dask client) can deadlock
     ex = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
                              initializer=_worker_init)
-    pending: set[Future[list[dict[str, Any]]]] = set()
+    pending: set[Future[list[list[dict[str, Any]]]]] = set()
     queue = iter(tasks)
     try:
         for t in queue:  # keep twice as many in flight as workers: the rest waits in the parent
-            pending.add(ex.submit(fly, t))
+            pending.add(ex.submit(fly_batch, fly, t))
             if len(pending) >= 2 * workers:
                 break
         while pending:
             finished, pending = wait(pending, return_when=FIRST_COMPLETED)
             for f in finished:
-                yield f.result()
+                yield from f.result()
                 nxt = next(queue, None)
                 if nxt is not None:
-                    pending.add(ex.submit(fly, nxt))
+                    pending.add(ex.submit(fly_batch, fly, nxt))
     except BaseException:
         for f in pending:
             f.cancel()
@@ -243,7 +285,7 @@ def _execute_pool(tasks: list[RunTask], fly: Callable[[RunTask], list[dict[str, 
     ex.shutdown(wait=True)
 
 
-def _execute_dask(tasks: list[RunTask], fly: Callable[[RunTask], list[dict[str, Any]]],
+def _execute_dask(tasks: list[list[RunTask]], fly: Callable[[RunTask], list[dict[str, Any]]],
                   opts: CampaignOptions) -> Iterator[list[dict[str, Any]]]:
     try:
         from dask.distributed import Client, LocalCluster, as_completed
@@ -258,9 +300,9 @@ def _execute_dask(tasks: list[RunTask], fly: Callable[[RunTask], list[dict[str, 
     else:
         client = Client(opts.dask, timeout=30)
     try:
-        futures = client.map(fly, tasks, pure=False)
+        futures = client.map(functools.partial(fly_batch, fly), tasks, pure=False)
         for f in as_completed(futures):
-            yield f.result()
+            yield from f.result()
     finally:
         client.close()
         if cluster is not None:

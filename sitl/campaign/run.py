@@ -63,6 +63,7 @@ class RunTask:
     controller_vehicle: str
     seed: int
     estimator: str = "box_ls_track"  # companion/estimation: ESTIMATORS
+    engine: str = "scalar"  # "fast": the compiled kernels of sitl.fast (issue #12)
 
 
 @functools.lru_cache(maxsize=32)
@@ -143,8 +144,15 @@ def fly(g: Gains, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleModel, scen:
         res = fly_rates(g, plant_vehicle, ctrl_vehicle, scen, limits, est)
     else:
         ctrl = make_controller(g, ctrl_vehicle)
-        hook = est.on_step if est is not None else None
-        res = run_one(ctrl, plant_vehicle, scen, task.fault_model, limits=limits, on_step=hook)
+        if task.engine == "fast":
+            if task.fault_model != "rotor":
+                raise ValueError("the fast engine flies the rotor fault model (the paper's model: --engine scalar)")
+            from sitl.fast.torque_run import fast_run_one
+
+            res = fast_run_one(ctrl, plant_vehicle, scen, limits, tap=est)
+        else:
+            hook = est.on_step if est is not None else None
+            res = run_one(ctrl, plant_vehicle, scen, task.fault_model, limits=limits, on_step=hook)
     return record(res, est)
 
 

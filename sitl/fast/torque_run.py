@@ -19,7 +19,17 @@ from companion import jit
 from companion.control.allocation import QuadXAllocator, allocate_quadx
 from companion.control.ftc import BacksteppingNtsmController
 from companion.control.pid import PidController, pid_attitude, pid_position_stage
-from companion.rotation import euler_rates_from_body, quat_to_euler
+from companion.estimation.rotor_box_ls import (
+    ALARM_RHO,
+    N_E,
+    RAISED,
+    RHO,
+    BoxLsConfig,
+    BoxLsRotorEstimator,
+    box_ls_constants,
+    box_ls_update,
+)
+from companion.rotation import euler_rates_from_body, quat_to_euler, world_to_body
 from companion.trajectory import Helix, helix_reference
 from companion.vehicle import VehicleModel, signal_from_thrust
 from sitl.fast.controllers import CompiledFtc, ftc_step
@@ -53,21 +63,52 @@ def pid_kstep(K: Any, S: Any, Z: Any, applied: Any, pos: Any, vel: Any, eta: Any
     ua = pid_attitude(kpa, kda, kia, int_max, eta, er, x1d, x1d_dot, dt, S[1])
     out[0], out[1], out[2], out[3], out[4], out[5] = U1, ua[0], ua[1], ua[2], phi_d, theta_d
 
+TAP_ALARM_T, TAP_RHO_AFTER = 11, 15  # metrics slots of the estimator tap
+N_METRICS = 16
+
+
+@jit.law
+def estimator_start(EP: Any, E: Any, t: float, s: Any, g: float) -> None:
+    """``EstimatorTap.start``: the first sample, the plant's lagged motor signals at t = 0."""
+    box_ls_update(EP, E, t, (s[13], s[14], s[15], s[16]), (0.0, 0.0, g), (s[10], s[11], s[12]), False)
+
+
+@jit.law
+def estimator_feed(EP: Any, E: Any, tap: Any, t0: float, t1: float, v0: Any, s: Any, sig: Any, metrics: Any) -> None:
+    """``EstimatorTap.feed``: what HIGHRES_IMU and ACTUATOR_OUTPUT_STATUS carry after the step from t0
+    to t1 (``s``: the new plant state), the alarms' times and the faulted rotor's estimate at t_rho
+    into ``metrics``."""
+    dt = t1 - t0
+    g = tap[1]
+    f = ((s[3] - v0[0]) / dt, (s[4] - v0[1]) / dt, (s[5] - v0[2]) / dt + g)
+    fb = world_to_body((s[6], s[7], s[8], s[9]), f)
+    mask = box_ls_update(EP, E, t1, sig, fb, (s[10], s[11], s[12]), False)
+    if mask > 0:
+        for i in range(4):
+            if mask >> i & 1:
+                metrics[TAP_ALARM_T + i] = t1
+    rotor = tap[3]
+    if rotor >= 0 and metrics[TAP_RHO_AFTER] != metrics[TAP_RHO_AFTER] and t1 >= tap[2] - 1e-9:
+        metrics[TAP_RHO_AFTER] = E[RHO + rotor]
+
 
 @jit.law
 def run_torque(deriv: Any, terms_at: Any, ctrl_step: Any, K: Any, col: Any, B: Any, tmax: float, k_thr: float, H: Any,
                yaw_ref: float, prm: Any, faults: Any, wind_on: bool, wind_f: Any, wind_terms: Any, s: Any, S: Any,
-               Z: Any, n: int, dt: float, t_from: float, lim: Any, metrics: Any) -> None:
+               Z: Any, n: int, dt: float, t_from: float, lim: Any, EP: Any, E: Any, tap: Any, metrics: Any) -> None:
     """``n`` steps of ``run_one`` (rotor fault model) from the plant work array ``s`` (compiled.py's
     layout) and the controller state ``S``/``Z`` (controllers.py). ``faults``: the rotor faults as
     ``sitl.plant.faults.rotor_effects`` rows; ``H``: the helix (r, w, climb, origin 3, t0, ramp); ``lim``:
-    (error [m], cos of the tilt limit, floor z [m]). ``metrics`` (zeros in): ``tracking_add``'s
-    accumulator (8), steps, diverged at [s] (-1: no), the ``tracking_lost`` code."""
+    (error [m], cos of the tilt limit, floor z [m]). ``EP``/``E``: the per-rotor estimator's constants and
+    state (``rotor_box_ls``), fed as ``EstimatorTap.on_step`` feeds it when ``tap`` (on, g, t_rho [s],
+    rotor index) is on. ``metrics`` (zeros in): ``tracking_add``'s accumulator (8), steps, diverged at
+    [s] (-1: no), the ``tracking_lost`` code, then ``estimator_tap``'s (alarm times 4, rho after onset)."""
     po = np.zeros(N_OUT)
     ctrl_out = np.zeros(6)
     applied = (math.nan, 0.0, 0.0, 0.0)
     k = 0
     at, reason = -1.0, 0
+    tp = 0.0  # the plant's clock: PlantState.t_s, accumulated as the CPython plant does
     for k in range(n):
         t = k * dt
         p0, p1, p2 = s[0], s[1], s[2]
@@ -85,16 +126,24 @@ def run_torque(deriv: Any, terms_at: Any, ctrl_step: Any, K: Any, col: Any, B: A
             break
         T0, T1, T2, T3, a0, a1, a2, a3 = allocate_quadx(u0, u1, u2, u3, col, B, tmax)
         applied = (a0, a1, a2, a3)  # note_applied, at the next step
-        eff, bias, stuck = rotor_effects(t, faults)
+        eff, bias, stuck = rotor_effects(tp, faults)
         for i in range(4):
             s[FX + i], s[FX + 4 + i], s[FX + 8 + i] = eff[i], bias[i], stuck[i]
         if wind_on:
-            wf = wind_force(t, wind_f, wind_terms)
+            wf = wind_force(tp, wind_f, wind_terms)
             s[FX + 12], s[FX + 13], s[FX + 14], s[FX + 15] = wf[0], wf[1], wf[2], 1.0
-        rotor_step(deriv, terms_at, s, prm, signal_from_thrust(T0, tmax, k_thr), signal_from_thrust(T1, tmax, k_thr),
-                   signal_from_thrust(T2, tmax, k_thr), signal_from_thrust(T3, tmax, k_thr), t, dt, po)
+        if tap[0] and k == 0:
+            estimator_start(EP, E, tp, s, tap[1])
+        sig = (signal_from_thrust(T0, tmax, k_thr), signal_from_thrust(T1, tmax, k_thr),
+               signal_from_thrust(T2, tmax, k_thr), signal_from_thrust(T3, tmax, k_thr))
+        v_prev = (s[3], s[4], s[5])
+        rotor_step(deriv, terms_at, s, prm, sig[0], sig[1], sig[2], sig[3], tp, dt, po)
+        t_new = tp + dt
         e0, e1, e2 = rp[0] - p0, rp[1] - p1, rp[2] - p2  # Tracking.add, on the step's start
         tracking_add(t, t_from, e0, e1, e2, metrics)
+        if tap[0] and k % 4 == 3:
+            estimator_feed(EP, E, tap, tp, t_new, v_prev, s, sig, metrics)
+        tp = t_new
         # Tracking.check on the new state at t + dt
         code = tracking_lost(s[0], s[1], s[2], s[6], s[7], s[8], s[9], e0, e1, e2, lim[0], lim[1], lim[2])
         if code != 0:
@@ -133,61 +182,99 @@ def kernel_for(kind: str, coupling: str) -> Any:
     return _KERNELS[key]
 
 
-def fast_run_one(controller: Any, vehicle: VehicleModel, scenario: Scenario,
-                 limits: Limits | None = None) -> RunResult:
-    """``run_one(controller, vehicle, scenario, "rotor", limits=limits)`` on the compiled kernel (the FTC,
-    NTSM or PID controller objects; their state comes back into them only as the result's estimates)."""
-    if not isinstance(controller, BacksteppingNtsmController | PidController):
-        raise ValueError(f"the fast engine flies the FTC, NTSM and PID, not {type(controller).__name__}")
-    veh = scenario.vehicle_for(vehicle)
-    traj = scenario.trajectory
-    if not isinstance(traj, Helix):
-        raise ValueError(f"the fast engine flies helix references only, got {type(traj).__name__}")
-    faults = scenario.faults("rotor")
-    plant = CompiledPlant(veh, faults=faults, wind=scenario.wind, ground_z_m=None, coupling=veh.arm.coupling)
-    if not plant.compiled:
-        raise ValueError("the fast engine needs the planar plant (arm in the body x-z plane, no drag)")
-    alloc = QuadXAllocator(veh)
-    rs = veh.rotors
-    dt = scenario.dt_s
-    n = round(scenario.duration_s / dt)
-    state = start_state(plant, veh, scenario, "rotor")
+def controller_arrays(controller: Any, motor_time_constant_s: float) -> tuple[str, Any, Any, Any, bool]:
+    """A controller object as the kernels take it: (kind, constants K, state S, state Z, adaptive)."""
     controller.reset()
     if isinstance(controller, BacksteppingNtsmController):
-        controller.set_actuator_model(rs.motor_time_constant_s)
+        controller.set_actuator_model(motor_time_constant_s)
         cf = CompiledFtc(controller)
-        kind, S, Z = "ftc", cf.S, cf.Z
-        K: tuple[Any, ...] = cf.consts
-        adaptive = controller.adaptive
-    else:
+        return "ftc", cf.consts, cf.S, cf.Z, controller.adaptive
+    if isinstance(controller, PidController):
         gn = controller.gains
-        kind, S, Z = "pid", np.zeros((4, 4)), np.zeros((1, 1))
         K = (controller._K, *(tuple(float(x) for x in v) for v in (gn.kp_position, gn.kd_position, gn.ki_position,
                                                                  gn.kp_attitude, gn.kd_attitude, gn.ki_attitude,
                                                                  controller.int_attitude_max)))
-        adaptive = False
+        return "pid", K, np.zeros((4, 4)), np.zeros((1, 1)), False
+    raise ValueError(f"the fast engine flies the FTC, NTSM and PID, not {type(controller).__name__}")
+
+
+def plant_arrays(plant: CompiledPlant, state: Any, scenario: Scenario) -> tuple[Any, Any, Any]:
+    """The plant's work array at ``state``, the rotor faults' rows and the wind's terms."""
     s = np.zeros(N_WK)
     s[:N_S] = (*state.position_m, *state.velocity_m_s, *state.attitude_q, *state.body_rates_rad_s,
                *state.motor_signal, *state.arm_joint, 1.0 if state.landed else 0.0)
-    rows = np.array(faults.rotor_rows(), dtype=float).reshape(-1, 11)
+    rows = np.array(scenario.faults("rotor").rotor_rows(), dtype=float).reshape(-1, 11)
     wind = scenario.wind
     wterms = np.zeros((3, max(1, max(len(c) for c in wind._terms)), 3))
     for axis, comps in enumerate(wind._terms):
         for j, c in enumerate(comps):
             wterms[axis, j] = c
+    return s, rows, wterms
+
+
+def tap_arrays(tap: Any, vehicle: VehicleModel) -> tuple[Any, Any, tuple[bool, float, float, int]]:
+    """An ``EstimatorTap`` (or None: an idle estimator of the same types, so one kernel serves both) as
+    the kernels take it: constants, state, (on, g, t_rho, rotor index)."""
+    if tap is None:
+        return box_ls_constants(vehicle, BoxLsConfig()), np.zeros(N_E), (False, 0.0, 0.0, -1)
+    est = tap.estimator
+    if not isinstance(est, BoxLsRotorEstimator):
+        raise ValueError(f"the fast engine carries the box_ls estimators, not {type(est).__name__}")
+    if tap.esc is not None:
+        raise ValueError("the fast engine feeds the estimator motor commands, not ESC rpm (a vehicle with max_rpm)")
+    E = np.array(est.E, dtype=float)
+    t_rho = math.inf if tap.t_rho is None else tap.t_rho
+    return est.P, E, (True, tap.g, t_rho, -1 if tap.rotor is None else tap.rotor - 1)
+
+
+def tap_results(tap: Any, E: Any, metrics: Any) -> None:
+    """The kernel's estimator state back into the tap: what ``EstimatorTap`` would hold after the run."""
+    if tap is None:
+        return
+    est = tap.estimator
+    est.E[:] = [float(x) for x in E]
+    alarms = [(i + 1, float(metrics[TAP_ALARM_T + i]), float(E[ALARM_RHO + i])) for i in range(4) if E[RAISED + i]]
+    est.alarms = sorted(alarms, key=lambda a: (a[1], a[0]))
+    rho = metrics[TAP_RHO_AFTER]
+    tap.rho_after_onset = None if rho != rho else round(float(rho), 4)
+
+
+def fast_run_one(controller: Any, vehicle: VehicleModel, scenario: Scenario, limits: Limits | None = None,
+                 tap: Any = None) -> RunResult:
+    """``run_one(controller, vehicle, scenario, "rotor", limits=limits, on_step=tap.on_step)`` on the
+    compiled kernel (the FTC, NTSM or PID controller objects, whose state comes back only as the
+    result's estimates; ``tap``: a ``sitl.campaign.run.EstimatorTap`` with a box_ls estimator, which
+    holds the estimator's state and alarms afterwards as it would on the scalar engine)."""
+    veh = scenario.vehicle_for(vehicle)
+    traj = scenario.trajectory
+    if not isinstance(traj, Helix):
+        raise ValueError(f"the fast engine flies helix references only, got {type(traj).__name__}")
+    plant = CompiledPlant(veh, faults=scenario.faults("rotor"), wind=scenario.wind, ground_z_m=None,
+                          coupling=veh.arm.coupling)
+    if not plant.compiled:
+        raise ValueError("the fast engine needs the planar plant (arm in the body x-z plane, no drag)")
+    alloc = QuadXAllocator(veh)
+    rs = veh.rotors
+    dt = scenario.dt_s
+    kind, K, S, Z, adaptive = controller_arrays(controller, rs.motor_time_constant_s)
+    EP, E, tap_c = tap_arrays(tap, veh)
+    s, rows, wterms = plant_arrays(plant, start_state(plant, veh, scenario, "rotor"), scenario)
     lim = limits or Limits()
-    cos_tilt = math.cos(math.radians(lim.tilt_deg))
     o = traj.origin_m
     H = (traj.radius_m, traj.omega_rad_s, traj.climb_m_s, o[0], o[1], o[2], traj.t0_s, traj.ramp_s)
     coupling = "coupled" if plant.coupling == "coupled" and plant.arm.enabled else "lumped"
-    metrics = np.zeros(11)
+    metrics = np.zeros(N_METRICS)
+    metrics[TAP_RHO_AFTER] = math.nan
+    wind = scenario.wind
     kernel_for(kind, coupling)(K, tuple(tuple(r) for r in alloc.col), tuple(tuple(r) for r in alloc.B),
                                rs.max_thrust_n, rs.thr_mdl_fac, H, traj.yaw_rad, plant.prm, rows, wind.active,
-                               tuple(wind.force_n), wterms, s, S, Z, n, dt, scenario.metrics_from_s,
-                               (lim.error_m, cos_tilt, lim.floor_z_m), metrics)
-    rmse = tracking_rmse(metrics)
+                               tuple(wind.force_n), wterms, s, S, Z, round(scenario.duration_s / dt), dt,
+                               scenario.metrics_from_s, (lim.error_m, math.cos(math.radians(lim.tilt_deg)),
+                                                         lim.floor_z_m), EP, E, tap_c, metrics)
+    tap_results(tap, E, metrics)
     diverged = metrics[9] >= 0.0
-    return RunResult(controller.name, scenario.name, "rotor", rmse, [float(metrics[i]) for i in (3, 4, 5)], diverged,
-                     float(metrics[9]) if diverged else None, int(metrics[8]),
-                     [float(x) for x in S[0]] if adaptive else [], [float(x) for x in S[1]] if adaptive else [],
-                     None, LOST_REASONS[int(metrics[10])] if diverged else None, float(metrics[6]))
+    return RunResult(controller.name, scenario.name, "rotor", tracking_rmse(metrics),
+                     [float(metrics[i]) for i in (3, 4, 5)], diverged, float(metrics[9]) if diverged else None,
+                     int(metrics[8]), [float(x) for x in S[0]] if adaptive else [],
+                     [float(x) for x in S[1]] if adaptive else [], None,
+                     LOST_REASONS[int(metrics[10])] if diverged else None, float(metrics[6]))

@@ -216,64 +216,38 @@ def lockstep_benchmarks(sim_seconds: float = 6.0, setpoint_hz: float = 250.0,
 def campaign_benchmarks(runs: int = 3, vehicle_path: Path | None = None) -> dict[str, float]:
     """What a campaign costs per vehicle-step (one worker, in process): median over ``runs`` runs of
     ``sitl.campaign.run.run_task`` flying ftc_rotor + pid_rotor on the torque path and ftc_rates_ta + pid_c8
-    on the rates path, 4 s of a 30 % loss on rotor 1 with the arm swinging (estimator included).
-    ``vehicle_path``: the vehicle flown (default the shipped one)."""
+    on the rates path, 4 s of a 30 % loss on rotor 1 with the arm swinging, the estimator included, on
+    each engine that flies the path (``_scalar``, ``_fast``; the unsuffixed figure is the fastest
+    engine's). ``vehicle_path``: the vehicle flown (default the shipped one)."""
+    import dataclasses
     import time
 
+    from companion import jit
     from companion.vehicle import FIRMWARE_PARAMS
+    from sitl.campaign.execute import FAST_PATHS
     from sitl.campaign.run import RunTask, run_task
 
     fp = FIRMWARE_PARAMS
     cond = {"fault.kind": "loe", "fault.rotor": 1, "fault.effectiveness": 0.7, "fault.onset_s": 1.0}
     out: dict[str, float] = {}
     for path, ctrls in (("torque", ("ftc_rotor", "pid_rotor")), ("rates", ("ftc_rates_ta", "pid_c8"))):
-        task = RunTask(0, cond, str(fp / "scenarios" / "nofault.toml"),
+        base = RunTask(0, cond, str(fp / "scenarios" / "nofault.toml"),
                        str(vehicle_path or fp / "vehicles" / "aerial_manipulator.toml"),
                        tuple(str(fp / "controllers" / f"{c}.toml") for c in ctrls), "rotor", path, 4.0, 1.0,
                        "sampled", 1)
-        run_task(task)  # files loaded and cached, as in a worker after its first run
-        per_step = []
-        for _ in range(runs):
-            t0 = time.perf_counter()
-            recs = run_task(task)
-            per_step.append((time.perf_counter() - t0) / sum(r["steps"] for r in recs))
-        us = statistics.median(per_step) * 1e6
-        out[f"campaign_vehicle_step_us_{path}"] = round(us, 2)
-        out[f"campaign_vehicle_steps_per_s_{path}"] = round(1e6 / us)
+        engines = ["scalar"] + (["fast"] if path in FAST_PATHS and jit.available() else [])
+        for engine in engines:
+            task = dataclasses.replace(base, engine=engine)
+            run_task(task)  # files loaded and cached, kernels compiled or loaded, as in a worker after its first run
+            per_step = []
+            for _ in range(runs if engine == "scalar" else 5 * runs):
+                t0 = time.perf_counter()
+                recs = run_task(task)
+                per_step.append((time.perf_counter() - t0) / sum(r["steps"] for r in recs))
+            us = statistics.median(per_step) * 1e6
+            out[f"campaign_vehicle_step_us_{path}_{engine}"] = round(us, 2)
+        best = min(out[f"campaign_vehicle_step_us_{path}_{e}"] for e in engines)
+        out[f"campaign_vehicle_step_us_{path}"] = best
+        out[f"campaign_vehicle_steps_per_s_{path}"] = round(1e6 / best)
     out["campaign_vehicle_steps_per_s"] = out["campaign_vehicle_steps_per_s_torque"]
-    out.update(fast_torque_benchmark(runs, vehicle_path))
     return out
-
-
-def fast_torque_benchmark(runs: int = 3, vehicle_path: Path | None = None) -> dict[str, float]:
-    """The compiled torque-path run (sitl/fast/torque_run.py, issue #12's first engine) on the same
-    conditions as ``campaign_benchmarks`` (ftc_rotor, no estimator): median us per vehicle-step over
-    ``runs`` runs, the set-up (fault effects per step, in CPython) included; {} without numba."""
-    from companion import jit
-
-    if not jit.available():
-        return {}
-    import time
-
-    from companion.control.factory import make_controller
-    from companion.vehicle import FIRMWARE_PARAMS
-    from sitl.campaign.run import RunTask, cached_gains, prepare
-    from sitl.fast.torque_run import fast_run_one
-    from sitl.harness.experiment import Limits
-
-    fp = FIRMWARE_PARAMS
-    cond = {"fault.kind": "loe", "fault.rotor": 1, "fault.effectiveness": 0.7, "fault.onset_s": 1.0}
-    task = RunTask(0, cond, str(fp / "scenarios" / "nofault.toml"),
-                   str(vehicle_path or fp / "vehicles" / "aerial_manipulator.toml"), (), "rotor", "torque", 4.0, 1.0,
-                   "sampled", 1)
-    pr = prepare(task)
-    lim = Limits(0.5, 60.0, pr.scenario.initial_position_m[2] - 1.0)
-    g = cached_gains(str(fp / "controllers" / "ftc_rotor.toml"))
-    fast_run_one(make_controller(g, pr.ctrl_vehicle), pr.plant_vehicle, pr.scenario, lim)  # compiled or cached
-    per_step = []
-    for _ in range(runs):
-        ctrl = make_controller(g, pr.ctrl_vehicle)
-        t0 = time.perf_counter()
-        res = fast_run_one(ctrl, pr.plant_vehicle, pr.scenario, lim)
-        per_step.append((time.perf_counter() - t0) / res.steps)
-    return {"fast_torque_vehicle_step_us": round(statistics.median(per_step) * 1e6, 2)}
