@@ -73,6 +73,7 @@ def euler_rates_from_body(
     )
 
 
+@law
 def body_rates_from_euler(
     roll: float, pitch: float, droll: float, dpitch: float, dyaw: float
 ) -> tuple[float, float, float]:

@@ -23,9 +23,10 @@ def _vehicle_arg(p: argparse.ArgumentParser) -> None:
 
 
 def _engine_arg(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--engine", choices=("scalar", "fast", "auto"), default="scalar",
-                   help="scalar: CPython; fast: the compiled kernels of sitl/fast (needs numba, the fast extra; "
-                        "same records); auto: fast where it flies (default: %(default)s)")
+    p.add_argument("--engine", choices=("scalar", "fast", "auto"), default="auto",
+                   help="fast: the compiled kernels of sitl/fast (needs numba, the fast extra; the same records); "
+                        "scalar: CPython; auto (default): fast where it flies (in process, rotor faults, a box_ls "
+                        "estimator, numba installed), else scalar")
 
 
 def cmd_crosscheck(args: argparse.Namespace) -> int:

@@ -259,17 +259,19 @@ def test_executors_and_worker_counts_agree_bit_for_bit(tmp_path: Path) -> None:
 
 
 @pytest.mark.skipif(not jit.available(), reason="numba not installed or AM_NO_JIT set")
-def test_the_fast_engine_writes_the_scalar_engines_records_on_every_executor(tmp_path: Path) -> None:
-    """Issue #12's agreement test: the shipped rotor_faults campaign (every torque-path controller, every
+@pytest.mark.parametrize("path", ["torque", "rates"])
+def test_the_fast_engine_writes_the_scalar_engines_records_on_every_executor(tmp_path: Path, path: str) -> None:
+    """Issue #12's agreement test: the shipped rotor_faults campaign (every controller of the path, every
     fault kind, wind, the arm and the estimator) on the scalar engine and on sitl/fast's kernels, in
     process, in a pool and on Dask. Records are rounded to 1e-6 (m) and 1e-4 (estimates): measured
-    equal in all 200 records of a 40-run campaign, so equality is asserted."""
+    equal in all 200 records of a 40-run torque campaign and all 80 of a 16-run rates one, so
+    equality is asserted."""
     spec = load_spec(FP / "campaigns" / "rotor_faults.toml")
     out = {}
-    for name, opts in {"scalar": CampaignOptions(4, 1, "torque", quiet=True),
-                       "fast": CampaignOptions(4, 1, "torque", quiet=True, engine="fast"),
-                       "fast_pool": CampaignOptions(4, 1, "torque", workers=2, quiet=True, engine="fast"),
-                       "fast_dask": CampaignOptions(4, 1, "torque", workers=2, dask="local", quiet=True,
+    for name, opts in {"scalar": CampaignOptions(4, 1, path, quiet=True, engine="scalar"),
+                       "fast": CampaignOptions(4, 1, path, quiet=True, engine="fast"),
+                       "fast_pool": CampaignOptions(4, 1, path, workers=2, quiet=True, engine="fast"),
+                       "fast_dask": CampaignOptions(4, 1, path, workers=2, dask="local", quiet=True,
                                                     engine="fast")}.items():
         summary = run_campaign(spec, tmp_path / name, opts)
         assert summary["engine"] == name.split("_")[0]
@@ -281,8 +283,9 @@ def test_the_fast_engine_writes_the_scalar_engines_records_on_every_executor(tmp
 def test_an_engine_that_cannot_fly_the_campaign_is_refused_with_the_reason(tmp_path: Path,
                                                                            monkeypatch: pytest.MonkeyPatch) -> None:
     spec = load_spec(write_spec(tmp_path, FAULTS))
-    with pytest.raises(CampaignError, match="--engine fast: the rates path is not compiled yet"):
-        run_campaign(spec, tmp_path / "r", CampaignOptions(1, 7, "rates", quiet=True, engine="fast"))
+    with pytest.raises(CampaignError, match="--engine fast: --transport mavlink flies the real processes"):
+        run_campaign(spec, tmp_path / "r", CampaignOptions(1, 7, "rates", quiet=True, engine="fast",
+                                                           transport="mavlink"))
     with pytest.raises(CampaignError, match="--engine fast: the fast engine carries the box_ls estimators"):
         run_campaign(spec, tmp_path / "e", CampaignOptions(1, 7, "torque", quiet=True, engine="fast", estimator="rls"))
     monkeypatch.setenv(jit.DISABLE_ENV, "1")

@@ -263,3 +263,54 @@ def test_fast_torque_run_agrees_with_run_one_on_a_sampled_fault_with_wind(contro
     assert [(r, t) for r, t, _ in eb.alarms] == [(r, t) for r, t, _ in ea.alarms]
     assert [v for *_, v in eb.alarms] == pytest.approx([v for *_, v in ea.alarms], abs=1e-9)
     assert taps[1].rho_after_onset == taps[0].rho_after_onset
+
+
+def test_the_rates_kernels_core_step_stops_where_the_commander_would_auto_disarm() -> None:
+    """sitl/fast/rates_run.py's core step (run here in CPython, the same law): landed 2.5 s after
+    take-off with COM_DISARM_LAND 2 s it answers False (the kernel then hands the flight to the
+    scalar engine) before touching the rate loop; flying, it fills the motor outputs."""
+    import numpy as np
+
+    from sitl.fast.rates_run import core_offboard_step
+
+    gains, mix = np.zeros((6, 3)), np.zeros((11, 4))
+    mix[3, :], mix[5, :] = 1.0, 1.0  # thrust column, upper limits
+    s = np.zeros(38)
+    s[6] = 1.0
+    out = np.full(11, -1.0)
+    CS = np.array([0.0] * 6 + [0.5, 1.0, 0.5, 0.0, 2.0, 10.0])  # taken off, landed since 0.5 s
+    L = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
+    args = (np.array([0.5, 0.08, 0.5, 1.5, 0.35, 0.33]), np.zeros(3), np.zeros(6, dtype=bool), gains, mix, 0.0, s)
+    assert not core_offboard_step(CS, L, *args, 2.5, 1e-3, 0.6, (0.0, 0.0, 0.0), out)
+    assert (out == -1.0).all()
+    CS[7], CS[8] = 0.0, math.nan
+    L[:] = 0.0
+    assert core_offboard_step(CS, L, *args, 2.5, 1e-3, 0.6, (0.0, 0.0, 0.0), out)
+    assert CS[7] == 1.0 and out[7:] == pytest.approx([0.6] * 4)
+
+
+@needs_numba
+def test_a_rates_flight_the_kernel_leaves_is_flown_on_the_scalar_engine(monkeypatch: pytest.MonkeyPatch) -> None:
+    import sitl.fast.rates_run as rr
+    from companion.control.gains import load_gains
+    from companion.estimation.rotor_fault import make_estimator
+    from sitl.campaign.run import EstimatorTap, RunTask, fly_rates, prepare
+    from sitl.harness.experiment import Limits
+
+    def leaves(*args: object) -> object:
+        def kernel(*a: object) -> None:
+            a[-1][10] = rr.FALLBACK  # type: ignore[index]
+        return kernel
+
+    monkeypatch.setattr(rr, "kernel_for", leaves)
+    fp = FIRMWARE_PARAMS
+    task = RunTask(0, {"fault.kind": "loe", "fault.rotor": 2, "fault.effectiveness": 0.7, "fault.onset_s": 1.0},
+                   str(fp / "scenarios" / "nofault.toml"), str(fp / "vehicles" / "aerial_manipulator.toml"), (),
+                   "rotor", "rates", 4.0, 1.0, "sampled", 1)
+    pr = prepare(task)
+    lim = Limits(0.5, 60.0, pr.scenario.initial_position_m[2] - 1.0)
+    g = load_gains(fp / "controllers" / "ftc_rates_ta.toml")
+    taps = [EstimatorTap(make_estimator("box_ls_track", pr.ctrl_vehicle), 9.81, 1.0, 2) for _ in range(2)]
+    a = fly_rates(g, pr.plant_vehicle, pr.ctrl_vehicle, pr.scenario, lim, taps[0])
+    b = rr.fast_fly_rates(g, pr.plant_vehicle, pr.ctrl_vehicle, pr.scenario, lim, taps[1])
+    assert a == b and taps[0].estimator.alarms == taps[1].estimator.alarms != []

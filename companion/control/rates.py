@@ -31,7 +31,8 @@ from typing import Any, NamedTuple
 
 from companion.control.common import Measurement, wrap_pi
 from companion.control.factory import Controller
-from companion.rotation import body_rates_from_euler
+from companion.jit import law
+from companion.rotation import body_rates_from_euler, euler_rates_from_body
 from companion.trajectory import Reference
 from companion.vehicle import VehicleModel
 
@@ -87,9 +88,8 @@ class RatesCascade:
 
     def reset(self) -> None:
         self.ctrl.reset()
-        self.z = [[0.0, 0.0] for _ in range(3)]  # ESO: [eta estimate, rate shortfall] per axis
-        self.omega_sp = (0.0, 0.0, 0.0)
-        self._started = False
+        # the attitude stage's state: ESO [eta estimate, rate shortfall] per axis, the last omega_sp, started
+        self.att = [0.0] * N_ATT
 
     @property
     def rho_hat(self) -> list[float]:
@@ -109,42 +109,60 @@ class RatesCascade:
             return None
         U1, phi_d, theta_d, x1d, x1d_dot, _ = self.ctrl.position_stage(meas, ref, dt)
         g = self.gains
-        eta = meas.euler_rad
-        if not self._started:
-            for i in range(3):
-                self.z[i] = [eta[i], 0.0]
-            self._started = True
-        # ESO on eta_dot = u + d with u = W(eta) omega_sp(previous)
-        wo = g.eso_bandwidth_rad_s
-        u_prev = _euler_rates(eta, self.omega_sp)
-        cmd = [0.0, 0.0, 0.0]
-        for i in range(3):
-            e1 = eta[i] - x1d[i]
-            if i == 2:
-                e1 = wrap_pi(e1)
-            c = x1d_dot[i] - g.c1[i] * e1
-            if g.k1[i] > 0.0 and e1 != 0.0:
-                c -= g.k1[i] * math.copysign(abs(e1) ** g.lam, e1)
-            if wo > 0.0:
-                z = self.z[i]
-                err = z[0] - eta[i]
-                if i == 2:
-                    err = wrap_pi(err)
-                z0, z1 = z[0], z[1]
-                z[0] = z0 + dt * (z1 + u_prev[i] - 2.0 * wo * err)
-                z[1] = z1 - dt * wo * wo * err
-                c -= z[1]
-            cmd[i] = c
-        w = body_rates_from_euler(eta[0], eta[1], cmd[0], cmd[1], cmd[2])
-        rm = g.rate_max_rad_s
-        omega = (max(-rm[0], min(rm[0], w[0])), max(-rm[1], min(rm[1], w[1])), max(-rm[2], min(rm[2], w[2])))
-        self.omega_sp = omega
-        thrust_norm = min(1.0, max(0.0, U1 / self.max_total_thrust_n))
+        omega = rates_attitude_command(g.c1, g.k1, g.lam, g.eso_bandwidth_rad_s, g.rate_max_rad_s, meas.euler_rad,
+                                       x1d, x1d_dot, dt, self.att)
+        thrust_norm = thrust_norm_for(U1, self.max_total_thrust_n)
         self.note_thrust(thrust_norm * self.max_total_thrust_n)
         return RatesSetpoint(thrust_norm, omega, U1, (phi_d, theta_d, ref.yaw_rad))
 
 
-def _euler_rates(eta: tuple[float, float, float], w: tuple[float, float, float]) -> tuple[float, float, float]:
-    from companion.rotation import euler_rates_from_body
+N_ATT = 10  # rates_attitude_command's state: z (3 x 2), omega_sp (3), started
 
-    return euler_rates_from_body(eta[0], eta[1], w[0], w[1], w[2])
+
+@law
+def thrust_norm_for(U1: float, max_total_thrust_n: float) -> float:
+    """PX4's normalized collective thrust for U1 [N] (PX4 inverts THR_MDL_FAC in its output driver)."""
+    return min(1.0, max(0.0, U1 / max_total_thrust_n))
+
+
+@law
+def rates_attitude_command(c1: Any, k1: Any, lam: float, wo: float, rate_max: Any, eta: Any, x1d: Any, x1d_dot: Any,
+                           dt: float, A: Any) -> tuple[float, float, float]:
+    """The module docstring's kinematic attitude stage: the body-rate setpoint [rad/s] for the
+    desired attitude x1d [rad] and its rate, with the ESO on eta_dot = W(eta) omega_sp(previous) + d
+    (``wo`` [rad/s], 0: off); ``A``: its state (``N_ATT``), updated in place."""
+    if A[9] == 0.0:
+        for i in range(3):
+            A[2 * i], A[2 * i + 1] = eta[i], 0.0
+        A[9] = 1.0
+    u_prev = euler_rates_from_body(eta[0], eta[1], A[6], A[7], A[8])
+    cmd0 = axis_rate_command(0, c1[0], k1[0], lam, wo, eta[0], x1d[0], x1d_dot[0], u_prev[0], dt, A)
+    cmd1 = axis_rate_command(1, c1[1], k1[1], lam, wo, eta[1], x1d[1], x1d_dot[1], u_prev[1], dt, A)
+    cmd2 = axis_rate_command(2, c1[2], k1[2], lam, wo, eta[2], x1d[2], x1d_dot[2], u_prev[2], dt, A)
+    w = body_rates_from_euler(eta[0], eta[1], cmd0, cmd1, cmd2)
+    rm = rate_max
+    omega = (max(-rm[0], min(rm[0], w[0])), max(-rm[1], min(rm[1], w[1])), max(-rm[2], min(rm[2], w[2])))
+    A[6], A[7], A[8] = omega[0], omega[1], omega[2]
+    return omega
+
+
+@law
+def axis_rate_command(i: int, c1: float, k1: float, lam: float, wo: float, eta: float, x1d: float, x1d_dot: float,
+                      u_prev: float, dt: float, A: Any) -> float:
+    """One axis of ``rates_attitude_command`` (i = 2: yaw, errors wrapped): the Euler-rate command."""
+    e1 = eta - x1d
+    if i == 2:
+        e1 = wrap_pi(e1)
+    c = x1d_dot - c1 * e1
+    if k1 > 0.0 and e1 != 0.0:
+        c -= k1 * math.copysign(abs(e1) ** lam, e1)
+    if wo > 0.0:
+        z0, z1 = A[2 * i], A[2 * i + 1]
+        err = z0 - eta
+        if i == 2:
+            err = wrap_pi(err)
+        A[2 * i] = z0 + dt * (z1 + u_prev - 2.0 * wo * err)
+        z1 = z1 - dt * wo * wo * err
+        A[2 * i + 1] = z1
+        c -= z1
+    return c

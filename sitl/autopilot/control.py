@@ -286,48 +286,91 @@ def mix_allocate(tr: float, tp: float, ty: float, thrust: float, c_r: Sequence[f
         sat_neg[r] = un < -1e-6
 
 
+@law
+def rate_derivative_filter(accel: Any, last: Any, w: Any, dt: float) -> None:
+    """The rate controller's D-term input: the body rates' derivative through a first-order low-pass
+    (0.1 per step: about 20 Hz at 1 kHz), ``accel`` and the ``last`` rates updated in place."""
+    for i in range(3):
+        raw = (w[i] - last[i]) / dt if dt > 0 else 0.0
+        accel[i] += 0.1 * (raw - accel[i])
+        last[i] = w[i]
+
+
 class LandDetector:
-    """PX4's multicopter land detector, reduced to what the SITL needs (PX4_CORE.md 6.1)."""
+    """PX4's multicopter land detector, reduced to what the SITL needs (PX4_CORE.md 6.1). State
+    ``L``: landed, maybe landed, ground contact (1.0 / 0.0), then their three hysteresis timers [s];
+    the update is the law ``land_detector_update``, which the compiled rates-path kernel calls too."""
 
     def __init__(self) -> None:
-        self.landed = True
-        self.maybe_landed = True
-        self.ground_contact = True
-        self._t_gc = self._t_ml = self._t_l = 0.0
+        self.L = [1.0, 1.0, 1.0, 0.0, 0.0, 0.0]
+        self.P = (0.5, 0.08, 0.5, 1.5, math.radians(20.0), 1.0 / 3.0)  # PX4 defaults until set_params
+
+    @property
+    def landed(self) -> bool:
+        return self.L[0] != 0.0
+
+    @landed.setter
+    def landed(self, value: bool) -> None:
+        self.L[0] = 1.0 if value else 0.0
+
+    @property
+    def maybe_landed(self) -> bool:
+        return self.L[1] != 0.0
+
+    @maybe_landed.setter
+    def maybe_landed(self, value: bool) -> None:
+        self.L[1] = 1.0 if value else 0.0
+
+    @property
+    def ground_contact(self) -> bool:
+        return self.L[2] != 0.0
+
+    @ground_contact.setter
+    def ground_contact(self, value: bool) -> None:
+        self.L[2] = 1.0 if value else 0.0
 
     def set_params(self, params: object) -> None:
         get = params.get  # type: ignore[attr-defined]
-        self.hover, self.tmin = get("MPC_THR_HOVER"), get("MPC_THR_MIN")
-        self.zmax, self.xymax = get("LNDMC_Z_VEL_MAX"), get("LNDMC_XY_VEL_MAX")
-        self.rot_max = math.radians(get("LNDMC_ROT_MAX"))
-        self.stage = get("LNDMC_TRIG_TIME") / 3.0
+        self.P = (float(get("MPC_THR_HOVER")), float(get("MPC_THR_MIN")), float(get("LNDMC_Z_VEL_MAX")),
+                  float(get("LNDMC_XY_VEL_MAX")), math.radians(get("LNDMC_ROT_MAX")), get("LNDMC_TRIG_TIME") / 3.0)
 
     def update(self, armed: bool, vz: float, vxy: float, rate_xy: float, thrust: float, climb_ctrl: bool,
                dt: float) -> None:
-        if not armed:
-            self.landed = self.maybe_landed = self.ground_contact = True
-            self._t_gc = self._t_ml = self._t_l = 0.0
-            return
-        hover, tmin = self.hover, self.tmin
-        widen = 2.5 if self.maybe_landed else 1.0
-        low_thr = thrust <= tmin + (hover - tmin) * 0.3
-        gc = low_thr and abs(vz) <= self.zmax * widen and vxy <= self.xymax
-        if not gc and not self.ground_contact and not self.maybe_landed and not self.landed:
-            self._t_gc = self._t_ml = self._t_l = 0.0  # what the full update would do here
-            return  # flying: nothing else to update (the common case)
-        ml_thr = thrust <= (tmin + (hover - tmin) * 0.1 if climb_ctrl else 0.08 + 0.01)
-        ml = gc and ml_thr and rate_xy <= self.rot_max * widen
-        stage = self.stage
-        self.ground_contact, self._t_gc = _hyst(gc, self.ground_contact, self._t_gc, stage, dt)
-        self.maybe_landed, self._t_ml = _hyst(ml, self.maybe_landed, self._t_ml, stage, dt)
-        self.landed, self._t_l = _hyst(self.maybe_landed, self.landed, self._t_l, stage, dt)
+        land_detector_update(self.L, self.P, armed, vz, vxy, rate_xy, thrust, climb_ctrl, dt)
 
 
-def _hyst(want: bool, state: bool, timer: float, delay: float, dt: float) -> tuple[bool, float]:
-    """false -> true after ``delay`` of wanting it; true -> false at once."""
+@law
+def land_detector_update(L: Any, P: Any, armed: bool, vz: float, vxy: float, rate_xy: float, thrust: float,
+                         climb_ctrl: bool, dt: float) -> None:
+    """One update of ``LandDetector.L``; ``P``: MPC_THR_HOVER, MPC_THR_MIN, LNDMC_Z_VEL_MAX,
+    LNDMC_XY_VEL_MAX, LNDMC_ROT_MAX [rad/s], a third of LNDMC_TRIG_TIME [s]."""
+    if not armed:
+        L[0], L[1], L[2], L[3], L[4], L[5] = 1.0, 1.0, 1.0, 0.0, 0.0, 0.0
+        return
+    hover, tmin, zmax, xymax, rot_max, stage = P
+    widen = 2.5 if L[1] != 0.0 else 1.0
+    low_thr = thrust <= tmin + (hover - tmin) * 0.3
+    gc = low_thr and abs(vz) <= zmax * widen and vxy <= xymax
+    if not gc and L[2] == 0.0 and L[1] == 0.0 and L[0] == 0.0:
+        L[3], L[4], L[5] = 0.0, 0.0, 0.0  # what the full update would do here
+        return  # flying: nothing else to update (the common case)
+    ml_thr = thrust <= (tmin + (hover - tmin) * 0.1 if climb_ctrl else 0.08 + 0.01)
+    ml = gc and ml_thr and rate_xy <= rot_max * widen
+    hysteresis(L, gc, 2, 3, stage, dt)
+    hysteresis(L, ml, 1, 4, stage, dt)
+    hysteresis(L, L[1] != 0.0, 0, 5, stage, dt)
+
+
+@law
+def hysteresis(L: Any, want: bool, i_state: int, i_timer: int, delay: float, dt: float) -> None:
+    """L[i_state]: false -> true after ``delay`` [s] of wanting it (timer L[i_timer]); true -> false at once."""
     if not want:
-        return False, 0.0
-    if state:
-        return True, 0.0
-    timer += dt
-    return (True, 0.0) if timer >= delay else (False, timer)
+        L[i_state], L[i_timer] = 0.0, 0.0
+    elif L[i_state] != 0.0:
+        L[i_timer] = 0.0
+    else:
+        timer = L[i_timer] + dt
+        if timer >= delay:
+            L[i_state], L[i_timer] = 1.0, 0.0
+        else:
+            L[i_timer] = timer

@@ -19,9 +19,10 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from companion.jit import law
 from companion.rotation import euler_to_quat, quat_to_euler
 from companion.vehicle import VehicleModel
-from sitl.autopilot.control import LandDetector, Mixer, RateControl, attitude_rates
+from sitl.autopilot.control import LandDetector, Mixer, RateControl, attitude_rates, rate_derivative_filter
 from sitl.autopilot.params import ParamStore
 
 # PX4 main modes and AUTO sub modes
@@ -45,6 +46,20 @@ OBL_ACTIONS = {0: "POSCTL", 1: "ALTCTL", 2: "STAB", 3: "AUTO_RTL", 4: "AUTO_LAND
                6: "TERMINATION", 7: "DISARM"}
 
 MAV_SEVERITY_CRITICAL, MAV_SEVERITY_WARNING, MAV_SEVERITY_INFO = 2, 4, 6
+
+
+@law
+def auto_disarm_due(landed: bool, taken_off: bool, landed_since: float, t: float, armed_t: float,
+                    disarm_land_s: float, disarm_prflt_s: float) -> tuple[bool, float, bool]:
+    """Commander's auto-disarm of an armed vehicle (PX4_CORE 6.3, ``Commander.cpp handleAutoDisarm``):
+    (taken off, landed since [s] or NaN, disarm now) from the land detector's verdict at t [s]."""
+    if not landed:
+        return True, math.nan, False
+    if taken_off:
+        if landed_since != landed_since:
+            landed_since = t
+        return True, landed_since, disarm_land_s > 0 and t - landed_since >= disarm_land_s
+    return False, landed_since, disarm_prflt_s > 0 and t - armed_t >= disarm_prflt_s
 
 
 def encode_custom_mode(main: int, sub: int) -> int:
@@ -127,7 +142,7 @@ class AutopilotCore:
         self.torque = (0.0, 0.0, 0.0)
         self.motor_rel = [0.0, 0.0, 0.0, 0.0]
         self.motor_signal = [0.0, 0.0, 0.0, 0.0]
-        self._last_rate = (0.0, 0.0, 0.0)
+        self._last_rate = [0.0, 0.0, 0.0]
         self._accel = [0.0, 0.0, 0.0]
         self._state: Any = None
         self.t = 0.0
@@ -277,19 +292,12 @@ class AutopilotCore:
             self.nav_state = self.user_mode
         # auto-disarm (PX4_CORE 6.3)
         if self.armed:
-            if not self.land.landed:
-                self.taken_off = True
-                self.landed_since = None
-            elif self.taken_off:
-                if self.landed_since is None:
-                    self.landed_since = t
-                lim = self.disarm_land
-                if lim > 0 and t - self.landed_since >= lim:
-                    self._disarm("auto-disarm after landing")
-            else:
-                lim = self.disarm_prflt
-                if lim > 0 and t - self.armed_t >= lim:
-                    self._disarm("auto-disarm: no take-off")
+            since = math.nan if self.landed_since is None else self.landed_since
+            taken_off, since, due = auto_disarm_due(self.land.landed, self.taken_off, since, t, self.armed_t,
+                                                    self.disarm_land, self.disarm_prflt)
+            self.taken_off, self.landed_since = taken_off, None if since != since else since
+            if due:
+                self._disarm("auto-disarm after landing" if taken_off else "auto-disarm: no take-off")
 
     def step(self, t: float, state: Any, dt: float) -> list[float]:
         """One control period at sim time t with the (true) vehicle state; returns motor signals."""
@@ -299,11 +307,7 @@ class AutopilotCore:
             self.params.drain_changes()
             self.apply_params()
         w = state.body_rates_rad_s
-        a = 0.1  # 1st-order low-pass on the rate derivative (D term input; ~20 Hz at 1 kHz)
-        for i in range(3):
-            raw = (w[i] - self._last_rate[i]) / dt if dt > 0 else 0.0
-            self._accel[i] += a * (raw - self._accel[i])
-        self._last_rate = w
+        rate_derivative_filter(self._accel, self._last_rate, w, dt)
         self._commander(t)
         vz = state.velocity_m_s[2]
         vxy = math.hypot(state.velocity_m_s[0], state.velocity_m_s[1])

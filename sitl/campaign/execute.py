@@ -45,12 +45,12 @@ class CampaignOptions:
     dask: str | None = None  # scheduler address, or "local"
     quiet: bool = False
     estimator: str | None = None  # None: the spec's
-    engine: str = "scalar"  # "fast": sitl.fast's compiled kernels, "auto": fast where it can fly (issue #12)
+    engine: str = "auto"  # "fast": sitl.fast's compiled kernels, "scalar": CPython, "auto": fast where it can fly
 
 
 # what a run into a directory measured about itself; `report` keeps them from the last run
 SPEED_KEYS = ("wall_s", "runs_flown", "runs_per_s", "vehicle_steps_per_s", "workers", "executor", "engine")
-FAST_PATHS = ("torque",)  # what sitl.fast flies so far
+FAST_PATHS = ("torque", "rates")  # what sitl.fast flies
 FAST_BATCH_RUNS = 20  # runs per pool or Dask task on the fast engine (one run is ~20 ms of kernel)
 
 

@@ -141,7 +141,12 @@ def fly(g: Gains, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleModel, scen:
     if task.path == "rates":
         if task.fault_model != "rotor":
             raise ValueError("the rates path needs the rotor fault model (PX4's mixer drives rotors)")
-        res = fly_rates(g, plant_vehicle, ctrl_vehicle, scen, limits, est)
+        if task.engine == "fast":
+            from sitl.fast.rates_run import fast_fly_rates
+
+            res = fast_fly_rates(g, plant_vehicle, ctrl_vehicle, scen, limits, est)
+        else:
+            res = fly_rates(g, plant_vehicle, ctrl_vehicle, scen, limits, est)
     else:
         ctrl = make_controller(g, ctrl_vehicle)
         if task.engine == "fast":

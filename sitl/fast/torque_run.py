@@ -182,11 +182,13 @@ def kernel_for(kind: str, coupling: str) -> Any:
     return _KERNELS[key]
 
 
-def controller_arrays(controller: Any, motor_time_constant_s: float) -> tuple[str, Any, Any, Any, bool]:
-    """A controller object as the kernels take it: (kind, constants K, state S, state Z, adaptive)."""
+def controller_arrays(controller: Any, motor_time_constant_s: float | None) -> tuple[str, Any, Any, Any, bool]:
+    """A controller object, reset, as the kernels take it: (kind, constants K, state S, state Z,
+    adaptive); ``motor_time_constant_s``: the FTC's actuator model (None: the controller's own)."""
     controller.reset()
     if isinstance(controller, BacksteppingNtsmController):
-        controller.set_actuator_model(motor_time_constant_s)
+        if motor_time_constant_s is not None:
+            controller.set_actuator_model(motor_time_constant_s)
         cf = CompiledFtc(controller)
         return "ftc", cf.consts, cf.S, cf.Z, controller.adaptive
     if isinstance(controller, PidController):
