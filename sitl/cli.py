@@ -161,7 +161,8 @@ def cmd_campaign_run(args: argparse.Namespace) -> int:
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     opts = CampaignOptions(runs=args.runs or spec.runs, seed=spec.seed if args.seed is None else args.seed,
                            path=path, transport=args.transport, workers=workers, dask=args.dask, quiet=args.quiet,
-                           estimator=args.estimator, engine=args.engine)
+                           estimator=args.estimator, engine=args.engine,
+                           controllers=tuple(args.controllers.split(",")) if args.controllers else None)
     try:
         summary = run_campaign(spec, args.out, opts)
     except CampaignError as exc:
@@ -389,6 +390,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--estimator", choices=ESTIMATORS, default=None,
                    help="the per-rotor estimator the runs carry (default: the spec's, else box_ls_track)")
     _engine_arg(p)
+    p.add_argument("--controllers", default=None, metavar="NAME,...",
+                   help="fly only these of the spec's controllers (their gain files' names); the others can "
+                        "be added later into the same directory")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no table")
     p.set_defaults(func=cmd_campaign_run)
     p = csub.add_parser("tune", help="grid-search a gain file's keys on a campaign (same search for every controller)")

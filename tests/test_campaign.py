@@ -296,6 +296,17 @@ def test_an_engine_that_cannot_fly_the_campaign_is_refused_with_the_reason(tmp_p
     assert not any((tmp_path / d).exists() for d in "ren")
 
 
+def test_a_subset_of_controllers_flies_alone_and_the_rest_joins_the_same_directory(tmp_path: Path) -> None:
+    spec = load_spec(write_spec(tmp_path, FAULTS))
+    with pytest.raises(CampaignError, match="--controllers: pid not in .*torque-path controllers .ftc_rotor, pid_rotor"):
+        run_campaign(spec, tmp_path / "x", CampaignOptions(2, 7, "torque", quiet=True, controllers=("pid",)))
+    run_campaign(spec, tmp_path / "d", CampaignOptions(2, 7, "torque", quiet=True, controllers=("pid_rotor",)))
+    assert {r["controller"] for r in read_records(tmp_path / "d" / "runs.jsonl")} == {"pid_rotor"}
+    summary = run_campaign(spec, tmp_path / "d", CampaignOptions(2, 7, "torque", quiet=True))
+    assert summary["runs_flown"] == 2 and len(read_records(tmp_path / "d" / "runs.jsonl")) == 4
+    assert not (tmp_path / "x").exists()
+
+
 def test_a_flight_that_raises_is_recorded_and_the_campaign_goes_on(tmp_path: Path,
                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
     import sitl.campaign.run as run_mod

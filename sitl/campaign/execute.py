@@ -46,11 +46,15 @@ class CampaignOptions:
     quiet: bool = False
     estimator: str | None = None  # None: the spec's
     engine: str = "auto"  # "fast": sitl.fast's compiled kernels, "scalar": CPython, "auto": fast where it can fly
+    controllers: tuple[str, ...] | None = None  # a subset of the spec's, by name (None: all)
 
 
 # what a run into a directory measured about itself; `report` keeps them from the last run
 SPEED_KEYS = ("wall_s", "runs_flown", "runs_per_s", "vehicle_steps_per_s", "workers", "executor", "engine")
 FAST_PATHS = ("torque", "rates")  # what sitl.fast flies
+# runs.jsonl reaches the disk at least this often [s]: an interrupt or a crash loses at most
+# the runs of the last second, which resuming flies again
+FSYNC_EVERY_S = 1.0
 FAST_BATCH_RUNS = 20  # runs per pool or Dask task on the fast engine (one run is ~20 ms of kernel)
 
 
@@ -65,6 +69,7 @@ def check_options(spec: CampaignSpec, opts: CampaignOptions) -> None:
     if opts.engine not in ("scalar", "fast", "auto"):
         raise CampaignError(f"engine must be scalar, fast or auto, got {opts.engine!r}")
     engine_for(spec, opts)
+    selected_controllers(spec, opts)
 
 
 def engine_for(spec: CampaignSpec, opts: CampaignOptions) -> str:
@@ -132,9 +137,22 @@ def read_records(path: Path, repair: bool = False) -> list[dict[str, Any]]:
     return out
 
 
+def selected_controllers(spec: CampaignSpec, opts: CampaignOptions) -> list[str]:
+    """The gain files to fly: the spec's for the path, or the ones ``opts.controllers`` names."""
+    controllers = [str(p) for p in spec.controllers_for(opts.path)]
+    if opts.controllers is None:
+        return controllers
+    names = {cached_gains(c).name: c for c in controllers}
+    unknown = [n for n in opts.controllers if n not in names]
+    if unknown:
+        raise CampaignError(f"--controllers: {', '.join(unknown)} not in {spec.source}'s {opts.path}-path "
+                            f"controllers ({', '.join(names)})")
+    return [names[n] for n in opts.controllers]
+
+
 def tasks_to_fly(spec: CampaignSpec, opts: CampaignOptions, done: set[tuple[int, str]]) -> list[RunTask]:
     """One task per run that still misses a controller, with only the missing controllers."""
-    controllers = [str(p) for p in spec.controllers_for(opts.path)]
+    controllers = selected_controllers(spec, opts)
     names = {c: cached_gains(c).name for c in controllers}
     tasks = []
     engine = engine_for(spec, opts)
@@ -180,13 +198,17 @@ def run_campaign(spec: CampaignSpec, out: Path, opts: CampaignOptions,
     signal.signal(signal.SIGTERM, _raise_interrupt)
     fd = os.open(jsonl, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
     progress = Progress(len(tasks), opts.quiet)
+    synced = time.monotonic()
     try:
         for recs in _execute(tasks, fly, opts):
             os.write(fd, "".join(json.dumps(r, sort_keys=True) + "\n" for r in recs).encode())
-            os.fsync(fd)
+            if time.monotonic() - synced >= FSYNC_EVERY_S:  # a run is ~15 ms on the fast engine
+                os.fsync(fd)
+                synced = time.monotonic()
             steps += sum(int(r.get("steps", 0)) for r in recs)
             progress.update(recs)
     finally:
+        os.fsync(fd)
         os.close(fd)
         progress.close()
         signal.signal(signal.SIGINT, old[0])
