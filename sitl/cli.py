@@ -46,12 +46,20 @@ def cmd_crosscheck(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from sitl.harness.bench import campaign_benchmarks, control_benchmarks, lockstep_benchmarks, plant_benchmarks
+    from sitl.harness.bench import (
+        campaign_benchmarks,
+        control_benchmarks,
+        lockstep_benchmarks,
+        plant_benchmarks,
+        rotorpy_comparison,
+    )
 
     vehicle = load_vehicle(args.vehicle)
     out: dict[str, object] = dict(plant_benchmarks(vehicle))
     out.update(control_benchmarks(vehicle))
-    out.update(campaign_benchmarks(vehicle_path=args.vehicle))
+    camp = campaign_benchmarks(vehicle_path=args.vehicle)
+    out.update(camp)
+    out.update(rotorpy_comparison(vehicle, camp.get("campaign_vehicle_step_us_torque_fast")))
     out.update(lockstep_benchmarks(vehicle_path=args.vehicle))
     if args.json:
         print(json.dumps(out))

@@ -298,7 +298,7 @@ def test_an_engine_that_cannot_fly_the_campaign_is_refused_with_the_reason(tmp_p
 
 def test_a_subset_of_controllers_flies_alone_and_the_rest_joins_the_same_directory(tmp_path: Path) -> None:
     spec = load_spec(write_spec(tmp_path, FAULTS))
-    with pytest.raises(CampaignError, match="--controllers: pid not in .*torque-path controllers .ftc_rotor, pid_rotor"):
+    with pytest.raises(CampaignError, match=r"--controllers: pid not in .*torque-path controllers .ftc_rotor, pid_"):
         run_campaign(spec, tmp_path / "x", CampaignOptions(2, 7, "torque", quiet=True, controllers=("pid",)))
     run_campaign(spec, tmp_path / "d", CampaignOptions(2, 7, "torque", quiet=True, controllers=("pid_rotor",)))
     assert {r["controller"] for r in read_records(tmp_path / "d" / "runs.jsonl")} == {"pid_rotor"}
@@ -348,8 +348,9 @@ def test_another_campaign_in_the_same_directory_is_refused(tmp_path: Path) -> No
 
 def test_interrupted_campaign_resumes_to_the_uninterrupted_result(tmp_path: Path) -> None:
     spec_path = write_spec(tmp_path, FAULTS)
+    # the scalar engine: a fast-engine run (~20 ms) can end before the signal arrives
     cmd = [sys.executable, "-m", "sitl.cli", "campaign", "run", str(spec_path), "--runs", "6", "--workers", "1",
-           "--quiet"]
+           "--engine", "scalar", "--quiet"]
     subprocess.run([*cmd, "--out", str(tmp_path / "whole")], check=True, timeout=300, capture_output=True)
     cut = tmp_path / "cut"
     proc = subprocess.Popen([*cmd, "--out", str(cut)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

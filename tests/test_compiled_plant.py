@@ -68,6 +68,39 @@ def test_compiled_rotor_step_equals_cpython_to_the_bit_with_faults_wind_and_grou
 
 
 @needs_numba
+@pytest.mark.parametrize("kw", [{}, {"coupling": "lumped"}, {"arm_enabled": False}])
+def test_compiled_generalized_step_equals_cpython_to_the_bit_with_the_paper_fault_and_wind(
+        vehicle: VehicleModel, kw: dict) -> None:
+    """Paper mode (U1..U4 after spec Eq. 8's virtual-input fault) on CompiledPlant.step_generalized:
+    the same states and the same step report as Plant's, through a take-off from the ground."""
+    from sitl.plant.compiled import CompiledPlant
+    from sitl.plant.faults import VirtualFault
+
+    def faults() -> FaultSchedule:
+        return FaultSchedule(virtual=(VirtualFault((0.7, 1.0, 0.8, 1.0), profile=Profile(start_s=0.3)),
+                                      VirtualFault(bias=(0.0, 0.0, 0.05, 0.0), profile=Profile(start_s=0.5))))
+
+    wind = Wind((0.6, -0.3, 0.0), (0.2, 0.2, 0.0), 1.0, 7)
+    a = Plant(vehicle, faults=faults(), wind=wind, ground_z_m=0.0, **kw)
+    b = CompiledPlant(vehicle, faults=faults(), wind=wind, ground_z_m=0.0, **kw)
+    sa, sb = a.initial_state(), b.initial_state()
+    g = vehicle.total_mass_kg * vehicle.gravity_m_s2
+    for k in range(1500):
+        u = (1.6 * g, 0.02 * math.sin(0.01 * k), 0.01 * math.cos(0.013 * k), 0.002)
+        sa, sb = a.step_generalized(sa, u, 1e-3), b.step_generalized(sb, u, 1e-3)
+        assert (sa.t_s, sa.position_m, sa.velocity_m_s, sa.attitude_q, sa.body_rates_rad_s, sa.arm_joint,
+                sa.landed) == (sb.t_s, sb.position_m, sb.velocity_m_s, sb.attitude_q, sb.body_rates_rad_s,
+                               sb.arm_joint, sb.landed)
+    assert sa.position_m[2] > 1.0  # it took off
+    ia, ib = sa.info, sb.info
+    assert ia is not None and ib is not None
+    for name in ("applied_input", "arm_force_world_n", "arm_moment_body_nm", "disturbance_force_world_n"):
+        assert tuple(getattr(ia, name)) == pytest.approx(tuple(getattr(ib, name)), abs=1e-12), name
+    with pytest.raises(ValueError, match="non-finite generalized input"):
+        b.step_generalized(sb, (math.nan, 0.0, 0.0, 0.0), 1e-3)
+
+
+@needs_numba
 def test_compiled_plant_takes_a_foreign_state_and_lands_inelastically(vehicle: VehicleModel) -> None:
     """A state it did not make (another plant's) is packed again; a touchdown stops it, as on CPython."""
     from sitl.plant.compiled import CompiledPlant

@@ -7,6 +7,7 @@ import statistics
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from companion.vehicle import VehicleModel
 from sitl.plant.plant import Plant
@@ -71,14 +72,18 @@ def controller_step_us(vehicle: VehicleModel, kind: str, steps: int = 1000, bloc
     return median_us(run, steps, blocks)
 
 
-def closed_loop_step_us(vehicle: VehicleModel, steps: int = 1000, blocks: int = 7) -> float:
-    """Plant (paper mode, arm swinging) + FTC + measurement per 1 kHz tick, as in the experiments."""
+def closed_loop_step_us(vehicle: VehicleModel, steps: int = 1000, blocks: int = 7,
+                        compiled: bool | None = None) -> float:
+    """Plant (paper mode, arm swinging) + FTC + measurement per 1 kHz tick, as the scalar engine
+    (``run_one``) flies the experiments: the plant as ``make_plant`` picks it (its step compiled when
+    numba is there; ``compiled=False``: the CPython step), the controller in CPython."""
     from companion.control.common import measure
     from companion.control.factory import make_controller
     from companion.control.gains import default_gains_path
     from companion.trajectory import Helix
+    from sitl.plant.jsbsim_engine import make_plant
 
-    plant = Plant(vehicle, ground_z_m=None, coupling="lumped")
+    plant = make_plant("native", vehicle, compiled=compiled, ground_z_m=None, coupling="lumped")
     ctrl = make_controller(default_gains_path("ftc"), vehicle)
     traj = Helix()
     holder = [plant.initial_state(velocity_m_s=traj(0.0).velocity_m_s)]
@@ -94,6 +99,83 @@ def closed_loop_step_us(vehicle: VehicleModel, steps: int = 1000, blocks: int = 
         holder[0] = s
 
     return median_us(run, steps, blocks)
+
+
+def rotor_closed_loop_step_us(vehicle: VehicleModel, steps: int = 1000, blocks: int = 7) -> float:
+    """What ``run_one`` does per 1 kHz tick on the rotor fault model: measurement, helix, the FTC
+    (ftc_rotor, CPython), the quad-X allocation, the rotor signals and the plant's rotor step with the
+    coupled arm (compiled when numba is there): the scalar engine's counterpart of RotorPy's
+    SE3 control + multirotor step."""
+    from companion.control.allocation import QuadXAllocator
+    from companion.control.common import measure
+    from companion.control.factory import make_controller
+    from companion.control.ftc import BacksteppingNtsmController
+    from companion.control.gains import load_gains
+    from companion.trajectory import Helix
+    from companion.vehicle import FIRMWARE_PARAMS
+    from sitl.plant.jsbsim_engine import make_plant
+
+    plant = make_plant("native", vehicle, ground_z_m=None)
+    ctrl = make_controller(load_gains(FIRMWARE_PARAMS / "controllers" / "ftc_rotor.toml"), vehicle)
+    if isinstance(ctrl, BacksteppingNtsmController):
+        ctrl.set_actuator_model(vehicle.rotors.motor_time_constant_s)
+    alloc, rs = QuadXAllocator(vehicle), vehicle.rotors
+    traj = Helix()
+    holder = [plant.initial_state(velocity_m_s=traj(0.0).velocity_m_s)]
+
+    def run(n: int) -> None:
+        s = holder[0]
+        for _ in range(n):
+            t = s.t_s
+            m = measure(t, s.position_m, s.velocity_m_s, s.attitude_q, s.body_rates_rad_s)
+            out = ctrl.step(m, traj(t), 1e-3)
+            T, applied = alloc.allocate(out.u)
+            ctrl.note_applied(applied)
+            s = plant.step_rotor(s, [rs.signal_from_thrust(x) for x in T], 1e-3)
+        holder[0] = s
+
+    return median_us(run, steps, blocks)
+
+
+def rotorpy_step_us(steps: int = 500, blocks: int = 7) -> float | None:
+    """RotorPy 3.0's own loop at 1 kHz, as its ``simulate`` runs it: ``SE3Control.update`` +
+    ``Multirotor.step`` (Crazyflie parameters, a circle); None when rotorpy is not installed (it is
+    the optional ``compare`` extra, not a dependency)."""
+    try:
+        import numpy as np
+        from rotorpy.controllers.quadrotor_control import SE3Control
+        from rotorpy.trajectories.circular_traj import ThreeDCircularTraj
+        from rotorpy.vehicles.crazyflie_params import quad_params
+        from rotorpy.vehicles.multirotor import Multirotor
+    except ImportError:
+        return None
+    veh, ctrl = Multirotor(quad_params), SE3Control(quad_params)
+    traj = ThreeDCircularTraj(radius=np.array([1.0, 1.0, 0.0]))
+    holder: list[Any] = [{"x": np.array([1.0, 0.0, 0.0]), "v": np.zeros(3), "q": np.array([0.0, 0.0, 0.0, 1.0]),
+                          "w": np.zeros(3), "wind": np.zeros(3), "rotor_speeds": np.full(4, 1788.53)}, 0.0]
+
+    def run(n: int) -> None:
+        state, t = holder
+        for _ in range(n):
+            state = veh.step(state, ctrl.update(t, state, traj.update(t)), 1e-3)
+            t += 1e-3
+        holder[0], holder[1] = state, t
+
+    return median_us(run, steps, blocks)
+
+
+def rotorpy_comparison(vehicle: VehicleModel, fast_step_us: float | None) -> dict[str, object]:
+    """Side by side in one process: RotorPy's step against the scalar engine's rotor-mode loop and
+    the fast engine's campaign vehicle-step (when given)."""
+    rp = rotorpy_step_us()
+    if rp is None:
+        return {"rotorpy": "not installed: pip install 'aerial-manipulator-ftc[compare]' (rotorpy 3.0)"}
+    ours = rotor_closed_loop_step_us(vehicle)
+    out: dict[str, object] = {"rotorpy_step_us": round(rp, 1), "rotor_closed_loop_step_us": round(ours, 2),
+                              "rotorpy_over_scalar": round(rp / ours, 1)}
+    if fast_step_us:
+        out["rotorpy_over_fast"] = round(rp / fast_step_us)
+    return out
 
 
 def plant_benchmarks(vehicle: VehicleModel) -> dict[str, float]:
@@ -114,8 +196,13 @@ def plant_benchmarks(vehicle: VehicleModel) -> dict[str, float]:
 def control_benchmarks(vehicle: VehicleModel) -> dict[str, object]:
     ctrl = {k: round(controller_step_us(vehicle, k), 2) for k in ("pid", "ntsm", "ftc")}
     loop = closed_loop_step_us(vehicle)
-    return {"controller_step_us": ctrl, "closed_loop_step_us": round(loop, 2),
-            "realtime_factor": round(1000.0 / loop, 1)}
+    out: dict[str, object] = {"controller_step_us": ctrl, "closed_loop_step_us": round(loop, 2),
+                              "realtime_factor": round(1000.0 / loop, 1)}
+    from companion import jit
+
+    if jit.available():  # the same loop with the CPython plant step, as on a machine without numba
+        out["closed_loop_step_us_cpython"] = round(closed_loop_step_us(vehicle, compiled=False), 2)
+    return out
 
 
 __all__ = ["Plant", "median_us", "plant_benchmarks", "plant_step_us"]

@@ -1,6 +1,7 @@
 """The plant's rotor-mode step compiled with numba, from the plant's own laws (issue #12).
 
-``CompiledPlant`` is :class:`sitl.plant.plant.Plant` with ``step_rotor`` run by one compiled kernel:
+``CompiledPlant`` is :class:`sitl.plant.plant.Plant` with ``step_rotor`` (and, for paper mode,
+``step_generalized``) run by one compiled kernel each:
 the motor lag, the thrust curve and rotor faults, the rotor wrench, the prescribed arm's coupled or
 lumped terms, the rigid-body derivative and the RK4 step are the very functions the CPython plant
 calls (``companion.jit.law``), compiled; this file adds only the driver that strings them together
@@ -113,6 +114,27 @@ def rotor_step(deriv: Callable[..., Any], terms_at: Callable[..., Any], s: Any, 
     w0 = rotor_wrench(T0[0], T0[1], T0[2], T0[3], tx, ty, tz)
     w1 = rotor_wrench(Tm[0], Tm[1], Tm[2], Tm[3], tx, ty, tz)
     w2 = rotor_wrench(T1[0], T1[1], T1[2], T1[3], tx, ty, tz)
+    advance_planar(deriv, terms_at, s, prm, x, w0, w1, w2, u1, T0, t, h, out)
+
+
+@jit.law
+def generalized_step(deriv: Callable[..., Any], terms_at: Callable[..., Any], s: Any, prm: Any, U0: float,
+                     U1: float, U2: float, U3: float, t: float, h: float, out: Any) -> None:
+    """``Plant.step_generalized`` + ``Plant._advance``: U1 [N] and U2..U4 [N*m] (the virtual-input
+    fault already applied) held over the step; the motors keep their state."""
+    x = (s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8], s[9], s[10], s[11], s[12])
+    w = (0.0, 0.0, U0, U1, U2, U3)
+    advance_planar(deriv, terms_at, s, prm, x, w, w, w, (s[13], s[14], s[15], s[16]), (0.0, 0.0, 0.0, 0.0), t, h,
+                   out)
+
+
+@jit.law
+def advance_planar(deriv: Callable[..., Any], terms_at: Callable[..., Any], s: Any, prm: Any, x: Any, w0: Any,
+                   w1: Any, w2: Any, u1: Any, T0: Any, t: float, h: float, out: Any) -> None:
+    """``Plant._advance`` for the planar plant: the body wrenches at t, t + h/2 and t + h (wind added
+    here), the motor state to carry on ``u1`` and the thrusts at t ``T0`` [N] -> the RK4 step with
+    ground contact, into ``out`` and ``s``."""
+    fx = s[FX:]
     if fx[15] > 0.5:  # world-frame wind force held over the step, rotated into the body at t
         q = (x[6], x[7], x[8], x[9])
         wind = (fx[12], fx[13], fx[14])
@@ -169,6 +191,16 @@ def step_lumped(s: Any, prm: Any, c0: float, c1: float, c2: float, c3: float, t:
     rotor_step(derivative_planar_lumped, lumped_terms, s, prm, c0, c1, c2, c3, t, h, out)
 
 
+def generalized_coupled(s: Any, prm: Any, U0: float, U1: float, U2: float, U3: float, t: float, h: float,
+                        out: Any) -> None:
+    generalized_step(derivative_planar, coupled_terms, s, prm, U0, U1, U2, U3, t, h, out)
+
+
+def generalized_lumped(s: Any, prm: Any, U0: float, U1: float, U2: float, U3: float, t: float, h: float,
+                       out: Any) -> None:
+    generalized_step(derivative_planar_lumped, lumped_terms, s, prm, U0, U1, U2, U3, t, h, out)
+
+
 _KERNELS: dict[str, Any] = {}
 
 
@@ -179,11 +211,13 @@ def kernels() -> dict[str, Any]:
     if not _KERNELS:
         _KERNELS["coupled"] = jit.kernel(step_coupled)
         _KERNELS["lumped"] = jit.kernel(step_lumped)
+        _KERNELS["generalized_coupled"] = jit.kernel(generalized_coupled)
+        _KERNELS["generalized_lumped"] = jit.kernel(generalized_lumped)
     return _KERNELS
 
 
 class CompiledPlant(Plant):
-    """:class:`Plant` whose rotor-mode step runs compiled (see the module docstring)."""
+    """:class:`Plant` whose rotor-mode and paper-mode steps run compiled (see the module docstring)."""
 
     engine = "native"
 
@@ -191,12 +225,15 @@ class CompiledPlant(Plant):
         super().__init__(*args, **kwargs)
         self.compiled = self.planar and (self.arm.motion.mode in ("prescribed", "hold") or not self.arm.enabled)
         self._kernel = None
+        self._gen_kernel = None
         self.prm = self._pack_params()
         self._wk = np.zeros(N_WK)
         self._out = np.zeros(N_OUT)
         if self.compiled:
             coupled = self.coupling == "coupled" and self.arm.enabled
-            self._kernel = kernels()["coupled" if coupled else "lumped"]
+            ks = kernels()
+            self._kernel = ks["coupled" if coupled else "lumped"]
+            self._gen_kernel = ks["generalized_coupled" if coupled else "generalized_lumped"]
             self._warm_up()
         self._last: PlantState | None = None  # the state in self._wk (the last one returned)
         self._fx_key: tuple[Any, ...] | None = None  # the step inputs in self._wk
@@ -211,8 +248,9 @@ class CompiledPlant(Plant):
         wk[FX:FX + 4] = 1.0
         wk[FX + 8:FX + 12] = -1.0
         u = s0.motor_signal[0]
-        assert self._kernel is not None
+        assert self._kernel is not None and self._gen_kernel is not None
         self._kernel(wk, self.prm, u, u, u, u, 0.0, 1e-3, np.zeros(N_OUT))
+        self._gen_kernel(wk.copy(), self.prm, 10.0, 0.0, 0.0, 0.0, 0.0, 1e-3, np.zeros(N_OUT))
 
     def _pack_params(self) -> np.ndarray:
         p = np.zeros(N_PRM)
@@ -240,29 +278,61 @@ class CompiledPlant(Plant):
         if not dt > 0.0:
             raise ValueError(f"time step must be > 0 s, got {dt}")
         t = state.t_s
-        p, v, q, w = state.position_m, state.velocity_m_s, state.attitude_q, state.body_rates_rad_s
-        wk = self._wk
-        if state is not self._last:  # a state the kernel did not leave in the work array
-            wk[:N_S] = (p[0], p[1], p[2], v[0], v[1], v[2], q[0], q[1], q[2], q[3], w[0], w[1], w[2],
-                        *state.motor_signal, *state.arm_joint, 1.0 if state.landed else 0.0)
-        effects = self.faults.rotor_effects(t)
-        wind_on = self.wind.active
-        wind_w = self.wind.force(t) if wind_on else (0.0, 0.0, 0.0)
-        key = (effects, wind_w)
-        if key != self._fx_key:
-            eff, bias, stuck = effects
-            wk[FX:] = (*eff, *bias, *stuck, *wind_w, 1.0 if wind_on else 0.0)
-            self._fx_key = key
+        wind_w = self._load(state, self.faults.rotor_effects(t))
         out = self._out
-        self._kernel(wk, self.prm, motor_signals[0], motor_signals[1], motor_signals[2], motor_signals[3], t,
+        self._kernel(self._wk, self.prm, motor_signals[0], motor_signals[1], motor_signals[2], motor_signals[3], t,
                      dt, out)
         o = out.tolist()
-        x = (p[0], p[1], p[2], v[0], v[1], v[2], q[0], q[1], q[2], q[3], w[0], w[1], w[2])
         T0 = (o[OUT_T0], o[OUT_T0 + 1], o[OUT_T0 + 2], o[OUT_T0 + 3])
         applied = (T0[0] + T0[1] + T0[2] + T0[3], o[OUT_W0 + 3], o[OUT_W0 + 4], o[OUT_W0 + 5])
+        return self._new_state(state, dt, o, T0, applied, wind_w)
+
+    def step_generalized(self, state: PlantState, u: Sequence[float], dt: float,
+                         joint_torque_nm: Sequence[float] = (0.0, 0.0)) -> PlantState:
+        """``Plant.step_generalized`` on the compiled kernel (paper mode: the virtual-input fault of
+        spec Eq. (8) applied here, as the CPython step does)."""
+        if self._gen_kernel is None:
+            return super().step_generalized(state, u, dt, joint_torque_nm)
+        for x in u:
+            if not math.isfinite(x):
+                raise ValueError(f"non-finite generalized input {tuple(u)!r}")
+        if not dt > 0.0:
+            raise ValueError(f"time step must be > 0 s, got {dt}")
+        t = state.t_s
+        rho, ub = self.faults.virtual_effects(t)
+        U = (rho[0] * u[0] + ub[0], rho[1] * u[1] + ub[1], rho[2] * u[2] + ub[2], rho[3] * u[3] + ub[3])
+        wind_w = self._load(state, None)
+        out = self._out
+        self._gen_kernel(self._wk, self.prm, U[0], U[1], U[2], U[3], t, dt, out)
+        return self._new_state(state, dt, out.tolist(), (0.0, 0.0, 0.0, 0.0), U, wind_w)
+
+    def _load(self, state: PlantState, effects: Any) -> tuple[float, float, float]:
+        """Put ``state`` (unless the kernel left it there) and the step's inputs (rotor effects, or None
+        to keep them; the wind force at the state's time) into the work array; the wind force [N]."""
+        wk = self._wk
+        if state is not self._last:  # a state the kernel did not leave in the work array
+            p, v, q, w = state.position_m, state.velocity_m_s, state.attitude_q, state.body_rates_rad_s
+            wk[:N_S] = (p[0], p[1], p[2], v[0], v[1], v[2], q[0], q[1], q[2], q[3], w[0], w[1], w[2],
+                        *state.motor_signal, *state.arm_joint, 1.0 if state.landed else 0.0)
+        wind_on = self.wind.active
+        wind_w = self.wind.force(state.t_s) if wind_on else (0.0, 0.0, 0.0)
+        key = (effects, wind_w)
+        if key != self._fx_key:
+            if effects is not None:
+                eff, bias, stuck = effects
+                wk[FX:FX + 12] = (*eff, *bias, *stuck)
+            wk[FX + 12:] = (*wind_w, 1.0 if wind_on else 0.0)
+            self._fx_key = key
+        return wind_w
+
+    def _new_state(self, state: PlantState, dt: float, o: list[float], T0: tuple[float, ...],
+                   applied: tuple[float, ...], wind_w: tuple[float, float, float]) -> PlantState:
+        """The PlantState the kernel's ``out`` describes, with the step's ingredients as Plant keeps them."""
+        p, v, q, w = state.position_m, state.velocity_m_s, state.attitude_q, state.body_rates_rad_s
+        x = (p[0], p[1], p[2], v[0], v[1], v[2], q[0], q[1], q[2], q[3], w[0], w[1], w[2])
         info = (self, x, o[OUT_K1:OUT_K1 + 13], o[OUT_W0:OUT_W0 + 6], T0, applied,
                 tuple(o[OUT_JS0:OUT_JS0 + 6]), wind_w)
-        new = PlantState(t + dt, (o[0], o[1], o[2]), (o[3], o[4], o[5]), (o[6], o[7], o[8], o[9]),
+        new = PlantState(state.t_s + dt, (o[0], o[1], o[2]), (o[3], o[4], o[5]), (o[6], o[7], o[8], o[9]),
                          (o[10], o[11], o[12]), (o[13], o[14], o[15], o[16]), (o[17], o[18], o[19], o[20]),
                          o[21] > 0.5, info)
         self._last = new
