@@ -11,6 +11,7 @@ import sys
 import pytest
 
 from companion import jit
+from companion.control.gains import CONTROLLERS_DIR
 from companion.vehicle import FIRMWARE_PARAMS, VehicleModel
 from sitl.plant.faults import FaultSchedule, Profile, RotorFault
 from sitl.plant.jsbsim_engine import make_plant
@@ -347,3 +348,41 @@ def test_a_rates_flight_the_kernel_leaves_is_flown_on_the_scalar_engine(monkeypa
     a = fly_rates(g, pr.plant_vehicle, pr.ctrl_vehicle, pr.scenario, lim, taps[0])
     b = rr.fast_fly_rates(g, pr.plant_vehicle, pr.ctrl_vehicle, pr.scenario, lim, taps[1])
     assert a == b and taps[0].estimator.alarms == taps[1].estimator.alarms != []
+
+
+@needs_numba
+@pytest.mark.parametrize(("gains", "fault_model"), [("ftc.toml", "paper"), ("ftc_rotor.toml", "rotor"),
+                                                    ("ntsm.toml", "rotor")])
+def test_run_one_on_the_compiled_controller_flies_the_cpython_flight_to_the_bit(gains: str, fault_model: str,
+                                                                               vehicle: VehicleModel) -> None:
+    """``run_one(compiled=True)`` steps the FTC on sitl/fast/controllers.py's kernel: the same result,
+    and the controller object ends in the same state (``write_back``); a recorded run refuses it."""
+    from companion.control.factory import make_controller
+    from sitl.harness.experiment import run_one
+    from sitl.scenario import load_scenario
+
+    sc = load_scenario(FIRMWARE_PARAMS / "scenarios" / "case1.toml")
+    a_ctrl, b_ctrl = (make_controller(CONTROLLERS_DIR / gains, vehicle) for _ in range(2))
+    a = run_one(a_ctrl, vehicle, sc, fault_model, compiled=False)
+    b = run_one(b_ctrl, vehicle, sc, fault_model, compiled=True)
+    assert a == b and a.steps == round(sc.duration_s / sc.dt_s)
+    for name in ("rho_hat", "b_hat", "applied", "produced", "s_position", "s_attitude", "eso_position",
+                 "eso_attitude", "ta_z1", "ta_z2", "_dT", "_xi", "_xi_dot", "_started"):
+        assert getattr(a_ctrl, name) == getattr(b_ctrl, name), name
+    with pytest.raises(ValueError, match="a recorded run reads the controller's own state"):
+        run_one(b_ctrl, vehicle, sc, fault_model, compiled=True, record=True)
+
+
+@needs_numba
+def test_the_compiled_controller_takes_integer_inputs_as_floats(vehicle: VehicleModel) -> None:
+    from companion.control.common import measure
+    from companion.control.factory import make_controller
+    from companion.trajectory import Helix
+    from sitl.fast.controllers import CompiledFtc
+
+    a, b = (make_controller(CONTROLLERS_DIR / "ftc.toml", vehicle) for _ in range(2))
+    cb = CompiledFtc(b)
+    ref = Helix()(0.0)
+    oa = a.step(measure(0.0, (0.5, 0.0, 1.0), (0.0, 0.5, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)), ref, 1e-3)
+    ob = cb.step(measure(0, (0.5, 0, 1), (0, 0.5, 0), (1, 0, 0, 0), (0, 0, 0)), ref, 1e-3)  # ints: typed again
+    assert oa == ob

@@ -157,7 +157,8 @@ def fly(g: Gains, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleModel, scen:
             res = fast_run_one(ctrl, plant_vehicle, scen, limits, tap=est)
         else:
             hook = est.on_step if est is not None else None
-            res = run_one(ctrl, plant_vehicle, scen, task.fault_model, limits=limits, on_step=hook)
+            # the controller in CPython: the scalar engine is the fast engine's reference
+            res = run_one(ctrl, plant_vehicle, scen, task.fault_model, limits=limits, on_step=hook, compiled=False)
     return record(res, est)
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from numba.core.errors import TypingError  # this module runs only where numba is (companion.jit)
 
 from companion import jit
 from companion.control.common import ControlOutput, Measurement
@@ -35,12 +36,71 @@ def ftc_step(C: Any, EP: Any, EA: Any, NP: Any, NA: Any, AP: Any, AA: Any, J: An
     out[0], out[1], out[2], out[3], out[4], out[5] = U1, ua[0], ua[1], ua[2], phi_d, theta_d
 
 
+@jit.law
+def ftc_consts(a: Any) -> Any:
+    """The constants tuple (C, EP, EA, NP, NA, AP, AA, J, F1) from ``flat_consts``'s array: one array
+    crosses into the kernel in 0.2 us where the nested tuples took 1.6 us (measured)."""
+    C = (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8] != 0.0, a[9] != 0.0, a[10] != 0.0, a[11] != 0.0,
+         a[12] != 0.0)
+    EP = ((a[13], a[14], a[15]), (a[16], a[17], a[18]), (a[19], a[20], a[21]), a[22], a[23], a[24], a[25], a[26])
+    EA = ((a[27], a[28], a[29]), (a[30], a[31], a[32]), (a[33], a[34], a[35]), a[36], a[37], a[38], a[39], a[40])
+    NP = ((a[41], a[42], a[43], a[44], a[45], a[46], a[47], a[48], a[49]),
+          (a[50], a[51], a[52], a[53], a[54], a[55], a[56], a[57], a[58]),
+          (a[59], a[60], a[61], a[62], a[63], a[64], a[65], a[66], a[67]))
+    NA = ((a[68], a[69], a[70], a[71], a[72], a[73], a[74], a[75], a[76]),
+          (a[77], a[78], a[79], a[80], a[81], a[82], a[83], a[84], a[85]),
+          (a[86], a[87], a[88], a[89], a[90], a[91], a[92], a[93], a[94]))
+    AP = (a[95], a[96], a[97], a[98], a[99], a[100])
+    AA = (a[101], a[102], a[103], a[104], a[105], a[106])
+    J = (a[107], a[108], a[109])
+    F1 = (a[110], a[111], a[112])
+    return C, EP, EA, NP, NA, AP, AA, J, F1
+
+
+N_FLAT = 113
+
+
+def flat_consts(consts: tuple[Any, ...]) -> np.ndarray:
+    """``ftc_consts``'s array from the constants tuple (the flags as 1.0 / 0.0)."""
+    out: list[float] = []
+
+    def add(x: Any) -> None:
+        if isinstance(x, tuple | list):
+            for y in x:
+                add(y)
+        else:
+            out.append(float(x))
+
+    add(consts)
+    if len(out) != N_FLAT:
+        raise ValueError(f"the FTC's constants have {len(out)} numbers, ftc_consts reads {N_FLAT}")
+    return np.array(out)
+
+
+def normalized(x: Any) -> Any:
+    """The constants with every int as a float (bools kept): one kernel type for every gain file."""
+    if isinstance(x, tuple | list):
+        return tuple(normalized(y) for y in x)
+    if isinstance(x, bool):
+        return x
+    return float(x)
+
+
+@jit.law
+def ftc_step_flat(a: Any, pos: Any, vel: Any, eta: Any, x2: Any, bz: Any, rp: Any, rv: Any, ra: Any, yaw_ref: float,
+                  yaw_rate_ref: float, dt: float, S: Any, Z: Any, out: Any) -> None:
+    """``ftc_step`` with the constants as ``flat_consts``'s array (``CompiledFtc.step``'s kernel)."""
+    C, EP, EA, NP, NA, AP, AA, J, F1 = ftc_consts(a)
+    ftc_step(C, EP, EA, NP, NA, AP, AA, J, F1, pos, vel, eta, x2, bz, rp, rv, ra, yaw_ref, yaw_rate_ref, dt, S, Z,
+             out)
+
+
 _KERNEL: list[Any] = []
 
 
 def kernel() -> Any:
     if not _KERNEL:
-        _KERNEL.append(jit.kernel(ftc_step))
+        _KERNEL.append(jit.kernel(ftc_step_flat))
     return _KERNEL[0]
 
 
@@ -52,7 +112,9 @@ class CompiledFtc:
         self.ctrl = ctrl
         self.kernel = kernel()
         c = ctrl
-        self.consts = (c._C, c._eso_p, c._eso_a, c._ntsm_p, c._ntsm_a, c._ad_p, c._ad_a, tuple(c.J), c._f1c)
+        self.consts = normalized((c._C, c._eso_p, c._eso_a, c._ntsm_p, c._ntsm_a, c._ad_p, c._ad_a, tuple(c.J),
+                                  c._f1c))
+        self.flat = flat_consts(self.consts)
         self.S = np.zeros((12, 4))
         self.S[0, :] = 1.0
         self.S[2, 0] = self.S[3, 0] = c.m * c.g
@@ -62,19 +124,43 @@ class CompiledFtc:
 
     def set_actuator_model(self, time_constant_s: float) -> None:
         self.ctrl.set_actuator_model(time_constant_s)
-        self.consts = (self.ctrl._C, *self.consts[1:])
+        self.consts = (normalized(self.ctrl._C), *self.consts[1:])
+        self.flat = flat_consts(self.consts)
 
     def note_applied(self, u: Any) -> None:
         self.S[2, :] = (u[0], u[1], u[2], u[3])
 
     def step(self, meas: Measurement, ref: Reference, dt: float) -> ControlOutput:
-        self.kernel(*self.consts, meas.position_m, meas.velocity_m_s, meas.euler_rad, meas.euler_rates_rad_s,
-                    meas.body_z, ref.position_m, ref.velocity_m_s, ref.acceleration_m_s2, ref.yaw_rad,
-                    ref.yaw_rate_rad_s, dt, self.S, self.Z, self.out)
-        o = self.out
-        return ControlOutput(float(o[0]), (float(o[1]), float(o[2]), float(o[3])),
-                             (float(o[4]), float(o[5]), ref.yaw_rad))
+        args = (meas.position_m, meas.velocity_m_s, meas.euler_rad, meas.euler_rates_rad_s, meas.body_z,
+                ref.position_m, ref.velocity_m_s, ref.acceleration_m_s2, ref.yaw_rad, ref.yaw_rate_rad_s, dt)
+        try:
+            self.kernel(self.flat, *args, self.S, self.Z, self.out)
+        except TypingError:  # raised before the kernel runs (ints in a tuple, say): as floats
+            self.kernel(self.flat, *normalized(args), self.S, self.Z, self.out)
+        o = self.out.tolist()
+        return ControlOutput(o[0], (o[1], o[2], o[3]), (o[4], o[5], ref.yaw_rad))
 
     @property
     def rho_hat(self) -> list[float]:
         return [float(x) for x in self.S[0]]
+
+    @property
+    def b_hat(self) -> list[float]:
+        return [float(x) for x in self.S[1]]
+
+    @property
+    def adaptive(self) -> bool:
+        return bool(self.ctrl.adaptive)
+
+    @property
+    def name(self) -> str:
+        return self.ctrl.name
+
+    def write_back(self) -> None:
+        """The kernel's state into the controller object (its lists, as its own steps leave them)."""
+        c, S, Z = self.ctrl, self.S.tolist(), self.Z.tolist()
+        c.rho_hat, c.b_hat, c.applied, c.produced = S[0], S[1], S[2], S[3]
+        c.rho_p, c.b_p, c.s_position, c.s_attitude = S[4][:3], S[5][:3], S[6][:3], S[11][:3]
+        c._xi, c._xi_dot, c.ta_z1, c.ta_z2 = S[7][:2], S[7][2:], S[8][:3], S[9][:3]
+        c._dT, c._started = [S[10][0]], [S[10][1]]
+        c.eso_position, c.eso_attitude = Z[:3], Z[3:]

@@ -75,16 +75,18 @@ def controller_step_us(vehicle: VehicleModel, kind: str, steps: int = 1000, bloc
 def closed_loop_step_us(vehicle: VehicleModel, steps: int = 1000, blocks: int = 7,
                         compiled: bool | None = None) -> float:
     """Plant (paper mode, arm swinging) + FTC + measurement per 1 kHz tick, as the scalar engine
-    (``run_one``) flies the experiments: the plant as ``make_plant`` picks it (its step compiled when
-    numba is there; ``compiled=False``: the CPython step), the controller in CPython."""
+    (``run_one``) flies the experiments: the plant and the FTC as it picks them (their steps on their
+    compiled laws when numba is there; ``compiled=False``: both on CPython)."""
     from companion.control.common import measure
     from companion.control.factory import make_controller
     from companion.control.gains import default_gains_path
     from companion.trajectory import Helix
+    from sitl.harness.experiment import compiled_stepper
     from sitl.plant.jsbsim_engine import make_plant
 
     plant = make_plant("native", vehicle, compiled=compiled, ground_z_m=None, coupling="lumped")
-    ctrl = make_controller(default_gains_path("ftc"), vehicle)
+    obj = make_controller(default_gains_path("ftc"), vehicle)
+    ctrl = compiled_stepper(obj, compiled, False) or obj  # as run_one steps it
     traj = Helix()
     holder = [plant.initial_state(velocity_m_s=traj(0.0).velocity_m_s)]
 
@@ -101,11 +103,13 @@ def closed_loop_step_us(vehicle: VehicleModel, steps: int = 1000, blocks: int = 
     return median_us(run, steps, blocks)
 
 
-def rotor_closed_loop_step_us(vehicle: VehicleModel, steps: int = 1000, blocks: int = 7) -> float:
+def rotor_closed_loop_step_us(vehicle: VehicleModel, steps: int = 1000, blocks: int = 7,
+                              compiled: bool | None = None) -> float:
     """What ``run_one`` does per 1 kHz tick on the rotor fault model: measurement, helix, the FTC
-    (ftc_rotor, CPython), the quad-X allocation, the rotor signals and the plant's rotor step with the
-    coupled arm (compiled when numba is there): the scalar engine's counterpart of RotorPy's
-    SE3 control + multirotor step."""
+    (ftc_rotor), the quad-X allocation, the rotor signals and the plant's rotor step with the coupled
+    arm (the FTC's and the plant's steps compiled when numba is there, as ``run_one`` picks them;
+    ``compiled=False``: CPython): the scalar engine's counterpart of RotorPy's SE3 control +
+    multirotor step."""
     from companion.control.allocation import QuadXAllocator
     from companion.control.common import measure
     from companion.control.factory import make_controller
@@ -113,12 +117,14 @@ def rotor_closed_loop_step_us(vehicle: VehicleModel, steps: int = 1000, blocks: 
     from companion.control.gains import load_gains
     from companion.trajectory import Helix
     from companion.vehicle import FIRMWARE_PARAMS
+    from sitl.harness.experiment import compiled_stepper
     from sitl.plant.jsbsim_engine import make_plant
 
-    plant = make_plant("native", vehicle, ground_z_m=None)
-    ctrl = make_controller(load_gains(FIRMWARE_PARAMS / "controllers" / "ftc_rotor.toml"), vehicle)
-    if isinstance(ctrl, BacksteppingNtsmController):
-        ctrl.set_actuator_model(vehicle.rotors.motor_time_constant_s)
+    plant = make_plant("native", vehicle, compiled=compiled, ground_z_m=None)
+    obj = make_controller(load_gains(FIRMWARE_PARAMS / "controllers" / "ftc_rotor.toml"), vehicle)
+    if isinstance(obj, BacksteppingNtsmController):
+        obj.set_actuator_model(vehicle.rotors.motor_time_constant_s)
+    ctrl = compiled_stepper(obj, compiled, False) or obj  # as run_one steps it
     alloc, rs = QuadXAllocator(vehicle), vehicle.rotors
     traj = Helix()
     holder = [plant.initial_state(velocity_m_s=traj(0.0).velocity_m_s)]
@@ -171,8 +177,10 @@ def rotorpy_comparison(vehicle: VehicleModel, fast_step_us: float | None) -> dic
     if rp is None:
         return {"rotorpy": "not installed: pip install 'aerial-manipulator-ftc[compare]' (rotorpy 3.0)"}
     ours = rotor_closed_loop_step_us(vehicle)
+    cpy = rotor_closed_loop_step_us(vehicle, compiled=False)
     out: dict[str, object] = {"rotorpy_step_us": round(rp, 1), "rotor_closed_loop_step_us": round(ours, 2),
-                              "rotorpy_over_scalar": round(rp / ours, 1)}
+                              "rotor_closed_loop_step_us_cpython": round(cpy, 2),
+                              "rotorpy_over_scalar": round(rp / ours, 1), "rotorpy_over_cpython": round(rp / cpy, 1)}
     if fast_step_us:
         out["rotorpy_over_fast"] = round(rp / fast_step_us)
     return out

@@ -81,11 +81,14 @@ def run_one(
     record: bool = False,
     limits: Limits | None = None,
     on_step: Callable[[int, Any, Any, list[float] | None], None] | None = None,
+    compiled: bool | None = None,
 ) -> RunResult:
     """Fly ``scenario`` with ``controller``; ``vehicle`` is the plant's (the controller keeps
     its own model, so model-mismatch studies pass different vehicles). ``limits`` say when the run
     is lost (default: 5 m, 80 deg, no floor); ``on_step(k, state, new_state, rotor_signals)`` sees
-    every step (rotor signals None in paper mode), e.g. to feed an estimator."""
+    every step (rotor signals None in paper mode), e.g. to feed an estimator. ``compiled``: an FTC or
+    NTSM steps on its compiled laws (``sitl.fast.controllers.CompiledFtc``, the same bits; the
+    object holds the final state afterwards); None: when numba is there and nothing is recorded."""
     veh = scenario.vehicle_for(vehicle)
     faults = scenario.faults(fault_model)
     if coupling is None:
@@ -109,6 +112,8 @@ def run_one(
     series: dict[str, list[Any]] | None = {k: [] for k in SERIES_KEYS} if record else None
     is_ftc = isinstance(controller, BacksteppingNtsmController)
     m_ctrl = getattr(controller, "m", veh.total_mass_kg)
+    stepper = compiled_stepper(controller, compiled, record)
+    ctrl_obj, controller = controller, stepper or controller
     k = 0
     try:
         for k in range(n):
@@ -141,6 +146,9 @@ def run_one(
     finally:
         if hasattr(plant, "close"):
             plant.close()
+        if stepper is not None:
+            stepper.write_back()
+            controller = ctrl_obj
     adaptive = bool(getattr(controller, "adaptive", False))  # PID and NTSM have no estimates to report
     return RunResult(controller.name, scenario.name, fault_model, track.rmse(), track.mx, track.diverged_at is not None,
                      track.diverged_at, k + 1, list(controller.rho_hat) if adaptive else [],
@@ -251,6 +259,22 @@ def tracking_rmse(acc: Any) -> list[float]:
     """RMSE per axis [m] from ``tracking_add``'s accumulator (NaN without a sample)."""
     n = acc[7]
     return [math.sqrt(acc[i] / n) if n else math.nan for i in range(3)]
+
+
+def compiled_stepper(controller: Any, compiled: bool | None, record: bool) -> Any:
+    """The FTC's compiled stepper for ``run_one`` (None: the object steps itself): asked for, or by
+    default when numba is there and no series is recorded (the recorder reads the object's lists)."""
+    from companion import jit
+
+    if not isinstance(controller, BacksteppingNtsmController) or compiled is False:
+        return None
+    if compiled is None and (record or not jit.available()):
+        return None
+    if record:
+        raise ValueError("a recorded run reads the controller's own state: compiled=False or None")
+    from sitl.fast.controllers import CompiledFtc
+
+    return CompiledFtc(controller)
 
 
 def _record(series: dict[str, list[Any]], t: float, state: Any, new: Any, meas: Any, ref: Any, out: Any,
