@@ -37,14 +37,13 @@ from sitl.fast.torque_run import (
     estimator_feed,
     estimator_start,
     plant_arrays,
+    plant_inputs_at,
     tap_arrays,
     tap_results,
 )
 from sitl.harness.experiment import LOST_REASONS, Limits, RunResult, tracking_add, tracking_lost, tracking_rmse
-from sitl.plant.compiled import FX, N_OUT, CompiledPlant, coupled_terms, lumped_terms, rotor_step
-from sitl.plant.faults import rotor_effects
+from sitl.plant.compiled import N_OUT, CompiledPlant, coupled_terms, lumped_terms, rotor_step
 from sitl.plant.rigid_body import derivative_planar, derivative_planar_lumped
-from sitl.plant.wind import wind_force
 from sitl.scenario import Scenario, start_state
 
 FALLBACK = 99  # metrics[10]: the kernel met what only the scalar engine flies
@@ -196,12 +195,7 @@ def run_rates(deriv: Any, terms_at: Any, pos_step: Any, note_thrust: Any, take_e
             sig = (inner_out[7], inner_out[8], inner_out[9], inner_out[10])
             p0, p1, p2 = s[0], s[1], s[2]
             v_prev = (s[3], s[4], s[5])
-            eff, bias, stuck = rotor_effects(tp, faults)
-            for i in range(4):
-                s[FX + i], s[FX + 4 + i], s[FX + 8 + i] = eff[i], bias[i], stuck[i]
-            if wind_on:
-                wf = wind_force(tp, wind_f, wind_terms)
-                s[FX + 12], s[FX + 13], s[FX + 14], s[FX + 15] = wf[0], wf[1], wf[2], 1.0
+            plant_inputs_at(s, tp, faults, wind_on, wind_f, wind_terms)
             rotor_step(deriv, terms_at, s, prm, sig[0], sig[1], sig[2], sig[3], tp, dt, po)
             t_prev, tp = tp, tp + dt
             rp, _, _ = helix_reference(tk, H[0], H[1], H[2], H[3], H[4], H[5], H[6], H[7])

@@ -63,6 +63,18 @@ def pid_kstep(K: Any, S: Any, Z: Any, applied: Any, pos: Any, vel: Any, eta: Any
     ua = pid_attitude(kpa, kda, kia, int_max, eta, er, x1d, x1d_dot, dt, S[1])
     out[0], out[1], out[2], out[3], out[4], out[5] = U1, ua[0], ua[1], ua[2], phi_d, theta_d
 
+@jit.law
+def plant_inputs_at(s: Any, t: float, faults: Any, wind_on: bool, wind_f: Any, wind_terms: Any) -> None:
+    """The step's inputs into the plant work array at the plant's time t [s]: the rotor faults'
+    effects (``rotor_effects`` rows) and the wind's world force, as ``CompiledPlant._load`` puts them."""
+    eff, bias, stuck = rotor_effects(t, faults)
+    for i in range(4):
+        s[FX + i], s[FX + 4 + i], s[FX + 8 + i] = eff[i], bias[i], stuck[i]
+    if wind_on:
+        wf = wind_force(t, wind_f, wind_terms)
+        s[FX + 12], s[FX + 13], s[FX + 14], s[FX + 15] = wf[0], wf[1], wf[2], 1.0
+
+
 TAP_ALARM_T, TAP_RHO_AFTER = 11, 15  # metrics slots of the estimator tap
 N_METRICS = 16
 
@@ -126,12 +138,7 @@ def run_torque(deriv: Any, terms_at: Any, ctrl_step: Any, K: Any, col: Any, B: A
             break
         T0, T1, T2, T3, a0, a1, a2, a3 = allocate_quadx(u0, u1, u2, u3, col, B, tmax)
         applied = (a0, a1, a2, a3)  # note_applied, at the next step
-        eff, bias, stuck = rotor_effects(tp, faults)
-        for i in range(4):
-            s[FX + i], s[FX + 4 + i], s[FX + 8 + i] = eff[i], bias[i], stuck[i]
-        if wind_on:
-            wf = wind_force(tp, wind_f, wind_terms)
-            s[FX + 12], s[FX + 13], s[FX + 14], s[FX + 15] = wf[0], wf[1], wf[2], 1.0
+        plant_inputs_at(s, tp, faults, wind_on, wind_f, wind_terms)
         if tap[0] and k == 0:
             estimator_start(EP, E, tp, s, tap[1])
         sig = (signal_from_thrust(T0, tmax, k_thr), signal_from_thrust(T1, tmax, k_thr),
