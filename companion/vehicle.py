@@ -48,6 +48,9 @@ class RotorSet:
     rotors: tuple[Rotor, ...]
     # rotor speed [rpm] at full command, for ESC telemetry (ESC_STATUS); None: the ESCs report none
     max_rpm: float | None = None
+    # how the in-process torque path's allocation desaturates (companion/control/allocation.py):
+    # "collective_first" (CONTROL_SPEC 1.11) or "attitude_first" (PX4's mixer order)
+    desaturation: str = "collective_first"
 
     def thrust_from_signal(self, u: float) -> float:
         """Rotor thrust [N] for a normalized motor signal u in [0, 1] (PX4 THR_MDL_FAC curve)."""
@@ -194,12 +197,13 @@ def _inertia(t: Table, name: str) -> Mat3:
 
 def _rotors(t: Table) -> RotorSet:
     t.unknown_keys(["max_thrust_n", "yaw_moment_per_thrust_m", "motor_time_constant_s",
-                    "thr_mdl_fac", "max_rpm", "rotor"])
+                    "thr_mdl_fac", "max_rpm", "desaturation", "rotor"])
     max_thrust = t.number("max_thrust_n", positive=True)
     km = t.number("yaw_moment_per_thrust_m", positive=True)
     tau = t.number("motor_time_constant_s", positive=True)
     fac = t.number("thr_mdl_fac", 0.0, lo=0.0, hi=1.0)
     max_rpm = t.number("max_rpm", positive=True) if t.has("max_rpm") else None
+    desat = t.string("desaturation", "collective_first", choices=("collective_first", "attitude_first"))
     rotors = []
     for rt in t.tables("rotor"):
         rt.unknown_keys(["number", "position_m", "spin"])
@@ -215,7 +219,7 @@ def _rotors(t: Table) -> RotorSet:
     rotors.sort(key=lambda r: r.number)
     if sum(r.yaw_sign for r in rotors) != 0.0:
         raise t.error("rotor", "two CCW and two CW rotors (else yaw cannot be controlled)")
-    return RotorSet(max_thrust, km, tau, fac, tuple(rotors), max_rpm)
+    return RotorSet(max_thrust, km, tau, fac, tuple(rotors), max_rpm, desat)
 
 
 def _arm(t: Table) -> Arm:

@@ -386,3 +386,28 @@ def test_the_compiled_controller_takes_integer_inputs_as_floats(vehicle: Vehicle
     oa = a.step(measure(0.0, (0.5, 0.0, 1.0), (0.0, 0.5, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)), ref, 1e-3)
     ob = cb.step(measure(0, (0.5, 0, 1), (0, 0.5, 0), (1, 0, 0, 0), (0, 0, 0)), ref, 1e-3)  # ints: typed again
     assert oa == ob
+
+
+@needs_numba
+def test_fast_torque_run_agrees_with_run_one_with_px4s_desaturation_order() -> None:
+    """The px4mix vehicle (allocation desaturating roll/pitch first) on both engines: a violent arm
+    (1 rad at 1.3 Hz, campaign run 16 of rotor_faults, which the collective-first allocation loses)."""
+    from companion.control.factory import make_controller
+    from companion.control.gains import load_gains
+    from sitl.campaign.run import RunTask, prepare
+    from sitl.fast.torque_run import fast_run_one
+    from sitl.harness.experiment import Limits, run_one
+
+    fp = FIRMWARE_PARAMS
+    cond = {"fault.kind": "none", "arm.amplitude_rad": 1.01, "arm.frequency_hz": 1.3, "arm.phase_rad": 3.16}
+    task = RunTask(0, cond, str(fp / "scenarios" / "nofault.toml"),
+                   str(fp / "vehicles" / "aerial_manipulator_px4mix.toml"), (), "rotor", "torque", 4.0, 1.0,
+                   "sampled", 1)
+    pr = prepare(task)
+    lim = Limits(0.5, 60.0, pr.scenario.initial_position_m[2] - 1.0)
+    g = load_gains(fp / "controllers" / "ftc_rotor_jc.toml")
+    a = run_one(make_controller(g, pr.ctrl_vehicle), pr.plant_vehicle, pr.scenario, "rotor", limits=lim,
+                compiled=False)
+    b = fast_run_one(make_controller(g, pr.ctrl_vehicle), pr.plant_vehicle, pr.scenario, lim)
+    assert a.steps == b.steps and a.diverged == b.diverged
+    assert b.rmse_m == pytest.approx(a.rmse_m, abs=1e-9) and b.max_error_m == pytest.approx(a.max_error_m, abs=1e-9)

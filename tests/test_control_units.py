@@ -17,7 +17,7 @@ from companion.control.factory import make_controller
 from companion.control.gains import CONTROLLERS_DIR, load_gains
 from companion.rotation import euler_to_quat, quat_to_matrix
 from companion.trajectory import Hover
-from companion.vehicle import VehicleModel
+from companion.vehicle import FIRMWARE_PARAMS, VehicleModel
 
 finite = st.floats(min_value=-50.0, max_value=50.0)
 
@@ -117,6 +117,38 @@ def test_allocation_exact_when_feasible_and_prioritized_when_not(vehicle: Vehicl
     assert realized[0] == pytest.approx(30.0)
     assert 0.0 < realized[1] < 20.0
     assert all(-1e-12 <= x <= 10.0 + 1e-12 for x in T)
+
+
+def test_attitude_first_desaturation_keeps_roll_by_cutting_the_collective_as_px4_does(vehicle: VehicleModel) -> None:
+    """A full collective (40 N: every rotor at T_max) with a roll demand: collective-first leaves no
+    roll torque at all; attitude-first (PX4's mixer order) delivers the roll torque and cuts the
+    collective by what it needs; yaw stays last in both; a feasible demand is exact in both."""
+    import dataclasses
+
+    from companion.vehicle import load_vehicle
+
+    px4 = load_vehicle(FIRMWARE_PARAMS / "vehicles" / "aerial_manipulator_px4mix.toml")
+    assert px4.rotors.desaturation == "attitude_first" and vehicle.rotors.desaturation == "collective_first"
+    assert dataclasses.replace(px4, name=vehicle.name, rotors=vehicle.rotors, source=vehicle.source) == vehicle
+    a, b = QuadXAllocator(vehicle), QuadXAllocator(px4)
+    _, ra = a.allocate((40.0, 0.5, 0.0, 0.0))
+    Tb, rb = b.allocate((40.0, 0.5, 0.0, 0.0))
+    assert ra[1] == pytest.approx(0.0, abs=1e-12) and ra[0] == pytest.approx(40.0)
+    assert rb[1] == pytest.approx(0.5, abs=1e-9) and rb[0] < 40.0 and max(Tb) == pytest.approx(10.0)
+    _, rb = b.allocate((19.62, 0.2, -0.1, 0.03))
+    assert rb == pytest.approx((19.62, 0.2, -0.1, 0.03), abs=1e-9)
+    _, rb = b.allocate((39.0, 0.0, 0.0, 2.0))  # yaw gets what is left: the collective is kept
+    assert rb[0] == pytest.approx(39.0) and 0.0 < rb[3] < 2.0
+
+
+def test_a_vehicle_file_with_an_unknown_desaturation_names_the_key(tmp_path: Path) -> None:
+    from companion.vehicle import load_vehicle
+
+    p = tmp_path / "v.toml"
+    p.write_text((FIRMWARE_PARAMS / "vehicles" / "aerial_manipulator_px4mix.toml").read_text()
+                 .replace('desaturation = "attitude_first"', 'desaturation = "airmode"'))
+    with pytest.raises(ConfigError, match=r"rotors.desaturation.*collective_first"):
+        load_vehicle(p)
 
 
 BASE = (CONTROLLERS_DIR / "ftc.toml").read_text()

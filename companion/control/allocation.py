@@ -5,20 +5,30 @@ per rotor, FLU). Saturation to [0, T_max] keeps priorities (CONTROL_SPEC 1.11 / 
 collective thrust first, then roll/pitch, then yaw: each lower-priority part is scaled down by the
 largest factor in [0, 1] that keeps every rotor inside its limits given the parts above it.
 Pure function of floats; the realized U = B T is returned too, for the ESOs ("applied" input).
+
+``desaturation = "attitude_first"`` (the vehicle file's ``[rotors] desaturation``) desaturates as
+PX4's mixer does instead (``ControlAllocationSequentialDesaturation``, airmode 0, PX4_CORE 4.4, the
+laws below that the SITL's PX4-like core calls too): roll/pitch kept by cutting the collective (it is
+only ever reduced), then roll and pitch reduced if still saturated; yaw last, scaled into what is
+left as above. A position loop that saturates the collective then keeps its attitude authority.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 from companion.jit import law
 from companion.vehicle import VehicleModel
+
+DESATURATIONS = ("collective_first", "attitude_first")
 
 
 class QuadXAllocator:
     def __init__(self, vehicle: VehicleModel) -> None:
         rs = vehicle.rotors
         self.t_max = rs.max_thrust_n
+        self.attitude_first = rs.desaturation == "attitude_first"
         self.rotors = rs.rotors
         # B rows: U1, tau_x, tau_y, tau_z ; columns: rotors
         B = vehicle.allocation_rows()
@@ -31,23 +41,27 @@ class QuadXAllocator:
         self, U: tuple[float, float, float, float] | list[float]
     ) -> tuple[list[float], tuple[float, float, float, float]]:
         """Rotor thrusts [N] for U, and the U they realize."""
-        T0, T1, T2, T3, r0, r1, r2, r3 = allocate_quadx(U[0], U[1], U[2], U[3], self.col, self.B, self.t_max)
+        T0, T1, T2, T3, r0, r1, r2, r3 = allocate_quadx(U[0], U[1], U[2], U[3], self.col, self.B, self.t_max,
+                                                        self.attitude_first)
         return [T0, T1, T2, T3], (r0, r1, r2, r3)
 
 
 @law
-def allocate_quadx(U0: float, U1_: float, U2: float, U3: float, col: Any, B: Any, tmax: float
-                   ) -> tuple[float, float, float, float, float, float, float, float]:
+def allocate_quadx(U0: float, U1_: float, U2: float, U3: float, col: Any, B: Any, tmax: float,
+                   attitude_first: bool = False) -> tuple[float, float, float, float, float, float, float, float]:
     """Rotor thrusts [N] T for U = (U1 [N], tau [N*m]) with priority desaturation (collective, then
-    roll/pitch, then yaw, each scaled down to fit [0, T_max]), and the U = B T they realize.
-    ``col``: the columns of B^-1."""
+    roll/pitch, then yaw, each scaled down to fit [0, T_max]; ``attitude_first``: PX4's order, see the
+    module docstring), and the U = B T they realize. ``col``: the columns of B^-1."""
     c0, c1, c2, c3 = col[0], col[1], col[2], col[3]
     U1 = min(max(U0, 0.0), 4.0 * tmax)
-    b0, b1, b2, b3 = c0[0] * U1, c0[1] * U1, c0[2] * U1, c0[3] * U1
-    p0, p1, p2, p3 = (c1[0] * U1_ + c2[0] * U2, c1[1] * U1_ + c2[1] * U2, c1[2] * U1_ + c2[2] * U2,
-                      c1[3] * U1_ + c2[3] * U2)
-    k = scale_into_limits((b0, b1, b2, b3), (p0, p1, p2, p3), tmax)
-    t0, t1, t2, t3 = b0 + k * p0, b1 + k * p1, b2 + k * p2, b3 + k * p3
+    if attitude_first:
+        t0, t1, t2, t3 = attitude_first_thrusts(U1, U1_, U2, c0, c1, c2, tmax)
+    else:
+        b0, b1, b2, b3 = c0[0] * U1, c0[1] * U1, c0[2] * U1, c0[3] * U1
+        p0, p1, p2, p3 = (c1[0] * U1_ + c2[0] * U2, c1[1] * U1_ + c2[1] * U2, c1[2] * U1_ + c2[2] * U2,
+                          c1[3] * U1_ + c2[3] * U2)
+        k = scale_into_limits((b0, b1, b2, b3), (p0, p1, p2, p3), tmax)
+        t0, t1, t2, t3 = b0 + k * p0, b1 + k * p1, b2 + k * p2, b3 + k * p3
     y0, y1, y2, y3 = c3[0] * U3, c3[1] * U3, c3[2] * U3, c3[3] * U3
     k = scale_into_limits((t0, t1, t2, t3), (y0, y1, y2, y3), tmax)
     T0 = min(max(t0 + k * y0, 0.0), tmax)
@@ -58,6 +72,52 @@ def allocate_quadx(U0: float, U1_: float, U2: float, U3: float, col: Any, B: Any
     for i in range(4):
         r[i] = 0.0 + B[i][0] * T0 + B[i][1] * T1 + B[i][2] * T2 + B[i][3] * T3
     return T0, T1, T2, T3, r[0], r[1], r[2], r[3]
+
+
+@law
+def attitude_first_thrusts(U1: float, tau_x: float, tau_y: float, c0: Any, c1: Any, c2: Any,
+                           tmax: float) -> tuple[float, float, float, float]:
+    """The collective and roll/pitch part as PX4's mixer desaturates it (airmode 0): in units of
+    T_max, the collective reduced (never raised) until roll/pitch fit, then roll and pitch reduced;
+    clipped to [0, T_max] [N], ready for the yaw part."""
+    inv = 1.0 / tmax
+    u = [(c0[i] * U1 + c1[i] * tau_x + c2[i] * tau_y) * inv for i in range(4)]
+    hi = (1.0, 1.0, 1.0, 1.0)
+    if min(u) < 0.0 or max(u) > 1.0:
+        desaturate(u, (-c0[0], -c0[1], -c0[2], -c0[3]), hi, True)
+        desaturate(u, (c1[0], c1[1], c1[2], c1[3]), hi, False)
+        desaturate(u, (c2[0], c2[1], c2[2], c2[3]), hi, False)
+    return (min(max(u[0], 0.0), 1.0) * tmax, min(max(u[1], 0.0), 1.0) * tmax, min(max(u[2], 0.0), 1.0) * tmax,
+            min(max(u[3], 0.0), 1.0) * tmax)
+
+
+@law
+def desaturation_gain(d: Sequence[float], u: Sequence[float], lo: float, hi: Sequence[float]) -> float:
+    """PX4's ``computeDesaturationGain``: how much of direction d brings u back into [lo, hi]."""
+    k_min = k_max = 0.0
+    for i in range(len(u)):
+        if abs(d[i]) < 0.2:
+            continue
+        if u[i] < lo:
+            k = (lo - u[i]) / d[i]
+            k_min, k_max = min(k_min, k), max(k_max, k)
+        if u[i] > hi[i]:
+            k = (hi[i] - u[i]) / d[i]
+            k_min, k_max = min(k_min, k), max(k_max, k)
+    return k_min + k_max
+
+
+@law
+def desaturate(u: Any, d: Sequence[float], hi: Sequence[float], increase_only: bool) -> None:
+    """PX4's ``desaturateActuators`` along d, in place: the full gain, then half of what is left."""
+    g = desaturation_gain(d, u, 0.0, hi)
+    if increase_only and g < 0.0:
+        return
+    for i in range(len(u)):
+        u[i] += g * d[i]
+    g = desaturation_gain(d, u, 0.0, hi)
+    for i in range(len(u)):
+        u[i] += 0.5 * g * d[i]
 
 
 @law

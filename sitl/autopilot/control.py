@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from companion.control.allocation import desaturate, desaturation_gain  # noqa: F401  (PX4's, shared)
 from companion.jit import law
 from companion.vehicle import VehicleModel
 
@@ -224,35 +225,6 @@ def thrust_model_signal(rel_thrust: float, k: float) -> float:
         return y
     b = 1.0 - k
     return -b / (2.0 * k) + math.sqrt(b * b / (4.0 * k * k) + y / k)
-
-
-@law
-def desaturation_gain(d: Sequence[float], u: Sequence[float], lo: float, hi: Sequence[float]) -> float:
-    """PX4's ``computeDesaturationGain``: how much of direction d brings u back into [lo, hi]."""
-    k_min = k_max = 0.0
-    for i in range(len(u)):
-        if abs(d[i]) < 0.2:
-            continue
-        if u[i] < lo:
-            k = (lo - u[i]) / d[i]
-            k_min, k_max = min(k_min, k), max(k_max, k)
-        if u[i] > hi[i]:
-            k = (hi[i] - u[i]) / d[i]
-            k_min, k_max = min(k_min, k), max(k_max, k)
-    return k_min + k_max
-
-
-@law
-def desaturate(u: Any, d: Sequence[float], hi: Sequence[float], increase_only: bool) -> None:
-    """PX4's ``desaturateActuators`` along d, in place: the full gain, then half of what is left."""
-    g = desaturation_gain(d, u, 0.0, hi)
-    if increase_only and g < 0.0:
-        return
-    for i in range(len(u)):
-        u[i] += g * d[i]
-    g = desaturation_gain(d, u, 0.0, hi)
-    for i in range(len(u)):
-        u[i] += 0.5 * g * d[i]
 
 
 @law

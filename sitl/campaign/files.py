@@ -28,6 +28,8 @@ def vehicle_toml(v: VehicleModel) -> str:
              f"motor_time_constant_s = {rs.motor_time_constant_s!r}", f"thr_mdl_fac = {rs.thr_mdl_fac!r}"]
     if rs.max_rpm is not None:
         lines.append(f"max_rpm = {rs.max_rpm!r}")
+    if rs.desaturation != "collective_first":
+        lines.append(f'desaturation = "{rs.desaturation}"')
     for r in rs.rotors:
         lines += ["[[rotors.rotor]]", f"number = {r.number}", f"position_m = {_v(r.position_m)}", f'spin = "{r.spin}"']
     lines += ["", "[arm]", f"enabled = {str(arm.enabled).lower()}", f"mount_point_m = {_v(arm.mount_point_m)}",

@@ -105,7 +105,8 @@ def estimator_feed(EP: Any, E: Any, tap: Any, t0: float, t1: float, v0: Any, s: 
 
 
 @jit.law
-def run_torque(deriv: Any, terms_at: Any, ctrl_step: Any, K: Any, col: Any, B: Any, tmax: float, k_thr: float, H: Any,
+def run_torque(deriv: Any, terms_at: Any, ctrl_step: Any, K: Any, col: Any, B: Any, tmax: float, attitude_first: bool,
+               k_thr: float, H: Any,
                yaw_ref: float, prm: Any, faults: Any, wind_on: bool, wind_f: Any, wind_terms: Any, s: Any, S: Any,
                Z: Any, n: int, dt: float, t_from: float, lim: Any, EP: Any, E: Any, tap: Any, metrics: Any) -> None:
     """``n`` steps of ``run_one`` (rotor fault model) from the plant work array ``s`` (compiled.py's
@@ -136,7 +137,7 @@ def run_torque(deriv: Any, terms_at: Any, ctrl_step: Any, K: Any, col: Any, B: A
         if not (math.isfinite(u0) and math.isfinite(u1) and math.isfinite(u2) and math.isfinite(u3)):
             at, reason = t, 1
             break
-        T0, T1, T2, T3, a0, a1, a2, a3 = allocate_quadx(u0, u1, u2, u3, col, B, tmax)
+        T0, T1, T2, T3, a0, a1, a2, a3 = allocate_quadx(u0, u1, u2, u3, col, B, tmax, attitude_first)
         applied = (a0, a1, a2, a3)  # note_applied, at the next step
         plant_inputs_at(s, tp, faults, wind_on, wind_f, wind_terms)
         if tap[0] and k == 0:
@@ -276,7 +277,8 @@ def fast_run_one(controller: Any, vehicle: VehicleModel, scenario: Scenario, lim
     metrics[TAP_RHO_AFTER] = math.nan
     wind = scenario.wind
     kernel_for(kind, coupling)(K, tuple(tuple(r) for r in alloc.col), tuple(tuple(r) for r in alloc.B),
-                               rs.max_thrust_n, rs.thr_mdl_fac, H, traj.yaw_rad, plant.prm, rows, wind.active,
+                               rs.max_thrust_n, alloc.attitude_first, rs.thr_mdl_fac, H, traj.yaw_rad, plant.prm, rows,
+                               wind.active,
                                tuple(wind.force_n), wterms, s, S, Z, round(scenario.duration_s / dt), dt,
                                scenario.metrics_from_s, (lim.error_m, math.cos(math.radians(lim.tilt_deg)),
                                                          lim.floor_z_m), EP, E, tap_c, metrics)
