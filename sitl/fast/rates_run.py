@@ -25,26 +25,26 @@ from companion.control.pid import pid_position_stage
 from companion.control.rates import N_ATT, RatesStageGains, rates_attitude_command, thrust_norm_for
 from companion.estimation.rotor_box_ls import RAISED, RHO
 from companion.rotation import euler_rates_from_body, quat_to_euler
-from companion.trajectory import Helix, helix_reference
+from companion.trajectory import helix_reference
 from companion.vehicle import VehicleModel
 from sitl.autopilot.compiled import inner_loop
 from sitl.autopilot.control import land_detector_update, rate_derivative_filter
 from sitl.autopilot.core import AutopilotCore, auto_disarm_due
 from sitl.fast.torque_run import (
-    N_METRICS,
-    TAP_RHO_AFTER,
     controller_arrays,
     estimator_feed,
     estimator_start,
-    plant_arrays,
+    flight_set_up,
+    kernel_result,
+    limits_tuple,
     plant_inputs_at,
     tap_arrays,
     tap_results,
 )
-from sitl.harness.experiment import LOST_REASONS, Limits, RunResult, tracking_add, tracking_lost, tracking_rmse
-from sitl.plant.compiled import N_OUT, CompiledPlant, coupled_terms, lumped_terms, rotor_step
+from sitl.harness.experiment import Limits, RunResult, tracking_add, tracking_lost
+from sitl.plant.compiled import N_OUT, coupled_terms, lumped_terms, rotor_step
 from sitl.plant.rigid_body import derivative_planar, derivative_planar_lumped
-from sitl.scenario import Scenario, start_state
+from sitl.scenario import Scenario
 
 FALLBACK = 99  # metrics[10]: the kernel met what only the scalar engine flies
 
@@ -276,40 +276,21 @@ def fast_fly_rates(g: Any, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleMod
     from companion.control.rates import rates_stage_for
     from sitl.campaign.run import TELEMETRY_HZ, fly_rates, px4_params
 
-    traj = scen.trajectory
-    if not isinstance(traj, Helix):
-        raise ValueError(f"the fast engine flies helix references only, got {type(traj).__name__}")
-    veh = scen.vehicle_for(plant_vehicle)
-    plant = CompiledPlant(veh, faults=scen.faults("rotor"), wind=scen.wind, ground_z_m=None,
-                          coupling=veh.arm.coupling)
-    if not plant.compiled:
-        raise ValueError("the fast engine needs the planar plant (arm in the body x-z plane, no drag)")
+    f = flight_set_up(plant_vehicle, scen)
     dt = scen.dt_s
     per_frame = max(1, round(1.0 / (TELEMETRY_HZ * dt)))
-    core = AutopilotCore(veh, px4_params(veh))
+    core = AutopilotCore(f.veh, px4_params(f.veh))
     CS, LP, gains, mix, k_thr = core_arrays(core, per_frame * dt)
     rm = core.rate_max
     stage = dataclasses.replace(rates_stage_for(g, ctrl_vehicle), rate_max_rad_s=(rm[0], rm[1], rm[2]))
     ctrl = make_controller(g, ctrl_vehicle)
     kind, K, S, Z, adaptive = controller_arrays(ctrl, None)  # no motor model: the cascade's controller has none
     EP, E, tap_c = tap_arrays(est, ctrl_vehicle)
-    s, rows, wterms = plant_arrays(plant, start_state(plant, veh, scen, "rotor"), scen)
-    o = traj.origin_m
-    H = (traj.radius_m, traj.omega_rad_s, traj.climb_m_s, o[0], o[1], o[2], traj.t0_s, traj.ramp_s)
-    coupling = "coupled" if plant.coupling == "coupled" and plant.arm.enabled else "lumped"
-    metrics = np.zeros(N_METRICS)
-    metrics[TAP_RHO_AFTER] = math.nan
-    wind = scen.wind
-    kernel_for(kind, coupling)(K, S, Z, stage_array(stage, ctrl_vehicle), g.kind != "pid" and est is not None, CS,
-                               LP, gains, mix, k_thr, H, traj.yaw_rad, plant.prm, rows, wind.active,
-                               tuple(wind.force_n), wterms, s, round(scen.duration_s / dt), dt, per_frame,
-                               scen.metrics_from_s, (limits.error_m, math.cos(math.radians(limits.tilt_deg)),
-                                                     limits.floor_z_m), EP, E, tap_c, metrics)
-    if int(metrics[10]) == FALLBACK:  # the kernel worked on copies: the tap is as it was
+    kernel_for(kind, f.coupling)(K, S, Z, stage_array(stage, ctrl_vehicle), g.kind != "pid" and est is not None, CS,
+                                 LP, gains, mix, k_thr, f.H, scen.trajectory.yaw_rad, f.plant.prm, f.rows,
+                                 *f.wind_args(scen), f.s, round(scen.duration_s / dt), dt, per_frame,
+                                 scen.metrics_from_s, limits_tuple(limits), EP, E, tap_c, f.metrics)
+    if int(f.metrics[10]) == FALLBACK:  # the kernel worked on copies: the tap is as it was
         return fly_rates(g, plant_vehicle, ctrl_vehicle, scen, limits, est)
-    tap_results(est, E, metrics)
-    diverged = metrics[9] >= 0.0
-    return RunResult(g.name, scen.name, "rotor", tracking_rmse(metrics), [float(metrics[i]) for i in (3, 4, 5)],
-                     diverged, float(metrics[9]) if diverged else None, int(metrics[8]),
-                     [float(x) for x in S[0]] if adaptive else [], [float(x) for x in S[1]] if adaptive else [],
-                     None, LOST_REASONS[int(metrics[10])] if diverged else None, float(metrics[6]))
+    tap_results(est, E, f.metrics)
+    return kernel_result(g.name, scen, f.metrics, S, adaptive)

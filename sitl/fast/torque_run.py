@@ -11,6 +11,7 @@ The rotor faults (``rotor_effects``), the wind and the helix are laws evaluated 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -249,43 +250,73 @@ def tap_results(tap: Any, E: Any, metrics: Any) -> None:
     tap.rho_after_onset = None if rho != rho else round(float(rho), 4)
 
 
+@dataclass(frozen=True)
+class FlightSetUp:
+    """What both run kernels take from a scenario: the vehicle flown, the compiled plant, its work
+    array, the faults' rows, the wind's terms, the helix tuple, the arm coupling, zeroed metrics."""
+
+    veh: VehicleModel
+    plant: CompiledPlant
+    s: Any
+    rows: Any
+    wind_terms: Any
+    H: tuple[float, ...]
+    coupling: str
+    metrics: Any
+
+    def wind_args(self, scenario: Scenario) -> tuple[bool, tuple[float, ...], Any]:
+        return scenario.wind.active, tuple(scenario.wind.force_n), self.wind_terms
+
+
+def flight_set_up(vehicle: VehicleModel, scenario: Scenario) -> FlightSetUp:
+    """``FlightSetUp`` for ``vehicle`` flying ``scenario``; a clear error for what the kernels cannot fly."""
+    traj = scenario.trajectory
+    if not isinstance(traj, Helix):
+        raise ValueError(f"the fast engine flies helix references only, got {type(traj).__name__}")
+    veh = scenario.vehicle_for(vehicle)
+    plant = CompiledPlant(veh, faults=scenario.faults("rotor"), wind=scenario.wind, ground_z_m=None,
+                          coupling=veh.arm.coupling)
+    if not plant.compiled:
+        raise ValueError("the fast engine needs the planar plant (arm in the body x-z plane, no drag)")
+    s, rows, wterms = plant_arrays(plant, start_state(plant, veh, scenario, "rotor"), scenario)
+    o = traj.origin_m
+    H = (traj.radius_m, traj.omega_rad_s, traj.climb_m_s, o[0], o[1], o[2], traj.t0_s, traj.ramp_s)
+    coupling = "coupled" if plant.coupling == "coupled" and plant.arm.enabled else "lumped"
+    metrics = np.zeros(N_METRICS)
+    metrics[TAP_RHO_AFTER] = math.nan
+    return FlightSetUp(veh, plant, s, rows, wterms, H, coupling, metrics)
+
+
+def limits_tuple(lim: Limits) -> tuple[float, float, float]:
+    """``tracking_lost``'s limits: (error [m], cos of the tilt limit, floor z [m])."""
+    return lim.error_m, math.cos(math.radians(lim.tilt_deg)), lim.floor_z_m
+
+
+def kernel_result(name: str, scenario: Scenario, metrics: Any, S: Any, adaptive: bool) -> RunResult:
+    """The ``RunResult`` a run kernel's metrics and controller state describe."""
+    diverged = metrics[9] >= 0.0
+    return RunResult(name, scenario.name, "rotor", tracking_rmse(metrics), [float(metrics[i]) for i in (3, 4, 5)],
+                     diverged, float(metrics[9]) if diverged else None, int(metrics[8]),
+                     [float(x) for x in S[0]] if adaptive else [], [float(x) for x in S[1]] if adaptive else [],
+                     None, LOST_REASONS[int(metrics[10])] if diverged else None, float(metrics[6]))
+
+
 def fast_run_one(controller: Any, vehicle: VehicleModel, scenario: Scenario, limits: Limits | None = None,
                  tap: Any = None) -> RunResult:
     """``run_one(controller, vehicle, scenario, "rotor", limits=limits, on_step=tap.on_step)`` on the
     compiled kernel (the FTC, NTSM or PID controller objects, whose state comes back only as the
     result's estimates; ``tap``: a ``sitl.campaign.run.EstimatorTap`` with a box_ls estimator, which
     holds the estimator's state and alarms afterwards as it would on the scalar engine)."""
-    veh = scenario.vehicle_for(vehicle)
-    traj = scenario.trajectory
-    if not isinstance(traj, Helix):
-        raise ValueError(f"the fast engine flies helix references only, got {type(traj).__name__}")
-    plant = CompiledPlant(veh, faults=scenario.faults("rotor"), wind=scenario.wind, ground_z_m=None,
-                          coupling=veh.arm.coupling)
-    if not plant.compiled:
-        raise ValueError("the fast engine needs the planar plant (arm in the body x-z plane, no drag)")
-    alloc = QuadXAllocator(veh)
-    rs = veh.rotors
+    f = flight_set_up(vehicle, scenario)
+    alloc = QuadXAllocator(f.veh)
+    rs = f.veh.rotors
     dt = scenario.dt_s
     kind, K, S, Z, adaptive = controller_arrays(controller, rs.motor_time_constant_s)
-    EP, E, tap_c = tap_arrays(tap, veh)
-    s, rows, wterms = plant_arrays(plant, start_state(plant, veh, scenario, "rotor"), scenario)
-    lim = limits or Limits()
-    o = traj.origin_m
-    H = (traj.radius_m, traj.omega_rad_s, traj.climb_m_s, o[0], o[1], o[2], traj.t0_s, traj.ramp_s)
-    coupling = "coupled" if plant.coupling == "coupled" and plant.arm.enabled else "lumped"
-    metrics = np.zeros(N_METRICS)
-    metrics[TAP_RHO_AFTER] = math.nan
-    wind = scenario.wind
-    kernel_for(kind, coupling)(K, tuple(tuple(r) for r in alloc.col), tuple(tuple(r) for r in alloc.B),
-                               rs.max_thrust_n, alloc.attitude_first, rs.thr_mdl_fac, H, traj.yaw_rad, plant.prm, rows,
-                               wind.active,
-                               tuple(wind.force_n), wterms, s, S, Z, round(scenario.duration_s / dt), dt,
-                               scenario.metrics_from_s, (lim.error_m, math.cos(math.radians(lim.tilt_deg)),
-                                                         lim.floor_z_m), EP, E, tap_c, metrics)
-    tap_results(tap, E, metrics)
-    diverged = metrics[9] >= 0.0
-    return RunResult(controller.name, scenario.name, "rotor", tracking_rmse(metrics),
-                     [float(metrics[i]) for i in (3, 4, 5)], diverged, float(metrics[9]) if diverged else None,
-                     int(metrics[8]), [float(x) for x in S[0]] if adaptive else [],
-                     [float(x) for x in S[1]] if adaptive else [], None,
-                     LOST_REASONS[int(metrics[10])] if diverged else None, float(metrics[6]))
+    EP, E, tap_c = tap_arrays(tap, f.veh)
+    kernel_for(kind, f.coupling)(K, tuple(tuple(r) for r in alloc.col), tuple(tuple(r) for r in alloc.B),
+                                 rs.max_thrust_n, alloc.attitude_first, rs.thr_mdl_fac, f.H,
+                                 scenario.trajectory.yaw_rad, f.plant.prm, f.rows, *f.wind_args(scenario), f.s, S, Z,
+                                 round(scenario.duration_s / dt), dt, scenario.metrics_from_s,
+                                 limits_tuple(limits or Limits()), EP, E, tap_c, f.metrics)
+    tap_results(tap, E, f.metrics)
+    return kernel_result(controller.name, scenario, f.metrics, S, adaptive)
