@@ -18,7 +18,7 @@ import pytest
 from companion import jit
 from companion.config import ConfigError
 from companion.vehicle import FIRMWARE_PARAMS, load_vehicle
-from sitl.campaign.conditions import feasible, scaled_vehicle, scenario_for, thrust_to_weight
+from sitl.campaign.conditions import feasible, least_thrust_to_weight, scaled_vehicle, scenario_for, thrust_to_weight
 from sitl.campaign.execute import CampaignError, CampaignOptions, read_records, run_campaign
 from sitl.campaign.files import scenario_toml, vehicle_toml
 from sitl.campaign.run import RunTask, run_task
@@ -121,10 +121,20 @@ def test_feasibility_from_allocation_and_fault_limits(vehicle) -> None:  # type:
     assert ok(RotorFault(1, effectiveness=0.6, profile=Profile(start_s=1.0)))  # 24 N
     assert not ok(RotorFault(3, effectiveness=0.58, profile=Profile(start_s=1.0)))  # 23.2 N
     assert not ok(RotorFault(2, off=True, profile=Profile(start_s=1.0)))
-    assert ok(RotorFault(1, stuck_thrust_n=6.0, profile=Profile(start_s=1.0)))
+    # a stuck rotor leaves the single zero-torque collective 4x: 24 N lifts 1.2 m g but cannot hold
+    # m g (19.62 N), 5.5 N lifts too little; every controller lost the first kind (issue #10)
+    stuck = FaultSchedule([RotorFault(1, stuck_thrust_n=6.0, profile=Profile(start_s=1.0))])
+    assert thrust_to_weight(vehicle, stuck, 5.0, "rotor") == pytest.approx(24.0 / 19.62)
+    assert least_thrust_to_weight(vehicle, stuck, 5.0, "rotor") == pytest.approx(24.0 / 19.62)
+    assert not ok(RotorFault(1, stuck_thrust_n=6.0, profile=Profile(start_s=1.0)))
     assert not ok(RotorFault(4, stuck_thrust_n=5.5, profile=Profile(start_s=1.0)))
     assert not ok(RotorFault(1, bias_n=-4.5, profile=Profile(start_s=1.0)))  # 10 - 4.5 = 5.5 N at most
+    # a rotor that cannot go below 2 N: the least zero-torque collective is 8 N, it hovers
+    assert ok(RotorFault(2, bias_n=2.0, profile=Profile(start_s=1.0)))
+    assert least_thrust_to_weight(vehicle, FaultSchedule([RotorFault(2, bias_n=2.0)]), 5.0, "rotor") \
+        == pytest.approx(8.0 / 19.62)
     assert thrust_to_weight(vehicle, FaultSchedule(), 5.0, "rotor") == pytest.approx(40.0 / 19.62)
+    assert least_thrust_to_weight(vehicle, FaultSchedule(), 5.0, "rotor") == pytest.approx(0.0, abs=1e-12)
 
 
 def test_vehicle_and_scenario_files_round_trip(tmp_path: Path, vehicle) -> None:  # type: ignore[no-untyped-def]

@@ -7,9 +7,14 @@ standard deviation g [m/s] about the mean becomes a force of standard deviation 
 each horizontal axis (the plant's seeded sum-of-sines gust, ``sitl/plant/wind.py``).
 
 Feasibility (issue #9): can the faulted vehicle still produce 1.2 m g of collective thrust with
-zero body torque? A linear programme over the rotor thrusts (scipy's HiGHS): maximise the applied
-collective thrust subject to zero applied roll, pitch and yaw moment, with each rotor between what
-its fault leaves of [0, T_max]; evaluated at every instant the fault schedule changes.
+zero body torque, and (issue #10) can it still hold its weight, i.e. make no more than m g with zero
+torque? Linear programmes over the rotor thrusts (``max_on_torque_free_line``): the largest and the
+least applied collective subject to zero applied roll, pitch and yaw moment, with each rotor between
+what its fault leaves of [0, T_max]; evaluated at every instant the fault schedule changes. The
+second rule removes the stuck rotor: on a quad-X zero torque makes all four thrusts equal, so a rotor
+stuck at x N leaves the single collective 4x, which cannot both lift 1.2 m g and hold m g (measured on
+10,000 rates-path runs: every one of the 275 stuck runs the first rule let through was lost by
+every controller).
 """
 
 from __future__ import annotations
@@ -105,24 +110,45 @@ def fault_onset_s(scenario: Scenario, fault_model: str) -> float | None:
     return min((f.profile.start_s for f in faults), default=None)
 
 
+HOVER_THRUST_TO_WEIGHT = 1.0  # the least zero-torque collective must not exceed the weight
+
+
 def feasible(vehicle: VehicleModel, schedule: FaultSchedule, duration_s: float, fault_model: str) -> bool:
-    """Can the faulted vehicle give 1.2 m g of collective thrust with zero torque, at every fault change?"""
-    return thrust_to_weight(vehicle, schedule, duration_s, fault_model) >= FEASIBLE_THRUST_TO_WEIGHT
+    """Can the faulted vehicle give 1.2 m g of collective thrust, and hold m g, with zero torque, at
+    every fault change?"""
+    return (thrust_to_weight(vehicle, schedule, duration_s, fault_model) >= FEASIBLE_THRUST_TO_WEIGHT
+            and least_thrust_to_weight(vehicle, schedule, duration_s, fault_model) <= HOVER_THRUST_TO_WEIGHT)
+
+
+def _fault_times(schedule: FaultSchedule, duration_s: float) -> list[float]:
+    """The instants the fault schedule changes (and the run's ends) [s]."""
+    times = {0.0, max(0.0, duration_s - 1e-9)}
+    profiles = [f.profile for f in schedule.rotor] + [f.profile for f in schedule.virtual]
+    for pr in profiles:
+        times.add(pr.start_s + (pr.ramp_s if pr.kind == "ramp" else 0.0) + 1e-9)
+    return sorted(times)
 
 
 def thrust_to_weight(vehicle: VehicleModel, schedule: FaultSchedule, duration_s: float, fault_model: str) -> float:
     """The least, over the run, of the largest zero-torque collective thrust over the weight. On a quad-X
     zero roll, pitch and yaw moment make all four thrusts equal, so one rotor at effectiveness e leaves
     4 e T_max: with 10 N rotors and 2 kg, e >= 0.59 for 1.2 m g."""
-    times = {0.0, max(0.0, duration_s - 1e-9)}
-    profiles = [f.profile for f in schedule.rotor] + [f.profile for f in schedule.virtual]
-    for pr in profiles:
-        times.add(pr.start_s + (pr.ramp_s if pr.kind == "ramp" else 0.0) + 1e-9)
     weight = vehicle.total_mass_kg * vehicle.gravity_m_s2
-    return min(_max_collective(vehicle, schedule, t, fault_model) for t in sorted(times)) / weight
+    return min(_max_collective(vehicle, schedule, t, fault_model) for t in _fault_times(schedule, duration_s)) / weight
 
 
-def _max_collective(vehicle: VehicleModel, schedule: FaultSchedule, t: float, fault_model: str) -> float:
+def least_thrust_to_weight(vehicle: VehicleModel, schedule: FaultSchedule, duration_s: float,
+                           fault_model: str) -> float:
+    """The largest, over the run, of the least zero-torque collective thrust over the weight: above 1 the
+    vehicle cannot hold its weight without torque (a rotor stuck above a quarter of it; +inf when no
+    collective gives zero torque)."""
+    weight = vehicle.total_mass_kg * vehicle.gravity_m_s2
+    return max(_max_collective(vehicle, schedule, t, fault_model, least=True)
+               for t in _fault_times(schedule, duration_s)) / weight
+
+
+def _max_collective(vehicle: VehicleModel, schedule: FaultSchedule, t: float, fault_model: str,
+                    least: bool = False) -> float:
     from companion.control.allocation import QuadXAllocator
 
     B = QuadXAllocator(vehicle).B
@@ -131,10 +157,11 @@ def _max_collective(vehicle: VehicleModel, schedule: FaultSchedule, t: float, fa
         # applied U_i = rho_i (B T)_i + b_i: zero torque rows, collective rho_1 (B T)_1 + b_1
         rho, ub = schedule.virtual_effects(t)
         if min(rho) <= 0.0:
-            return -math.inf
-        best = max_on_torque_free_line([-rho[0]] * 4, [[rho[r] * x for x in B[r]] for r in (1, 2, 3)],
+            return math.inf if least else -math.inf
+        sign = -1.0 if least else 1.0  # the least collective: the largest of its negative
+        best = max_on_torque_free_line([-sign * rho[0]] * 4, [[rho[r] * x for x in B[r]] for r in (1, 2, 3)],
                                        [-ub[r] for r in (1, 2, 3)], [(0.0, tmax)] * 4)
-        return best + ub[0]
+        return (sign * best if math.isfinite(best) else (math.inf if least else -math.inf)) + ub[0]
     eff, bias, stuck = schedule.rotor_effects(t)
     bounds = []
     for i in range(4):
@@ -143,6 +170,9 @@ def _max_collective(vehicle: VehicleModel, schedule: FaultSchedule, t: float, fa
             bounds.append((x, x))
         else:  # thrust = clip(eff T + bias, 0, T_max) for T in [0, T_max]
             bounds.append((min(max(bias[i], 0.0), tmax), min(max(eff[i] * tmax + bias[i], 0.0), tmax)))
+    if least:  # min sum T = -max (-sum T)
+        best = max_on_torque_free_line([1.0] * 4, [B[1], B[2], B[3]], [0.0, 0.0, 0.0], bounds)
+        return -best if math.isfinite(best) else math.inf
     return max_on_torque_free_line([-1.0] * 4, [B[1], B[2], B[3]], [0.0, 0.0, 0.0], bounds)
 
 

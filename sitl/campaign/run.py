@@ -33,7 +33,9 @@ from companion.rotation import world_to_body
 from companion.vehicle import FIRMWARE_PARAMS, RotorSet, VehicleModel, load_vehicle
 from sitl.campaign.conditions import (
     FEASIBLE_THRUST_TO_WEIGHT,
+    HOVER_THRUST_TO_WEIGHT,
     fault_onset_s,
+    least_thrust_to_weight,
     scaled_vehicle,
     scenario_for,
     thrust_to_weight,
@@ -89,12 +91,16 @@ class Prepared:
     ctrl_vehicle: VehicleModel
     scenario: Scenario
     thrust_to_weight: float
+    least_thrust_to_weight: float  # the least zero-torque collective over the weight (conditions.py)
 
     def record_head(self, task: RunTask, controller: str) -> dict[str, Any]:
         """The part of a record that does not depend on the flight."""
         return {"run": task.run, "controller": controller, "path": task.path, "conditions": task.conditions,
-                "feasible": self.thrust_to_weight >= FEASIBLE_THRUST_TO_WEIGHT,
+                "feasible": (self.thrust_to_weight >= FEASIBLE_THRUST_TO_WEIGHT
+                             and self.least_thrust_to_weight <= HOVER_THRUST_TO_WEIGHT),
                 "thrust_to_weight": round(self.thrust_to_weight, 4),
+                "least_thrust_to_weight": (round(self.least_thrust_to_weight, 4)
+                                           if math.isfinite(self.least_thrust_to_weight) else None),
                 "fault_onset_s": fault_onset_s(self.scenario, task.fault_model)}
 
 
@@ -106,8 +112,10 @@ def prepare(task: RunTask) -> Prepared:
     duration = base_scen.duration_s if task.duration_s is None else task.duration_s
     scen = scenario_for(base_scen, task.conditions, duration, task.fault_model,
                         task.seed * 1_000_003 + task.run, plant_vehicle.hover_thrust_per_rotor_n)
-    margin = thrust_to_weight(plant_vehicle, scen.faults(task.fault_model), duration, task.fault_model)
-    return Prepared(plant_vehicle, ctrl_vehicle, scen, margin)
+    faults = scen.faults(task.fault_model)
+    margin = thrust_to_weight(plant_vehicle, faults, duration, task.fault_model)
+    least = least_thrust_to_weight(plant_vehicle, faults, duration, task.fault_model)
+    return Prepared(plant_vehicle, ctrl_vehicle, scen, margin, least)
 
 
 def run_task(task: RunTask) -> list[dict[str, Any]]:
