@@ -306,6 +306,23 @@ def test_an_engine_that_cannot_fly_the_campaign_is_refused_with_the_reason(tmp_p
     assert not any((tmp_path / d).exists() for d in "ren")
 
 
+def test_the_tuned_rates_ftc_survives_the_feasible_rotor_faults_and_no_stuck_rotor_counts_as_feasible(
+        tmp_path: Path) -> None:
+    """Issue #10's survival target (>= 0.99) on a small campaign of the shipped kind: the first 100
+    runs of rotor_faults on the rates path, ftc_rates_tuned. Measured: 82 feasible, 82 survived (on
+    10,000 runs: 0.996); asserted: at most one lost. A stuck rotor is never feasible (it cannot hold
+    the vehicle's weight with zero torque)."""
+    spec = load_spec(FP / "campaigns" / "rotor_faults.toml")
+    s = run_campaign(spec, tmp_path / "d", CampaignOptions(100, 1, "rates", quiet=True,
+                                                          controllers=("ftc_rates_tuned",)))
+    c = s["controllers"]["ftc_rates_tuned"]
+    assert s["feasible_runs"] == 82 and c["survived"] >= 81
+    recs = read_records(tmp_path / "d" / "runs.jsonl")
+    stuck = [r for r in recs if r["conditions"]["fault.kind"] == "stuck"]
+    assert stuck and not any(r["feasible"] for r in stuck)
+    assert all(r["least_thrust_to_weight"] > 1.0 for r in stuck if r["thrust_to_weight"] >= 1.2)
+
+
 def test_a_subset_of_controllers_flies_alone_and_the_rest_joins_the_same_directory(tmp_path: Path) -> None:
     spec = load_spec(write_spec(tmp_path, FAULTS))
     with pytest.raises(CampaignError, match=r"--controllers: pid not in .*torque-path controllers .ftc_rotor, pid_"):
