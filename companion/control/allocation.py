@@ -7,7 +7,8 @@ largest factor in [0, 1] that keeps every rotor inside its limits given the part
 Pure function of floats; the realized U = B T is returned too, for the ESOs ("applied" input).
 
 ``desaturation = "attitude_first"`` (the vehicle file's ``[rotors] desaturation``) desaturates as
-PX4's mixer does instead (``ControlAllocationSequentialDesaturation``, airmode 0, PX4_CORE 4.4, the
+PX4's mixer does instead (``src/modules/control_allocator/ControlAllocation/
+ControlAllocationSequentialDesaturation.cpp``, airmode 0, PX4_CORE 4.4, the
 laws below that the SITL's PX4-like core calls too): roll/pitch kept by cutting the collective (it is
 only ever reduced), then roll and pitch reduced if still saturated; yaw last, scaled into what is
 left as above. A position loop that saturates the collective then keeps its attitude authority.

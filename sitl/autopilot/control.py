@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.control.allocation import desaturate, desaturation_gain  # noqa: F401  (PX4's, shared)
+from companion.control.allocation import desaturate  # PX4's desaturation, shared with the torque path
 from companion.jit import law
 from companion.vehicle import VehicleModel
 
