@@ -1,9 +1,12 @@
-"""A whole torque-path run in one compiled kernel (issue #12, first engine): the FTC/NTSM controller,
-the quad-X allocation, the rotor signals and the plant's rotor step with faults and wind, tracked as
-``sitl.harness.experiment.run_one`` tracks it, from the very laws those call (``companion.jit.law``).
-``fast_run_one`` takes what ``run_one`` takes and returns the same ``RunResult``; tests hold the two
-equal. Controllers: FTC, NTSM and PID. Not yet: the per-rotor estimator, the rates path, batches of
-runs per kernel call.
+"""A whole torque-path run in one compiled kernel (issue #12, the fast engine's torque path): the
+FTC/NTSM or PID controller, the quad-X allocation, the rotor signals and the plant's rotor step with
+faults and wind, tracked as ``sitl.harness.experiment.run_one`` tracks it, with the per-rotor estimator
+fed as ``sitl.campaign.run.EstimatorTap`` feeds it, all from the very laws those call
+(``companion.jit.law``). ``fast_run_one`` takes what ``run_one`` takes and returns the same
+``RunResult``; tests hold the two equal. One kernel call flies one run (its set-up is a few hundred
+microseconds against ~15 ms of flight); ``sitl.campaign.execute`` batches runs per pool or Dask task.
+The set-up helpers here (``flight_set_up``, ``controller_arrays``, ``tap_arrays``) serve the rates
+path's kernel too (rates_run.py).
 
 The rotor faults (``rotor_effects``), the wind and the helix are laws evaluated inside the kernel.
 """
