@@ -195,6 +195,9 @@ def _inertia(t: Table, name: str) -> Mat3:
     return J
 
 
+DESATURATIONS = ("collective_first", "attitude_first")  # RotorSet.desaturation
+
+
 def _rotors(t: Table) -> RotorSet:
     t.unknown_keys(["max_thrust_n", "yaw_moment_per_thrust_m", "motor_time_constant_s",
                     "thr_mdl_fac", "max_rpm", "desaturation", "rotor"])
@@ -203,7 +206,7 @@ def _rotors(t: Table) -> RotorSet:
     tau = t.number("motor_time_constant_s", positive=True)
     fac = t.number("thr_mdl_fac", 0.0, lo=0.0, hi=1.0)
     max_rpm = t.number("max_rpm", positive=True) if t.has("max_rpm") else None
-    desat = t.string("desaturation", "collective_first", choices=("collective_first", "attitude_first"))
+    desat = t.string("desaturation", "collective_first", choices=DESATURATIONS)
     rotors = []
     for rt in t.tables("rotor"):
         rt.unknown_keys(["number", "position_m", "spin"])

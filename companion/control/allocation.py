@@ -22,8 +22,6 @@ from typing import Any
 from companion.jit import law
 from companion.vehicle import VehicleModel
 
-DESATURATIONS = ("collective_first", "attitude_first")
-
 
 class QuadXAllocator:
     def __init__(self, vehicle: VehicleModel) -> None:

@@ -288,7 +288,7 @@ def fast_fly_rates(g: Any, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleMod
     EP, E, tap_c = tap_arrays(est, ctrl_vehicle)
     kernel_for(kind, f.coupling)(K, S, Z, stage_array(stage, ctrl_vehicle), g.kind != "pid" and est is not None, CS,
                                  LP, gains, mix, k_thr, f.H, scen.trajectory.yaw_rad, f.plant.prm, f.rows,
-                                 *f.wind_args(scen), f.s, round(scen.duration_s / dt), dt, per_frame,
+                                 *f.wind_args, f.s, round(scen.duration_s / dt), dt, per_frame,
                                  scen.metrics_from_s, limits_tuple(limits), EP, E, tap_c, f.metrics)
     if int(f.metrics[10]) == FALLBACK:  # the kernel worked on copies: the tap is as it was
         return fly_rates(g, plant_vehicle, ctrl_vehicle, scen, limits, est)

@@ -267,8 +267,11 @@ class FlightSetUp:
     coupling: str
     metrics: Any
 
-    def wind_args(self, scenario: Scenario) -> tuple[bool, tuple[float, ...], Any]:
-        return scenario.wind.active, tuple(scenario.wind.force_n), self.wind_terms
+    @property
+    def wind_args(self) -> tuple[bool, tuple[float, ...], Any]:
+        """The kernels' wind arguments: on, the mean world force [N], the gust terms."""
+        wind = self.plant.wind
+        return wind.active, tuple(wind.force_n), self.wind_terms
 
 
 def flight_set_up(vehicle: VehicleModel, scenario: Scenario) -> FlightSetUp:
@@ -318,7 +321,7 @@ def fast_run_one(controller: Any, vehicle: VehicleModel, scenario: Scenario, lim
     EP, E, tap_c = tap_arrays(tap, f.veh)
     kernel_for(kind, f.coupling)(K, tuple(tuple(r) for r in alloc.col), tuple(tuple(r) for r in alloc.B),
                                  rs.max_thrust_n, alloc.attitude_first, rs.thr_mdl_fac, f.H,
-                                 scenario.trajectory.yaw_rad, f.plant.prm, f.rows, *f.wind_args(scenario), f.s, S, Z,
+                                 scenario.trajectory.yaw_rad, f.plant.prm, f.rows, *f.wind_args, f.s, S, Z,
                                  round(scenario.duration_s / dt), dt, scenario.metrics_from_s,
                                  limits_tuple(limits or Limits()), EP, E, tap_c, f.metrics)
     tap_results(tap, E, f.metrics)
