@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo demo-ardupilot test test-peers lint bench crosscheck tune clean
+.PHONY: demo demo-ardupilot test test-peers lint bench crosscheck tune tune-rates tune-torque clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -39,23 +39,36 @@ bench: $(STAMP)
 crosscheck: $(STAMP)
 	$(BIN)/sitl crosscheck
 
-# issue #10 item 3: the same search for the FTC and its PID baseline on each path (16 grid points,
-# the no-fault campaign's first TUNE_RUNS runs, seed 3); results in out/tune/*/tune.json, best.toml
+# issue #10 item 3: the same search for the FTC and its baselines on each path (16 grid points,
+# the no-fault campaign's first TUNE_RUNS runs, seed 3); results in out/tune/*/tune.json, best.toml.
+# Torque path: two searches in turn for every controller, the attitude stage, then the position
+# stage from the first search's best (the campaigns fly the PX4-order allocation, px4mix vehicle).
 TUNE_RUNS ?= 60
 TUNE := $(BIN)/sitl campaign tune firmware_params/campaigns/nofault.toml --runs $(TUNE_RUNS) --quiet
 C := firmware_params/controllers
-tune: $(STAMP)
-	$(TUNE) --path rates --gains $(C)/pid_c8.toml --out out/tune/pid_c8 \
+T := out/tune
+NTSM_ATT := --grid attitude.b1=100,150,220,300 --grid attitude.gamma=8,12,18,25
+NTSM_POS := --grid position.b1=4,8,15,30 --grid position.b2=1,2,4,8
+tune: tune-rates tune-torque
+tune-rates: $(STAMP)
+	$(TUNE) --path rates --gains $(C)/pid_c8.toml --out $(T)/pid_c8 \
 	  --grid rates.c1_fraction=0.2,0.28,0.34,0.4 --grid position.omega_n_rad_s=5,6.3245553,8,10
-	$(TUNE) --path rates --gains $(C)/ftc_rates_ta.toml --out out/tune/ftc_rates_ta \
+	$(TUNE) --path rates --gains $(C)/ftc_rates_ta.toml --out $(T)/ftc_rates_ta \
 	  --grid rates.c1_fraction=0.2,0.28,0.34,0.4 --grid position.b1=10,20,30,45
-	$(TUNE) --path torque --gains $(C)/pid_rotor.toml --out out/tune/pid_rotor \
+tune-torque: $(STAMP)
+	$(TUNE) --path torque --gains $(C)/pid_rotor.toml --out $(T)/pid_rotor \
 	  --grid "attitude.omega_n_rad_s=[9;9;11],[13.1186542;13.1186542;15.8113883],[18;18;22],[24;24;29]" \
 	  --grid "attitude.zeta=[1.5;1.5;2],[2.5;2.5;3.3],[3.5778148;3.5778148;4.7082801],[5;5;6.6]"
-	$(TUNE) --path torque --gains $(C)/ftc_rotor.toml --out out/tune/ftc_rotor \
-	  --grid attitude.b1=100,150,220,300 --grid attitude.gamma=8,12,18,25
-	$(TUNE) --path torque --gains $(C)/ftc_rotor_jc.toml --out out/tune/ftc_rotor_jc \
-	  --grid attitude.b1=100,150,220,300 --grid attitude.gamma=8,12,18,25
+	$(TUNE) --path torque --gains $(T)/pid_rotor/best.toml --out $(T)/pid_rotor_pos \
+	  --grid position.omega_n_rad_s=2.3,3.2,4.5,6.3245553 --grid position.zeta=0.7,1.0277402,1.5,2.2
+	$(TUNE) --path torque --gains $(C)/ftc_rotor.toml --out $(T)/ftc_rotor $(NTSM_ATT)
+	$(TUNE) --path torque --gains $(T)/ftc_rotor/best.toml --out $(T)/ftc_rotor_pos $(NTSM_POS)
+	# ftc_rotor_jc.toml ships the winner: its first search starts from its position stage before tuning
+	$(TUNE) --path torque --gains $(C)/ftc_rotor_jc.toml --out $(T)/ftc_rotor_jc $(NTSM_ATT) \
+	  --grid position.b1=30 --grid position.b2=8
+	$(TUNE) --path torque --gains $(T)/ftc_rotor_jc/best.toml --out $(T)/ftc_rotor_jc_pos $(NTSM_POS)
+	$(TUNE) --path torque --gains $(C)/ntsm.toml --out $(T)/ntsm $(NTSM_ATT)
+	$(TUNE) --path torque --gains $(T)/ntsm/best.toml --out $(T)/ntsm_pos $(NTSM_POS)
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache *.egg-info

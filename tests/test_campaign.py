@@ -275,7 +275,7 @@ def test_the_fast_engine_writes_the_scalar_engines_records_on_every_executor(tmp
     fault kind, wind, the arm and the estimator) on the scalar engine and on sitl/fast's kernels, in
     process, in a pool and on Dask. Records are rounded to 1e-6 (m) and 1e-4 (estimates): measured
     equal in all 200 records of a 40-run torque campaign and all 80 of a 16-run rates one, so
-    equality is asserted."""
+    equality is asserted (the torque path flies six controllers since ntsm_tuned joined)."""
     spec = load_spec(FP / "campaigns" / "rotor_faults.toml")
     out = {}
     for name, opts in {"scalar": CampaignOptions(4, 1, path, quiet=True, engine="scalar"),
@@ -286,7 +286,8 @@ def test_the_fast_engine_writes_the_scalar_engines_records_on_every_executor(tmp
         summary = run_campaign(spec, tmp_path / name, opts)
         assert summary["engine"] == name.split("_")[0]
         out[name] = _records(read_records(tmp_path / name / "runs.jsonl"))
-    assert len(out["scalar"]) == 20 and sum(bool(r["alarms"]) for r in out["scalar"]) >= 5
+    assert len(out["scalar"]) == 4 * len(spec.controllers_for(path)) >= 20
+    assert sum(bool(r["alarms"]) for r in out["scalar"]) >= 5
     assert out["scalar"] == out["fast"] == out["fast_pool"] == out["fast_dask"]
 
 
@@ -321,6 +322,22 @@ def test_the_tuned_rates_ftc_survives_the_feasible_rotor_faults_and_no_stuck_rot
     stuck = [r for r in recs if r["conditions"]["fault.kind"] == "stuck"]
     assert stuck and not any(r["feasible"] for r in stuck)
     assert all(r["least_thrust_to_weight"] > 1.0 for r in stuck if r["thrust_to_weight"] >= 1.2)
+
+
+def test_the_torque_ftc_survives_the_feasible_rotor_faults_and_more_vehicles_than_before_its_tuning(
+        tmp_path: Path) -> None:
+    """Issue #10's survival target on the torque path (the shipped specs fly the PX4-order allocation,
+    aerial_manipulator_px4mix.toml): ftc_rotor_jc with its tuned position stage on the first 100 runs
+    of rotor_faults (measured: 82 feasible, 82 survived; asserted: at most one lost), and on the first
+    60 of vehicles against ftc_rotor, the position stage as before the tuning (measured 53 and 30 of
+    60 survived; asserted: >= 51 and <= 34)."""
+    s = run_campaign(load_spec(FP / "campaigns" / "rotor_faults.toml"), tmp_path / "rf",
+                     CampaignOptions(100, 1, "torque", quiet=True, controllers=("ftc_rotor_jc",)))
+    assert s["feasible_runs"] == 82 and s["controllers"]["ftc_rotor_jc"]["survived"] >= 81
+    s = run_campaign(load_spec(FP / "campaigns" / "vehicles.toml"), tmp_path / "v",
+                     CampaignOptions(60, 4, "torque", quiet=True, controllers=("ftc_rotor_jc", "ftc_rotor")))
+    assert s["feasible_runs"] == 60
+    assert s["controllers"]["ftc_rotor_jc"]["survived"] >= 51 and s["controllers"]["ftc_rotor"]["survived"] <= 34
 
 
 def test_a_subset_of_controllers_flies_alone_and_the_rest_joins_the_same_directory(tmp_path: Path) -> None:
