@@ -482,3 +482,21 @@ def test_tune_flies_every_grid_point_on_the_same_runs_and_ranks_them(tmp_path: P
     assert best.name == res["best"] == flown[0]["name"]
     # measured on these 3 runs: c1 = 0.35 w_L (10 1/s) tracks better than 0.2 w_L (5.7 1/s)
     assert flown[0]["values"]["rates.c1_fraction"] == 0.35
+
+
+def test_paper_cases_tuned_ftc_meets_the_papers_targets_and_the_report_prints_them(tmp_path: Path) -> None:
+    """Issue #10's paper_cases target (FTC best on every axis and the paper's RMSE and MAE reductions
+    against the PID met, >= 95 % of runs) on the first 12 runs: ftc_tuned measured 12 of 12 (150 runs:
+    150 of 150), asserted >= 11; the paper-gain FTC is best on every axis but misses the paper's Case
+    1-2 reductions (measured 5 of 12, asserted <= 7). The summary table of a paper-model campaign
+    prints (it raised on the estimator's name before)."""
+    from sitl.campaign.report import summary_table
+
+    s = run_campaign(load_spec(FP / "campaigns" / "paper_cases.toml"), tmp_path / "p",
+                     CampaignOptions(12, 2, "torque", quiet=True))
+    t = s["paper_targets"]
+    assert set(t) == {"ftc", "ftc_tuned"} and t["ftc_tuned"]["runs"] == 12
+    assert t["ftc_tuned"]["all_met"] >= 11 / 12 and t["ftc"]["best_on_every_axis"] == 1.0
+    assert t["ftc"]["all_met"] <= 7 / 12
+    assert s["estimator_name"] == "box_ls_track" and "estimator" not in s
+    assert "paper's targets (ftc_tuned, 12 runs all three survived)" in summary_table(s)

@@ -42,6 +42,10 @@ def summary_table(s: dict[str, Any]) -> str:
                      f"|rho error| p50 {_rate(e['rho_abs_error_p50'])}; false alarms "
                      f"{_rate(e['false_alarm_rate'])} of {e['no_fault_runs']} no-fault runs, "
                      f"{e['early_alarm_runs']} runs alarmed before the onset")
+    for name, t in (s.get("paper_targets") or {}).items():
+        lines.append(f"paper's targets ({name}, {t['runs']} runs all three survived): best on every axis "
+                     f"{_rate(t['best_on_every_axis'])}, RMSE reductions met {_rate(t['rmse_reductions_met'])}, "
+                     f"MAE reductions met {_rate(t['mae_reductions_met'])}, all {_rate(t['all_met'])}")
     if s.get("runs_per_s"):
         lines.append(f"speed: {s['runs_flown']} runs in {s['wall_s']:.1f} s ({s['executor']}, {s['workers']} workers): "
                      f"{s['runs_per_s']:.2f} runs/s, {s['vehicle_steps_per_s']} vehicle-steps/s")
