@@ -95,9 +95,24 @@ def engine_for(spec: CampaignSpec, opts: CampaignOptions) -> str:
 
 
 def identity(spec: CampaignSpec, opts: CampaignOptions) -> dict[str, Any]:
-    return {"campaign": spec.name, "spec": spec.source, "spec_sha256": spec.sha256, "seed": opts.seed,
-            "path": opts.path, "transport": opts.transport, "fault_model": spec.fault_model,
-            "estimator": opts.estimator or spec.estimator}
+    ident = {"campaign": spec.name, "spec": spec.source, "spec_sha256": spec.sha256, "seed": opts.seed,
+             "path": opts.path, "transport": opts.transport, "fault_model": spec.fault_model,
+             "estimator": opts.estimator or spec.estimator}
+    if spec.fault_model == "paper":  # what the report's "paper's targets" measure against
+        ident["paper_reductions_pct"] = paper_reductions_pct(spec)
+    return ident
+
+
+def paper_reductions_pct(spec: CampaignSpec) -> dict[str, dict[str, list[float]]]:
+    """The paper's FTC reductions against the PID per scenario of the spec (its files' ``[paper] ftc``)."""
+    from sitl.scenario import load_scenario
+
+    out = {}
+    for p in spec.scenarios:
+        ftc = load_scenario(p).paper_reduction_vs_pid_pct.get("ftc")
+        if ftc:
+            out[p.stem] = {"rmse": list(ftc["rmse"]), "mae": list(ftc["mae"])}
+    return out
 
 
 def open_dir(out: Path, spec: CampaignSpec, opts: CampaignOptions) -> None:

@@ -17,8 +17,8 @@ Definitions (issue #9):
   for each other controller, over the runs all three survived, the fraction in which its RMSE is
   below both baselines' on every axis (``best_on_every_axis``), in which its RMSE and its MAE
   reductions against the PID, 100 (1 - e / e_PID) %, reach the paper's for the run's case on every
-  axis (``rmse_reductions_met``, ``mae_reductions_met``; CONTROL_SPEC 4.6), and all of these at once
-  (``all_met``).
+  axis (``rmse_reductions_met``, ``mae_reductions_met``; CONTROL_SPEC 4.6, the scenario files'
+  ``[paper] ftc``, carried in the campaign's identity), and all of these at once (``all_met``).
 """
 
 from __future__ import annotations
@@ -46,15 +46,15 @@ def summarize(records: list[dict[str, Any]], ident: dict[str, Any], speed: dict[
     feasible = [k for k in runs if any(r.get("feasible") for r in by_run[k].values())]
     names = controller_order(records)
     # the identity's estimator name moves aside: "estimator" holds its statistics (rotor fault model)
-    out: dict[str, Any] = {**{k: v for k, v in ident.items() if k != "estimator"},
+    out: dict[str, Any] = {**{k: v for k, v in ident.items() if k not in ("estimator", "paper_reductions_pct")},
                            "estimator_name": ident.get("estimator"), "runs": len(runs),
                            "feasible_runs": len(feasible), "infeasible_runs": len(runs) - len(feasible)}
     out["controllers"] = {n: controller_stats([by_run[k][n] for k in feasible if n in by_run[k]]) for n in names}
     out["paired"] = {f"{names[0]}_vs_{b}": paired(by_run, feasible, names[0], b) for b in names[1:]}
     if ident["fault_model"] == "rotor":
         out["estimator"] = {n: estimator_stats([by_run[k][n] for k in feasible if n in by_run[k]]) for n in names}
-    elif {"pid", "ntsm"} <= set(names):
-        out["paper_targets"] = {n: paper_targets([by_run[k] for k in feasible], n)
+    elif ident.get("paper_reductions_pct") and {"pid", "ntsm"} <= set(names):
+        out["paper_targets"] = {n: paper_targets([by_run[k] for k in feasible], n, ident["paper_reductions_pct"])
                                 for n in names if n not in ("pid", "ntsm")}
     out["errors"] = sum(1 for r in records if "error" in r)
     out.update(speed)
@@ -129,19 +129,12 @@ def estimator_stats(recs: list[dict[str, Any]]) -> dict[str, Any]:
             "rho_abs_error_p50": _pct(rho_err, 50)}
 
 
-
-# CONTROL_SPEC 4.6: the paper's reductions against the PID, % (x, y, z), per case: (RMSE, MAE)
-PAPER_REDUCTIONS_PCT = {
-    "case1": ((61.51, 55.45, 91.75), (46.88, 54.87, 77.43)),
-    "case2": ((42.76, 50.88, 91.41), (15.83, 30.96, 75.94)),
-    "case3": ((53.13, 43.62, 78.78), (56.78, 54.49, 75.6)),
-}
-
-
-def paper_targets(runs: list[dict[str, dict[str, Any]]], name: str) -> dict[str, Any]:
+def paper_targets(runs: list[dict[str, dict[str, Any]]], name: str,
+                  paper_pct: dict[str, dict[str, list[float]]]) -> dict[str, Any]:
     """Issue #10's paper_cases target for controller ``name`` (module docstring): ``runs`` holds each
-    feasible run's records by controller; runs of a scenario the paper gives no numbers for count
-    for ``best_on_every_axis`` only."""
+    feasible run's records by controller; ``paper_pct``: the paper's FTC reductions per scenario
+    ({"case1": {"rmse": [x, y, z], "mae": [...]}}, from the scenario files' ``[paper]`` tables); runs
+    of a scenario without them count for ``best_on_every_axis`` only."""
     best = rmse_ok = mae_ok = every = n = 0
     for d in runs:
         c, pid, ntsm = d.get(name), d.get("pid"), d.get("ntsm")
@@ -149,11 +142,11 @@ def paper_targets(runs: list[dict[str, dict[str, Any]]], name: str) -> dict[str,
             continue
         n += 1
         b = all(c["rmse_m"][i] < min(pid["rmse_m"][i], ntsm["rmse_m"][i]) for i in range(3))
-        paper = PAPER_REDUCTIONS_PCT.get(c["conditions"].get("scenario", ""))
+        paper = paper_pct.get(c["conditions"].get("scenario", ""))
         r = m = False
         if paper is not None:
-            r = all(100.0 * (1.0 - c["rmse_m"][i] / pid["rmse_m"][i]) >= paper[0][i] for i in range(3))
-            m = all(100.0 * (1.0 - c["mae_m"][i] / pid["mae_m"][i]) >= paper[1][i] for i in range(3))
+            r = all(100.0 * (1.0 - c["rmse_m"][i] / pid["rmse_m"][i]) >= paper["rmse"][i] for i in range(3))
+            m = all(100.0 * (1.0 - c["mae_m"][i] / pid["mae_m"][i]) >= paper["mae"][i] for i in range(3))
         best, rmse_ok, mae_ok, every = best + b, rmse_ok + r, mae_ok + m, every + (b and r and m)
     rate = (lambda k: round(k / n, 6)) if n else (lambda k: None)
     return {"runs": n, "best_on_every_axis": rate(best), "rmse_reductions_met": rate(rmse_ok),
