@@ -324,12 +324,12 @@ def test_the_tuned_rates_ftc_survives_the_feasible_rotor_faults_and_no_stuck_rot
     assert all(r["least_thrust_to_weight"] > 1.0 for r in stuck if r["thrust_to_weight"] >= 1.2)
 
 
-def test_the_torque_ftc_survives_the_feasible_rotor_faults_and_more_vehicles_than_before_its_tuning(
+def test_the_torque_ftc_survives_the_feasible_rotor_faults_and_more_vehicles_than_ftc_rotor(
         tmp_path: Path) -> None:
     """Issue #10's survival target on the torque path (the shipped specs fly the PX4-order allocation,
     aerial_manipulator_px4mix.toml): ftc_rotor_jc with its tuned position stage on the first 100 runs
     of rotor_faults (measured: 82 feasible, 82 survived; asserted: at most one lost), and on the first
-    60 of vehicles against ftc_rotor, the position stage as before the tuning (measured 53 and 30 of
+    60 of vehicles against ftc_rotor (body J, the position stage as before the tuning; measured 53 and 30 of
     60 survived; asserted: >= 51 and <= 34)."""
     s = run_campaign(load_spec(FP / "campaigns" / "rotor_faults.toml"), tmp_path / "rf",
                      CampaignOptions(100, 1, "torque", quiet=True, controllers=("ftc_rotor_jc",)))
