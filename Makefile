@@ -49,6 +49,8 @@ C := firmware_params/controllers
 T := out/tune
 NTSM_ATT := --grid attitude.b1=100,150,220,300 --grid attitude.gamma=8,12,18,25
 NTSM_POS := --grid position.b1=4,8,15,30 --grid position.b2=1,2,4,8
+# every torque-path candidate keeps its own command inside the rotors' limits (roll/pitch as one vector)
+TSET := --set limits.output_saturation=roll_pitch_first
 tune: tune-rates tune-torque
 tune-rates: $(STAMP)
 	$(TUNE) --path rates --gains $(C)/pid_c8.toml --out $(T)/pid_c8 \
@@ -56,19 +58,19 @@ tune-rates: $(STAMP)
 	$(TUNE) --path rates --gains $(C)/ftc_rates_ta.toml --out $(T)/ftc_rates_ta \
 	  --grid rates.c1_fraction=0.2,0.28,0.34,0.4 --grid position.b1=10,20,30,45
 tune-torque: $(STAMP)
-	$(TUNE) --path torque --gains $(C)/pid_rotor.toml --out $(T)/pid_rotor \
+	$(TUNE) --path torque $(TSET) --gains $(C)/pid_rotor.toml --out $(T)/pid_rotor \
 	  --grid "attitude.omega_n_rad_s=[9;9;11],[13.1186542;13.1186542;15.8113883],[18;18;22],[24;24;29]" \
 	  --grid "attitude.zeta=[1.5;1.5;2],[2.5;2.5;3.3],[3.5778148;3.5778148;4.7082801],[5;5;6.6]"
-	$(TUNE) --path torque --gains $(T)/pid_rotor/best.toml --out $(T)/pid_rotor_pos \
+	$(TUNE) --path torque $(TSET) --gains $(T)/pid_rotor/best.toml --out $(T)/pid_rotor_pos \
 	  --grid position.omega_n_rad_s=2.3,3.2,4.5,6.3245553 --grid position.zeta=0.7,1.0277402,1.5,2.2
-	$(TUNE) --path torque --gains $(C)/ftc_rotor.toml --out $(T)/ftc_rotor $(NTSM_ATT)
-	$(TUNE) --path torque --gains $(T)/ftc_rotor/best.toml --out $(T)/ftc_rotor_pos $(NTSM_POS)
+	$(TUNE) --path torque $(TSET) --gains $(C)/ftc_rotor.toml --out $(T)/ftc_rotor $(NTSM_ATT)
+	$(TUNE) --path torque $(TSET) --gains $(T)/ftc_rotor/best.toml --out $(T)/ftc_rotor_pos $(NTSM_POS)
 	# ftc_rotor_jc.toml ships the winner: its first search starts from its position stage before tuning
-	$(TUNE) --path torque --gains $(C)/ftc_rotor_jc.toml --out $(T)/ftc_rotor_jc $(NTSM_ATT) \
+	$(TUNE) --path torque $(TSET) --gains $(C)/ftc_rotor_jc.toml --out $(T)/ftc_rotor_jc $(NTSM_ATT) \
 	  --grid position.b1=30 --grid position.b2=8
-	$(TUNE) --path torque --gains $(T)/ftc_rotor_jc/best.toml --out $(T)/ftc_rotor_jc_pos $(NTSM_POS)
-	$(TUNE) --path torque --gains $(C)/ntsm.toml --out $(T)/ntsm $(NTSM_ATT)
-	$(TUNE) --path torque --gains $(T)/ntsm/best.toml --out $(T)/ntsm_pos $(NTSM_POS)
+	$(TUNE) --path torque $(TSET) --gains $(T)/ftc_rotor_jc/best.toml --out $(T)/ftc_rotor_jc_pos $(NTSM_POS)
+	$(TUNE) --path torque $(TSET) --gains $(C)/ntsm.toml --out $(T)/ntsm $(NTSM_ATT)
+	$(TUNE) --path torque $(TSET) --gains $(T)/ntsm/best.toml --out $(T)/ntsm_pos $(NTSM_POS)
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache *.egg-info

@@ -189,14 +189,14 @@ def cmd_campaign_run(args: argparse.Namespace) -> int:
 def cmd_campaign_tune(args: argparse.Namespace) -> int:
     from sitl.campaign.execute import CampaignError, CampaignOptions
     from sitl.campaign.spec import load_spec
-    from sitl.campaign.tune import TuneError, parse_grid, tune, tune_table
+    from sitl.campaign.tune import TuneError, parse_grid, parse_set, tune, tune_table
 
     spec = load_spec(args.spec)
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     opts = CampaignOptions(runs=args.runs or spec.runs, seed=spec.seed if args.seed is None else args.seed,
                            path=args.path or spec.path, workers=workers, quiet=args.quiet, engine=args.engine)
     try:
-        result = tune(spec, args.gains, parse_grid(args.grid), args.out, opts)
+        result = tune(spec, args.gains, parse_grid(args.grid), args.out, opts, parse_set(args.set or []))
     except (TuneError, CampaignError) as exc:
         print(f"sitl campaign tune: {exc}", file=sys.stderr)
         return 2
@@ -408,6 +408,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gains", type=Path, required=True, help="the gain file to tune")
     p.add_argument("--grid", action="append", required=True, metavar="KEY=v1,v2,...",
                    help="a dotted key of the gain file and its values (repeat for a product grid); lists as [a;b;c]")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="a setting fixed in every candidate, not searched (the key may be new; repeatable)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="candidates, campaign, tune.json, best.toml")
     p.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
     p.add_argument("--runs", type=int, default=None, help="sampled conditions (default: the spec's)")

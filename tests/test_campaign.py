@@ -329,15 +329,16 @@ def test_the_torque_ftc_survives_the_feasible_rotor_faults_and_more_vehicles_tha
     """Issue #10's survival target on the torque path (the shipped specs fly the PX4-order allocation,
     aerial_manipulator_px4mix.toml): ftc_rotor_jc with its tuned position stage on the first 100 runs
     of rotor_faults (measured: 82 feasible, 82 survived; asserted: at most one lost), and on the first
-    60 of vehicles against ftc_rotor (body J, the position stage as before the tuning; measured 53 and 30 of
-    60 survived; asserted: >= 51 and <= 34)."""
+    60 of vehicles against ftc_rotor (body J, the position stage as before the tuning, no output limit;
+    measured 59 and 30 of 60 survived, 53 for ftc_rotor_jc before its output limit; asserted: >= 58
+    and <= 34)."""
     s = run_campaign(load_spec(FP / "campaigns" / "rotor_faults.toml"), tmp_path / "rf",
                      CampaignOptions(100, 1, "torque", quiet=True, controllers=("ftc_rotor_jc",)))
     assert s["feasible_runs"] == 82 and s["controllers"]["ftc_rotor_jc"]["survived"] >= 81
     s = run_campaign(load_spec(FP / "campaigns" / "vehicles.toml"), tmp_path / "v",
                      CampaignOptions(60, 4, "torque", quiet=True, controllers=("ftc_rotor_jc", "ftc_rotor")))
     assert s["feasible_runs"] == 60
-    assert s["controllers"]["ftc_rotor_jc"]["survived"] >= 51 and s["controllers"]["ftc_rotor"]["survived"] <= 34
+    assert s["controllers"]["ftc_rotor_jc"]["survived"] >= 58 and s["controllers"]["ftc_rotor"]["survived"] <= 34
 
 
 def test_a_subset_of_controllers_flies_alone_and_the_rest_joins_the_same_directory(tmp_path: Path) -> None:
@@ -482,6 +483,24 @@ def test_tune_flies_every_grid_point_on_the_same_runs_and_ranks_them(tmp_path: P
     assert best.name == res["best"] == flown[0]["name"]
     # measured on these 3 runs: c1 = 0.35 w_L (10 1/s) tracks better than 0.2 w_L (5.7 1/s)
     assert flown[0]["values"]["rates.c1_fraction"] == 0.35
+
+
+def test_tune_set_fixes_a_new_key_in_every_candidate_and_names_them_apart(tmp_path: Path) -> None:
+    from companion.control.gains import CONTROLLERS_DIR, load_gains
+    from sitl.campaign.tune import TuneError, parse_grid, parse_set, write_candidates
+
+    grid = parse_grid(["attitude.b1=100,300"])
+    fixed = parse_set(["limits.output_saturation=roll_pitch_first"])
+    assert fixed == {"limits.output_saturation": "roll_pitch_first"}
+    veh = FP / "vehicles" / "aerial_manipulator_px4mix.toml"
+    plain = write_candidates(CONTROLLERS_DIR / "ntsm.toml", grid, tmp_path / "a", veh)
+    fixed_pts = write_candidates(CONTROLLERS_DIR / "ntsm.toml", grid, tmp_path / "b", veh, fixed)
+    assert all("refused" not in p for p in plain + fixed_pts)
+    assert {p["name"] for p in plain}.isdisjoint(p["name"] for p in fixed_pts)
+    assert [load_gains(p["file"]).output_saturation for p in plain] == ["mixer", "mixer"]
+    assert [load_gains(p["file"]).output_saturation for p in fixed_pts] == ["roll_pitch_first"] * 2
+    with pytest.raises(TuneError, match=r"no key attitude\.nope"):
+        write_candidates(CONTROLLERS_DIR / "ntsm.toml", parse_grid(["attitude.nope=1"]), tmp_path / "c", veh)
 
 
 def test_paper_cases_tuned_ftc_meets_the_papers_targets_and_the_report_prints_them(tmp_path: Path) -> None:

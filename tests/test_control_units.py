@@ -151,6 +151,63 @@ def test_a_vehicle_file_with_an_unknown_desaturation_names_the_key(tmp_path: Pat
         load_vehicle(p)
 
 
+def _px4mix() -> VehicleModel:
+    from companion.vehicle import load_vehicle
+
+    return load_vehicle(FIRMWARE_PARAMS / "vehicles" / "aerial_manipulator_px4mix.toml")
+
+
+def test_roll_pitch_first_limit_keeps_the_torque_direction_where_px4s_order_drops_roll() -> None:
+    """A demand from vehicles run 14 (heavy arm, 30 % loss): roll 3.15, pitch 7.25 N m at 37.3 N, more
+    roll/pitch than the rotors have at any collective. PX4's order (roll reduced before pitch)
+    delivers no roll at all; the limit scales roll and pitch as one vector, and the PX4-order
+    mixer then realizes the limited command exactly."""
+    from companion.control.allocation import limit_roll_pitch_first, output_limit_constants
+
+    px4 = _px4mix()
+    alloc = QuadXAllocator(px4)
+    _, px4_realized = alloc.allocate((37.3, 3.15, 7.25, 0.0))
+    assert abs(px4_realized[1]) < 0.05 and px4_realized[2] > 4.0  # roll dropped, pitch at its most
+    L = output_limit_constants(px4, True)
+    U1, tx, ty = limit_roll_pitch_first(L, 37.3, 3.15, 7.25)
+    assert tx / ty == pytest.approx(3.15 / 7.25, rel=1e-12) and 0.0 < ty < 7.25
+    assert U1 < 37.3
+    T, realized = alloc.allocate((U1, tx, ty, 0.0))
+    assert realized == pytest.approx((U1, tx, ty, 0.0), abs=1e-9)
+    assert min(T) == pytest.approx(0.0, abs=1e-9) and max(T) == pytest.approx(10.0, abs=1e-9)
+    # a demand that fits is left alone; one that fits after a collective cut keeps its torque
+    assert limit_roll_pitch_first(L, 19.62, 0.2, -0.1) == (19.62, 0.2, -0.1)
+    U1, tx, ty = limit_roll_pitch_first(L, 38.0, 1.0, 0.5)
+    assert (tx, ty) == (1.0, 0.5) and U1 < 38.0
+    off = output_limit_constants(px4, False)
+    assert limit_roll_pitch_first(off, 37.3, 3.15, 7.25) == (37.3, 3.15, 7.25)
+
+
+@given(st.floats(min_value=-10.0, max_value=60.0), st.floats(min_value=-15.0, max_value=15.0),
+       st.floats(min_value=-15.0, max_value=15.0))
+def test_roll_pitch_first_limit_fits_the_rotors_never_raises_the_collective_and_only_scales(
+        U0: float, tau_x: float, tau_y: float) -> None:
+    from companion.control.allocation import limit_roll_pitch_first, output_limit_constants
+
+    px4 = _px4mix()
+    U1, tx, ty = limit_roll_pitch_first(output_limit_constants(px4, True), U0, tau_x, tau_y)
+    cap = min(max(U0, 0.0), 40.0)
+    assert cap + 1e-12 >= U1  # never raised
+    k = [a / b for a, b in ((tx, tau_x), (ty, tau_y)) if abs(b) > 1e-9]
+    assert all(-1e-12 <= x <= 1.0 + 1e-12 for x in k) and (len(k) < 2 or k[0] == pytest.approx(k[1], abs=1e-9))
+    col = QuadXAllocator(px4).col
+    T = [col[0][i] * U1 + col[1][i] * tx + col[2][i] * ty for i in range(4)]
+    assert all(-1e-9 <= x <= 10.0 + 1e-9 for x in T)
+
+
+def test_a_gain_file_with_an_unknown_output_saturation_names_the_key(tmp_path: Path) -> None:
+    p = tmp_path / "g.toml"
+    p.write_text((CONTROLLERS_DIR / "ftc_rotor_jc.toml").read_text()
+                 .replace('output_saturation = "roll_pitch_first"', 'output_saturation = "clip"'))
+    with pytest.raises(ConfigError, match=r"limits.output_saturation.*roll_pitch_first"):
+        load_gains(p)
+
+
 BASE = (CONTROLLERS_DIR / "ftc.toml").read_text()
 
 

@@ -12,6 +12,15 @@ ControlAllocationSequentialDesaturation.cpp``, airmode 0, PX4_CORE 4.4, the
 laws below that the SITL's PX4-like core calls too): roll/pitch kept by cutting the collective (it is
 only ever reduced), then roll and pitch reduced if still saturated; yaw last, scaled into what is
 left as above. A position loop that saturates the collective then keeps its attitude authority.
+
+``limit_roll_pitch_first`` is the controllers' side (gain files' ``[limits] output_saturation =
+"roll_pitch_first"``): a torque-path controller that knows its rotors keeps its own command inside
+what they can do before any mixer sees it. The collective is cut (never raised) until the roll/pitch
+part fits, and if it cannot fit at any collective, roll and pitch are scaled down *as one vector*.
+PX4's sequential desaturation reduces roll before pitch: asked for more pitch than the rotors have, it
+drops roll to zero (measured on the heavy-arm ``vehicles`` runs: roll 40 deg off with a 39 N m roll
+demand and 0 applied). Scaling the vector keeps the torque's direction, so the larger error keeps
+the larger share. Yaw is left to the mixer (it already comes last there).
 """
 
 from __future__ import annotations
@@ -204,3 +213,38 @@ def ardupilot_torque_scale_nm(vehicle: VehicleModel) -> tuple[float, float, floa
     pitch = 0.5 * t * sum(x * x for x in xs) / max(abs(x) for x in xs)
     yaw = 0.5 * t * len(rs.rotors) * rs.yaw_moment_per_thrust_m
     return (roll, pitch, yaw)
+
+
+def output_limit_constants(vehicle: VehicleModel, on: bool) -> tuple[float, ...]:
+    """``limit_roll_pitch_first``'s constants L for this vehicle: (on 1/0, T_max [N], then the
+    collective, roll and pitch columns of B^-1, 4 rotors each)."""
+    a = QuadXAllocator(vehicle)
+    return (1.0 if on else 0.0, a.t_max, *a.col[0], *a.col[1], *a.col[2])
+
+
+@law
+def limit_roll_pitch_first(L: Any, U0: float, tau_x: float, tau_y: float) -> tuple[float, float, float]:
+    """(U1 [N], tau_x, tau_y [N*m]) kept inside the rotors' [0, T_max] (module docstring): the
+    collective cut (never raised) until roll/pitch fit, else roll/pitch scaled as one vector at the
+    collective that fits the most of it. Unchanged when already inside or when L[0] is 0."""
+    if L[0] == 0.0:
+        return U0, tau_x, tau_y
+    tmax = L[1]
+    U1 = min(max(U0, 0.0), 4.0 * tmax)
+    hi, lo = 1e30, -1e30  # the collectives at which a rotor reaches T_max, 0
+    p0 = L[6] * tau_x + L[10] * tau_y
+    p1 = L[7] * tau_x + L[11] * tau_y
+    p2 = L[8] * tau_x + L[12] * tau_y
+    p3 = L[9] * tau_x + L[13] * tau_y
+    for c, p in ((L[2], p0), (L[3], p1), (L[4], p2), (L[5], p3)):
+        if c > 1e-9:  # a rotor the collective does not reach is left to the scaling below
+            hi = min(hi, (tmax - p) / c)
+            lo = max(lo, -p / c)
+    if lo <= hi:
+        U1 = min(U1, hi)
+        if lo <= U1:
+            return U1, tau_x, tau_y
+    else:
+        U1 = min(U1, 0.5 * (lo + hi))
+    k = scale_into_limits((L[2] * U1, L[3] * U1, L[4] * U1, L[5] * U1), (p0, p1, p2, p3), tmax)
+    return U1, k * tau_x, k * tau_y

@@ -14,6 +14,9 @@ Back-stepping cascade, per control tick (spec 2.5, forward Euler at the tick dt)
 With ``adaptive`` and ``eso`` off (``ntsm.toml``) this is the NTSM baseline: rho_hat = 1,
 u_b_hat = 0, z3 = 0. Errors are e = actual - desired (spec 5.2 item 10).
 
+Step 5, ours (``[limits] output_saturation = "roll_pitch_first"``, torque path): (U1, tau_x, tau_y)
+kept inside the rotors' limits before the mixer, roll/pitch as one vector (allocation.py).
+
 Our additions (all off in the paper gain sets): leakage -k_l (rho_hat - 1) and -k_l u_b_hat, a
 dead zone that freezes adaptation while |s_i| is small (spec 5.3), and ``[attitude] inertia =
 "composite"``: J is the body's with the arm hanging instead of the body's alone (Eq. 4), for arms
@@ -27,6 +30,7 @@ from __future__ import annotations
 
 import math
 
+from companion.control.allocation import limit_roll_pitch_first, output_limit_constants
 from companion.control.common import ControlOutput, Measurement
 from companion.control.ftc_laws import ftc_attitude_stage, ftc_position_stage, thrust_axis_eso
 from companion.control.gains import FtcGains
@@ -67,6 +71,8 @@ class BacksteppingNtsmController:
         self._ntsm_a = _ntsm_axes(gains.attitude)
         self._ad_p = _adaptation(gains.position_adaptation)
         self._ad_a = _adaptation(gains.attitude_adaptation)
+        # [limits] output_saturation: the command kept inside the rotors' limits (allocation.py)
+        self._L = output_limit_constants(vehicle, gains.output_saturation == "roll_pitch_first")
         self._build_constants()
         self.reset()
 
@@ -115,6 +121,7 @@ class BacksteppingNtsmController:
     def step(self, meas: Measurement, ref: Reference, dt: float) -> ControlOutput:
         U1, phi_d, theta_d, x1d, x1d_dot, x1d_ddot = self.position_stage(meas, ref, dt)
         ua = self.attitude_stage(meas, x1d, x1d_dot, x1d_ddot, dt)
+        U1, ua[0], ua[1] = limit_roll_pitch_first(self._L, U1, ua[0], ua[1])
         out = ControlOutput(U1, (ua[0], ua[1], ua[2]), (phi_d, theta_d, ref.yaw_rad))
         self.applied = [U1, ua[0], ua[1], ua[2]]  # until the shell says otherwise (note_applied)
         return out

@@ -114,6 +114,9 @@ class FtcGains:
     # the inertia the attitude law divides by and multiplies with: "body" (Eq. 4's J, the UAV alone:
     # the paper's) or "composite" (the body with the arm hanging, J_c of CONTROL_SPEC 2.7)
     attitude_inertia: str = "body"
+    # the torque path's command before the mixer: "mixer" (sent as computed, the mixer desaturates)
+    # or "roll_pitch_first" (kept inside the rotors' limits by the controller: allocation.py)
+    output_saturation: str = "mixer"
 
     @property
     def needs_vehicle(self) -> bool:
@@ -142,6 +145,7 @@ class PidGains:
     position_shape: LoopShape | None = None  # kp/kd/ki_position from the vehicle (0 until derived)
     attitude_shape: LoopShape | None = None
     derived_for: str | None = None
+    output_saturation: str = "mixer"  # as FtcGains.output_saturation
 
     @property
     def needs_vehicle(self) -> bool:
@@ -151,6 +155,7 @@ class PidGains:
 
 
 Gains = FtcGains | PidGains
+OUTPUT_SATURATIONS = ("mixer", "roll_pitch_first")  # [limits] output_saturation
 
 
 def _v3(t: Table, name: str, default: object = None, **rules: object) -> V3:
@@ -240,16 +245,17 @@ def _pid_loop(t: Table) -> tuple[V3, V3, V3, LoopShape | None]:
     return _v3(t, "kp", positive=True), _v3(t, "kd", positive=True), _v3(t, "ki", nonnegative=True), None
 
 
-def _common(root: Table) -> tuple[float, float, float, str]:
+def _common(root: Table) -> tuple[float, float, float, str, str]:
     cf = root.table("command_filter", optional=True)
     cf.unknown_keys(["omega_rad_s", "zeta"])
     lim = root.table("limits", optional=True)
-    lim.unknown_keys(["tilt_max_deg", "extraction_yaw"])
+    lim.unknown_keys(["tilt_max_deg", "extraction_yaw", "output_saturation"])
     return (
         cf.number("omega_rad_s", 50.0, positive=True),
         cf.number("zeta", 1.0, positive=True),
         lim.number("tilt_max_deg", 35.0, lo=1.0, hi=89.0),
         lim.string("extraction_yaw", "reference", choices=("reference", "measured")),
+        lim.string("output_saturation", "mixer", choices=OUTPUT_SATURATIONS),
     )
 
 
@@ -260,13 +266,14 @@ def load_gains(path: str | Path) -> Gains:
     ct.unknown_keys(["type", "name", "description"])
     kind = ct.string("type", choices=("pid", "ntsm", "ftc"))
     name = ct.string("name", Path(path).stem)
-    wf, zf, tilt, ext_yaw = _common(root)
+    wf, zf, tilt, ext_yaw, out_sat = _common(root)
     if kind == "pid":
         root.unknown_keys(["controller", "command_filter", "limits", "position", "attitude", "rates"])
         pkp, pkd, pki, pshape = _pid_loop(root.table("position"))
         akp, akd, aki, ashape = _pid_loop(root.table("attitude"))
         return PidGains(name, str(path), pkp, pkd, pki, akp, akd, aki, wf, zf, tilt, extraction_yaw=ext_yaw,
-                        rates=_rates(root), position_shape=pshape, attitude_shape=ashape)
+                        rates=_rates(root), position_shape=pshape, attitude_shape=ashape,
+                        output_saturation=out_sat)
     root.unknown_keys(["controller", "command_filter", "limits", "position", "attitude", "rates"])
     pt, at = root.table("position"), root.table("attitude")
     sections = ["gamma", "mu", "lambda", "b1", "b2"]
@@ -283,7 +290,7 @@ def load_gains(path: str | Path) -> Gains:
         pe = ae = EsoGains((1.0,) * 3, (1.0,) * 3, (0.1,) * 3, 0.5, 0.25, 1.0)
     return FtcGains(name, str(path), _ntsm(pt), _ntsm(at), pa, aa, pe, ae, kind == "ftc",
                     kind == "ftc", wf, zf, tilt, kind, rates=_rates(root), extraction_yaw=ext_yaw,
-                    attitude_inertia=inertia)
+                    attitude_inertia=inertia, output_saturation=out_sat)
 
 
 def default_gains_path(kind: str, gains_dir: Path = CONTROLLERS_DIR) -> Path:

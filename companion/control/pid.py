@@ -5,6 +5,9 @@ then U1 and (phi_d, theta_d) by Eqs. 41-45 and the command filter of spec 2.4.
 Attitude: u_a = Kp e_eta + Kd (x1d_dot - x2) + Ki int(e_eta) [N*m], e_eta = x1d - x1.
 (Classical error sign: desired - actual; spec 5.2 item 10.)
 
+``[limits] output_saturation = "roll_pitch_first"`` keeps the torque path's command inside the
+rotors' limits before the mixer, as the FTC's can (allocation.py).
+
 Anti-windup, as PX4 does where its loops saturate (issue #11):
 - position: an axis's integrator stops while the force it helps demand is clipped and the error
   pushes further into the clip: vertically at the thrust floor (0.1 m g) or at the rotors' total
@@ -21,7 +24,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from companion.control.allocation import normalized_torque_scale_nm
+from companion.control.allocation import limit_roll_pitch_first, normalized_torque_scale_nm, output_limit_constants
 from companion.control.common import (
     ControlOutput,
     Measurement,
@@ -56,6 +59,8 @@ class PidController:
         self._wf2 = gains.filter_omega_rad_s**2
         self._2zw = 2.0 * gains.filter_zeta * gains.filter_omega_rad_s
         self._K = self._constants()
+        # [limits] output_saturation: the command kept inside the rotors' limits (allocation.py)
+        self._L = output_limit_constants(vehicle, gains.output_saturation == "roll_pitch_first")
         self.reset()
 
     def reset(self) -> None:
@@ -83,7 +88,8 @@ class PidController:
         gn = self.gains
         ua = pid_attitude(gn.kp_attitude, gn.kd_attitude, gn.ki_attitude, self.int_attitude_max, meas.euler_rad,
                           meas.euler_rates_rad_s, x1d, x1d_dot, dt, self.int_attitude)
-        return ControlOutput(U1, (ua[0], ua[1], ua[2]), (phi_d, theta_d, ref.yaw_rad))
+        U1, tx, ty = limit_roll_pitch_first(self._L, U1, ua[0], ua[1])
+        return ControlOutput(U1, (tx, ty, ua[2]), (phi_d, theta_d, ref.yaw_rad))
 
     def position_stage(
         self, meas: Measurement, ref: Reference, dt: float

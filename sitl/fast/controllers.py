@@ -12,6 +12,7 @@ import numpy as np
 from numba.core.errors import TypingError  # this module runs only where numba is (companion.jit)
 
 from companion import jit
+from companion.control.allocation import limit_roll_pitch_first
 from companion.control.common import ControlOutput, Measurement
 from companion.control.ftc import BacksteppingNtsmController
 from companion.control.ftc_laws import ftc_attitude_stage, ftc_position_stage
@@ -19,9 +20,9 @@ from companion.trajectory import Reference
 
 
 @jit.law
-def ftc_step(C: Any, EP: Any, EA: Any, NP: Any, NA: Any, AP: Any, AA: Any, J: Any, F1: Any, pos: Any, vel: Any,
-             eta: Any, x2: Any, bz: Any, rp: Any, rv: Any, ra: Any, yaw_ref: float, yaw_rate_ref: float, dt: float,
-             S: Any, Z: Any, out: Any) -> None:
+def ftc_step(C: Any, EP: Any, EA: Any, NP: Any, NA: Any, AP: Any, AA: Any, J: Any, F1: Any, L: Any, pos: Any,
+             vel: Any, eta: Any, x2: Any, bz: Any, rp: Any, rv: Any, ra: Any, yaw_ref: float, yaw_rate_ref: float,
+             dt: float, S: Any, Z: Any, out: Any) -> None:
     """One controller step. ``S`` rows (4 wide): 0 rho, 1 b, 2 applied, 3 produced, 4 rho_p, 5 b_p,
     6 s_position, 7 xi|xi_dot, 8 z1, 9 z2 (thrust-axis ESO), 10 [dT, started], 11 s_attitude; ``Z``:
     the position ESO (3 x [z1 z2 z3]) then the attitude ESO. ``out``: U1, U2..U4, phi_d, theta_d."""
@@ -32,8 +33,9 @@ def ftc_step(C: Any, EP: Any, EA: Any, NP: Any, NA: Any, AP: Any, AA: Any, J: An
         S[7][0:2], S[7][2:4], S[10][1:2])
     ua = ftc_attitude_stage(C, EA, NA, AA, J, F1, eta, x2, x1d, x1d_dot, x1d_ddot, dt, rho, bh, Z[3:6],
                             S[11][0:3], applied, produced)
-    applied[0], applied[1], applied[2], applied[3] = U1, ua[0], ua[1], ua[2]
-    out[0], out[1], out[2], out[3], out[4], out[5] = U1, ua[0], ua[1], ua[2], phi_d, theta_d
+    U1, tx, ty = limit_roll_pitch_first(L, U1, ua[0], ua[1])
+    applied[0], applied[1], applied[2], applied[3] = U1, tx, ty, ua[2]
+    out[0], out[1], out[2], out[3], out[4], out[5] = U1, tx, ty, ua[2], phi_d, theta_d
 
 
 @jit.law
@@ -54,10 +56,12 @@ def ftc_consts(a: Any) -> Any:
     AA = (a[101], a[102], a[103], a[104], a[105], a[106])
     J = (a[107], a[108], a[109])
     F1 = (a[110], a[111], a[112])
-    return C, EP, EA, NP, NA, AP, AA, J, F1
+    L = (a[113], a[114], a[115], a[116], a[117], a[118], a[119], a[120], a[121], a[122], a[123], a[124], a[125],
+         a[126])
+    return C, EP, EA, NP, NA, AP, AA, J, F1, L
 
 
-N_FLAT = 113
+N_FLAT = 127
 
 
 def flat_consts(consts: tuple[Any, ...]) -> np.ndarray:
@@ -90,9 +94,9 @@ def normalized(x: Any) -> Any:
 def ftc_step_flat(a: Any, pos: Any, vel: Any, eta: Any, x2: Any, bz: Any, rp: Any, rv: Any, ra: Any, yaw_ref: float,
                   yaw_rate_ref: float, dt: float, S: Any, Z: Any, out: Any) -> None:
     """``ftc_step`` with the constants as ``flat_consts``'s array (``CompiledFtc.step``'s kernel)."""
-    C, EP, EA, NP, NA, AP, AA, J, F1 = ftc_consts(a)
-    ftc_step(C, EP, EA, NP, NA, AP, AA, J, F1, pos, vel, eta, x2, bz, rp, rv, ra, yaw_ref, yaw_rate_ref, dt, S, Z,
-             out)
+    C, EP, EA, NP, NA, AP, AA, J, F1, L = ftc_consts(a)
+    ftc_step(C, EP, EA, NP, NA, AP, AA, J, F1, L, pos, vel, eta, x2, bz, rp, rv, ra, yaw_ref, yaw_rate_ref, dt, S,
+             Z, out)
 
 
 _KERNEL: list[Any] = []
@@ -113,7 +117,7 @@ class CompiledFtc:
         self.kernel = kernel()
         c = ctrl
         self.consts = normalized((c._C, c._eso_p, c._eso_a, c._ntsm_p, c._ntsm_a, c._ad_p, c._ad_a, tuple(c.J),
-                                  c._f1c))
+                                  c._f1c, c._L))
         self.flat = flat_consts(self.consts)
         self.S = np.zeros((12, 4))
         self.S[0, :] = 1.0

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from companion import jit
-from companion.control.allocation import QuadXAllocator, allocate_quadx
+from companion.control.allocation import QuadXAllocator, allocate_quadx, limit_roll_pitch_first
 from companion.control.ftc import BacksteppingNtsmController
 from companion.control.pid import PidController, pid_attitude, pid_position_stage
 from companion.estimation.rotor_box_ls import (
@@ -50,10 +50,10 @@ def ftc_kstep(K: Any, S: Any, Z: Any, applied: Any, pos: Any, vel: Any, eta: Any
               ra: Any, yaw_ref: float, dt: float, out: Any) -> None:
     """The FTC/NTSM behind the run kernel's controller interface (``applied``: the last step's
     realized input, None-like (NaN) on the first step: ``note_applied``)."""
-    C, EP, EA, NP, NA, AP, AA, J, F1 = K
+    C, EP, EA, NP, NA, AP, AA, J, F1, L = K
     if applied[0] == applied[0]:  # not NaN
         S[2][0], S[2][1], S[2][2], S[2][3] = applied[0], applied[1], applied[2], applied[3]
-    ftc_step(C, EP, EA, NP, NA, AP, AA, J, F1, pos, vel, eta, er, bz, rp, rv, ra, yaw_ref, 0.0, dt, S, Z, out)
+    ftc_step(C, EP, EA, NP, NA, AP, AA, J, F1, L, pos, vel, eta, er, bz, rp, rv, ra, yaw_ref, 0.0, dt, S, Z, out)
 
 
 @jit.law
@@ -61,11 +61,12 @@ def pid_kstep(K: Any, S: Any, Z: Any, applied: Any, pos: Any, vel: Any, eta: Any
               ra: Any, yaw_ref: float, dt: float, out: Any) -> None:
     """The PID behind the run kernel's controller interface. ``S`` rows: position integrators,
     attitude integrators, xi|xi_dot, [started]."""
-    Kc, kpp, kdp, kip, kpa, kda, kia, int_max = K
+    Kc, kpp, kdp, kip, kpa, kda, kia, int_max, L = K
     U1, phi_d, theta_d, x1d, x1d_dot, _ = pid_position_stage(Kc, kpp, kdp, kip, pos, vel, eta[2], bz, rp, rv, ra,
                                                              yaw_ref, 0.0, dt, S[0], S[2][0:2], S[2][2:4], S[3])
     ua = pid_attitude(kpa, kda, kia, int_max, eta, er, x1d, x1d_dot, dt, S[1])
-    out[0], out[1], out[2], out[3], out[4], out[5] = U1, ua[0], ua[1], ua[2], phi_d, theta_d
+    U1, tx, ty = limit_roll_pitch_first(L, U1, ua[0], ua[1])
+    out[0], out[1], out[2], out[3], out[4], out[5] = U1, tx, ty, ua[2], phi_d, theta_d
 
 @jit.law
 def plant_inputs_at(s: Any, t: float, faults: Any, wind_on: bool, wind_f: Any, wind_terms: Any) -> None:
@@ -207,7 +208,8 @@ def controller_arrays(controller: Any, motor_time_constant_s: float | None) -> t
         gn = controller.gains
         K = (controller._K, *(tuple(float(x) for x in v) for v in (gn.kp_position, gn.kd_position, gn.ki_position,
                                                                  gn.kp_attitude, gn.kd_attitude, gn.ki_attitude,
-                                                                 controller.int_attitude_max)))
+                                                                 controller.int_attitude_max)),
+             tuple(float(x) for x in controller._L))
         return "pid", K, np.zeros((4, 4)), np.zeros((1, 1)), False
     raise ValueError(f"the fast engine flies the FTC, NTSM and PID, not {type(controller).__name__}")
 
