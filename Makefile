@@ -51,6 +51,10 @@ NTSM_ATT := --grid attitude.b1=100,150,220,300 --grid attitude.gamma=8,12,18,25
 NTSM_POS := --grid position.b1=4,8,15,30 --grid position.b2=1,2,4,8
 # every torque-path candidate keeps its own command inside the rotors' limits (roll/pitch as one vector)
 TSET := --set limits.output_saturation=roll_pitch_first
+# the FTC's position stage softened while the arm's moment takes the roll/pitch authority (its attitude
+# ESO's estimate; the PID and NTSM have none): exponent 2 of the three flown on vehicles (README)
+FTC_SCHED := --set position.authority_schedule.exponent=2 --set position.authority_schedule.envelope_time_s=1 \
+  --set position.authority_schedule.min_scale=0.2
 tune: tune-rates tune-torque
 tune-rates: $(STAMP)
 	$(TUNE) --path rates --gains $(C)/pid_c8.toml --out $(T)/pid_c8 \
@@ -66,9 +70,10 @@ tune-torque: $(STAMP)
 	$(TUNE) --path torque $(TSET) --gains $(C)/ftc_rotor.toml --out $(T)/ftc_rotor $(NTSM_ATT)
 	$(TUNE) --path torque $(TSET) --gains $(T)/ftc_rotor/best.toml --out $(T)/ftc_rotor_pos $(NTSM_POS)
 	# ftc_rotor_jc.toml ships the winner: its first search starts from its position stage before tuning
-	$(TUNE) --path torque $(TSET) --gains $(C)/ftc_rotor_jc.toml --out $(T)/ftc_rotor_jc $(NTSM_ATT) \
+	$(TUNE) --path torque $(TSET) $(FTC_SCHED) --gains $(C)/ftc_rotor_jc.toml --out $(T)/ftc_rotor_jc $(NTSM_ATT) \
 	  --grid position.b1=30 --grid position.b2=8
-	$(TUNE) --path torque $(TSET) --gains $(T)/ftc_rotor_jc/best.toml --out $(T)/ftc_rotor_jc_pos $(NTSM_POS)
+	$(TUNE) --path torque $(TSET) $(FTC_SCHED) --gains $(T)/ftc_rotor_jc/best.toml --out $(T)/ftc_rotor_jc_pos \
+	  $(NTSM_POS)
 	$(TUNE) --path torque $(TSET) --gains $(C)/ntsm.toml --out $(T)/ntsm $(NTSM_ATT)
 	$(TUNE) --path torque $(TSET) --gains $(T)/ntsm/best.toml --out $(T)/ntsm_pos $(NTSM_POS)
 

@@ -330,15 +330,35 @@ def test_the_torque_ftc_survives_the_feasible_rotor_faults_and_more_vehicles_tha
     aerial_manipulator_px4mix.toml): ftc_rotor_jc with its tuned position stage on the first 100 runs
     of rotor_faults (measured: 82 feasible, 82 survived; asserted: at most one lost), and on the first
     60 of vehicles against ftc_rotor (body J, the position stage as before the tuning, no output limit;
-    measured 59 and 30 of 60 survived, 53 for ftc_rotor_jc before its output limit; asserted: >= 58
-    and <= 34)."""
+    measured 60 and 30 of 60 survived, 53 for ftc_rotor_jc before its output limit, 59 before its
+    authority schedule; asserted: >= 59 and <= 34)."""
     s = run_campaign(load_spec(FP / "campaigns" / "rotor_faults.toml"), tmp_path / "rf",
                      CampaignOptions(100, 1, "torque", quiet=True, controllers=("ftc_rotor_jc",)))
     assert s["feasible_runs"] == 82 and s["controllers"]["ftc_rotor_jc"]["survived"] >= 81
     s = run_campaign(load_spec(FP / "campaigns" / "vehicles.toml"), tmp_path / "v",
                      CampaignOptions(60, 4, "torque", quiet=True, controllers=("ftc_rotor_jc", "ftc_rotor")))
     assert s["feasible_runs"] == 60
-    assert s["controllers"]["ftc_rotor_jc"]["survived"] >= 58 and s["controllers"]["ftc_rotor"]["survived"] <= 34
+    assert s["controllers"]["ftc_rotor_jc"]["survived"] >= 59 and s["controllers"]["ftc_rotor"]["survived"] <= 34
+
+
+def test_the_authority_schedule_keeps_the_heavy_arm_no_fault_flights_the_ftc_lost_without_it(
+        tmp_path: Path) -> None:
+    """The first 140 nofault runs (torque path): ftc_rotor_jc survives all 140; the same file with the
+    schedule off (exponent 0) loses runs 5, 54, 106 and 135, heavy long links (x1.7-2.3, x1.3-1.4)
+    swinging about 1 rad at 1.4 Hz (measured). Asserted: >= 139 against <= 137."""
+    text = (FP / "controllers" / "ftc_rotor_jc.toml").read_text()
+    assert "exponent = 2.0" in text
+    off = tmp_path / "jc_off.toml"
+    off.write_text(text.replace("exponent = 2.0", "exponent = 0.0").replace('name = "ftc_rotor_jc"',
+                                                                           'name = "jc_off"'))
+    spec = dataclasses.replace(load_spec(FP / "campaigns" / "nofault.toml"),
+                               controllers=(FP / "controllers" / "ftc_rotor_jc.toml", off))
+    s = run_campaign(spec, tmp_path / "nf", CampaignOptions(140, 3, "torque", quiet=True))
+    assert s["feasible_runs"] == 140
+    assert s["controllers"]["ftc_rotor_jc"]["survived"] >= 139 and s["controllers"]["jc_off"]["survived"] <= 137
+    lost = sorted(r["run"] for r in read_records(tmp_path / "nf" / "runs.jsonl")
+                  if r["controller"] == "jc_off" and not r["survived"])
+    assert set(lost) <= {5, 54, 106, 135}
 
 
 def test_a_subset_of_controllers_flies_alone_and_the_rest_joins_the_same_directory(tmp_path: Path) -> None:

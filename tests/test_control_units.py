@@ -208,6 +208,47 @@ def test_a_gain_file_with_an_unknown_output_saturation_names_the_key(tmp_path: P
         load_gains(p)
 
 
+def test_hover_torque_authority_is_the_quad_x_lever_times_the_smaller_rotor_margin(vehicle: VehicleModel) -> None:
+    """2.0 kg at 9.81 m/s^2 on four 10 N rotors 0.212 m off each axis: every rotor at 4.905 N, so
+    each can move 4.905 N either way; roll = pitch = 4 x 0.212132 x 4.905 N m."""
+    from companion.control.allocation import hover_torque_authority_nm
+
+    tx, ty = hover_torque_authority_nm(vehicle)
+    assert tx == pytest.approx(4 * 0.212132 * 4.905, rel=1e-6) and ty == pytest.approx(tx, rel=1e-9)
+
+
+def test_authority_scale_is_one_when_off_and_follows_the_decaying_peak_of_the_attitude_disturbance() -> None:
+    from companion.control.ftc_laws import authority_scale
+
+    za = [[0.0, 0.0, 30.0], [0.0, 0.0, -50.0], [0.0, 0.0, 900.0]]  # yaw's is not roll/pitch: ignored
+    env = [0.0]
+    assert authority_scale((0.0, 1.0, 0.2, 100.0), za, 0.001, env) == 1.0 and env == [0.0]
+    r = authority_scale((2.0, 1.0, 0.2, 100.0), za, 0.001, env)
+    assert env[0] == 50.0 and r == pytest.approx(0.25)  # (1 - 50/100)^2
+    za[0][2] = za[1][2] = 0.0
+    r = authority_scale((2.0, 1.0, 0.2, 100.0), za, 1.0, env)  # one decay time later: 50/e
+    assert env[0] == pytest.approx(50.0 / math.e) and r == pytest.approx((1.0 - 0.5 / math.e) ** 2)
+    za[0][2] = 500.0  # beyond the authority: the floor
+    assert authority_scale((2.0, 1.0, 0.2, 100.0), za, 0.001, env) == pytest.approx(0.04)
+
+
+def test_authority_schedule_keys_are_checked_and_only_the_ftc_has_them(tmp_path: Path) -> None:
+    p = tmp_path / "g.toml"
+    text = (CONTROLLERS_DIR / "ftc_rotor_jc.toml").read_text()
+    p.write_text(text.replace("min_scale = 0.2", "min_scale = 0.0"))
+    with pytest.raises(ConfigError, match=r"position.authority_schedule.min_scale"):
+        load_gains(p)
+    p.write_text(text.replace("envelope_time_s = 1.0", "envelope_s = 1.0"))
+    with pytest.raises(ConfigError, match=r"envelope_s"):
+        load_gains(p)
+    g = load_gains(CONTROLLERS_DIR / "ftc_rotor_jc.toml")
+    assert (g.authority_schedule.exponent, g.authority_schedule.envelope_time_s) == (2.0, 1.0)
+    p.write_text((CONTROLLERS_DIR / "ntsm_tuned.toml").read_text()
+                 + "\n[position.authority_schedule]\nexponent = 2.0\n")
+    with pytest.raises(ConfigError, match=r"authority_schedule"):
+        load_gains(p)
+
+
 BASE = (CONTROLLERS_DIR / "ftc.toml").read_text()
 
 

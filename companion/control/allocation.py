@@ -248,3 +248,17 @@ def limit_roll_pitch_first(L: Any, U0: float, tau_x: float, tau_y: float) -> tup
         U1 = min(U1, 0.5 * (lo + hi))
     k = scale_into_limits((L[2] * U1, L[3] * U1, L[4] * U1, L[5] * U1), (p0, p1, p2, p3), tmax)
     return U1, k * tau_x, k * tau_y
+
+
+def hover_torque_authority_nm(vehicle: VehicleModel) -> tuple[float, float]:
+    """The largest roll and pitch torque [N*m] the rotors give with the collective at the vehicle's
+    weight (each axis alone, every rotor inside [0, T_max])."""
+    a = QuadXAllocator(vehicle)
+    w = vehicle.total_mass_kg * vehicle.gravity_m_s2
+    base = (a.col[0][0] * w, a.col[0][1] * w, a.col[0][2] * w, a.col[0][3] * w)
+    big = 1e3  # N*m: far beyond any rotor set's torque, scaled back into the limits
+    out = []
+    for axis in (1, 2):
+        c = a.col[axis]
+        out.append(big * scale_into_limits(base, (c[0] * big, c[1] * big, c[2] * big, c[3] * big), a.t_max))
+    return (out[0], out[1])

@@ -17,8 +17,10 @@ u_b_hat = 0, z3 = 0. Errors are e = actual - desired (spec 5.2 item 10).
 Step 5, ours (``[limits] output_saturation = "roll_pitch_first"``, torque path): (U1, tau_x, tau_y)
 kept inside the rotors' limits before the mixer, roll/pitch as one vector (allocation.py).
 
-Our additions (all off in the paper gain sets): leakage -k_l (rho_hat - 1) and -k_l u_b_hat, a
-dead zone that freezes adaptation while |s_i| is small (spec 5.3), and ``[attitude] inertia =
+Our additions (all off in the paper gain sets): ``[position.authority_schedule]`` (the position
+stage softened while the arm's moment takes the roll/pitch authority; ftc_laws.authority_scale),
+leakage -k_l (rho_hat - 1) and -k_l u_b_hat, a dead zone that freezes adaptation while |s_i| is
+small (spec 5.3), and ``[attitude] inertia =
 "composite"``: J is the body's with the arm hanging instead of the body's alone (Eq. 4), for arms
 that carry much of the vehicle's inertia.
 
@@ -30,7 +32,7 @@ from __future__ import annotations
 
 import math
 
-from companion.control.allocation import limit_roll_pitch_first, output_limit_constants
+from companion.control.allocation import hover_torque_authority_nm, limit_roll_pitch_first, output_limit_constants
 from companion.control.common import ControlOutput, Measurement
 from companion.control.ftc_laws import ftc_attitude_stage, ftc_position_stage, thrust_axis_eso
 from companion.control.gains import FtcGains
@@ -73,6 +75,10 @@ class BacksteppingNtsmController:
         self._ad_a = _adaptation(gains.attitude_adaptation)
         # [limits] output_saturation: the command kept inside the rotors' limits (allocation.py)
         self._L = output_limit_constants(vehicle, gains.output_saturation == "roll_pitch_first")
+        # [position.authority_schedule]: (k, envelope time [s], min scale, roll/pitch authority [rad/s^2])
+        sch = gains.authority_schedule
+        tx, ty = hover_torque_authority_nm(vehicle)
+        self._sch = (sch.exponent, sch.envelope_time_s, sch.min_scale, min(tx / self.J[0], ty / self.J[1]))
         self._build_constants()
         self.reset()
 
@@ -101,6 +107,7 @@ class BacksteppingNtsmController:
         self._xi = [0.0, 0.0]
         self._xi_dot = [0.0, 0.0]
         self._started = [0.0]  # 1: started (the ESOs and the command filter start from the first measurement)
+        self._env = [0.0]  # the authority schedule's disturbance envelope [rad/s^2]
 
     def note_applied(self, u: tuple[float, float, float, float] | list[float]) -> None:
         """The input actually applied after saturation/allocation (fed to the ESOs, spec 5.2.3)."""
@@ -134,11 +141,12 @@ class BacksteppingNtsmController:
         desired attitude (x1d, x1d_dot, x1d_ddot). Also the position stage of the rates cascade.
         The laws: ftc_laws.ftc_position_stage."""
         return ftc_position_stage(
-            self._C, self._eso_p, self._ntsm_p, self._ad_p, meas.position_m, meas.velocity_m_s, meas.euler_rad,
-            meas.euler_rates_rad_s, meas.body_z, ref.position_m, ref.velocity_m_s, ref.acceleration_m_s2,
-            ref.yaw_rad, ref.yaw_rate_rad_s, meas.euler_rad[2], dt, self.rho_hat, self.b_hat, self.rho_p, self.b_p,
-            self.eso_position, self.eso_attitude, self.ta_z1, self.ta_z2, self._dT, self.s_position, self.applied,
-            self.produced, self._xi, self._xi_dot, self._started)
+            self._C, self._eso_p, self._ntsm_p, self._ad_p, self._sch, meas.position_m, meas.velocity_m_s,
+            meas.euler_rad, meas.euler_rates_rad_s, meas.body_z, ref.position_m, ref.velocity_m_s,
+            ref.acceleration_m_s2, ref.yaw_rad, ref.yaw_rate_rad_s, meas.euler_rad[2], dt, self.rho_hat,
+            self.b_hat, self.rho_p, self.b_p, self.eso_position, self.eso_attitude, self.ta_z1, self.ta_z2,
+            self._dT, self.s_position, self.applied, self.produced, self._xi, self._xi_dot, self._started,
+            self._env)
 
     def attitude_stage(self, meas: Measurement, x1d: tuple[float, float, float],
                        x1d_dot: tuple[float, float, float], x1d_ddot: tuple[float, float, float],

@@ -88,6 +88,18 @@ class EsoGains:
 
 
 @dataclass(frozen=True)
+class AuthoritySchedule:
+    """``[position.authority_schedule]`` (ours, torque path): the position stage's feedback and its
+    horizontal ESO compensation scaled by max(min_scale, 1 - E / A)^exponent, E the decaying peak of
+    the attitude ESO's roll/pitch disturbance [rad/s^2], A the roll/pitch authority at hover
+    [rad/s^2] from the vehicle (ftc_laws.authority_scale). exponent 0: off (the paper's)."""
+
+    exponent: float = 0.0
+    envelope_time_s: float = 1.0  # the peak's decay time constant [s]
+    min_scale: float = 0.2
+
+
+@dataclass(frozen=True)
 class FtcGains:
     """The proposed FTC; with ``adaptive`` and ``eso`` off it is the NTSM baseline (spec 3.2)."""
 
@@ -117,6 +129,7 @@ class FtcGains:
     # the torque path's command before the mixer: "mixer" (sent as computed, the mixer desaturates)
     # or "roll_pitch_first" (kept inside the rotors' limits by the controller: allocation.py)
     output_saturation: str = "mixer"
+    authority_schedule: AuthoritySchedule = AuthoritySchedule()
 
     @property
     def needs_vehicle(self) -> bool:
@@ -193,6 +206,14 @@ def _adaptation(t: Table, position: bool) -> AdaptationGains:
         dead_zone=t.number("dead_zone", 0.0, nonnegative=True),
         variant=t.string("variant", "B", choices=("A", "B")) if position else "B",
     )
+
+
+def _authority_schedule(pt: Table) -> AuthoritySchedule:
+    t = pt.table("authority_schedule", optional=True)
+    t.unknown_keys(["exponent", "envelope_time_s", "min_scale"])
+    return AuthoritySchedule(t.number("exponent", 0.0, nonnegative=True),
+                             t.number("envelope_time_s", 1.0, positive=True),
+                             t.number("min_scale", 0.2, lo=0.0, hi=1.0, lo_open=True))
 
 
 def _eso(t: Table, position: bool = False) -> EsoGains:
@@ -279,7 +300,7 @@ def load_gains(path: str | Path) -> Gains:
     sections = ["gamma", "mu", "lambda", "b1", "b2"]
     if kind == "ftc":
         sections += ["adaptation", "eso"]
-    pt.unknown_keys(sections)
+    pt.unknown_keys([*sections, *(["authority_schedule"] if kind == "ftc" else [])])
     at.unknown_keys([*sections, "inertia"])
     inertia = at.string("inertia", "body", choices=("body", "composite"))
     if kind == "ftc":
@@ -290,7 +311,8 @@ def load_gains(path: str | Path) -> Gains:
         pe = ae = EsoGains((1.0,) * 3, (1.0,) * 3, (0.1,) * 3, 0.5, 0.25, 1.0)
     return FtcGains(name, str(path), _ntsm(pt), _ntsm(at), pa, aa, pe, ae, kind == "ftc",
                     kind == "ftc", wf, zf, tilt, kind, rates=_rates(root), extraction_yaw=ext_yaw,
-                    attitude_inertia=inertia, output_saturation=out_sat)
+                    attitude_inertia=inertia, output_saturation=out_sat,
+                    authority_schedule=_authority_schedule(pt) if kind == "ftc" else AuthoritySchedule())
 
 
 def default_gains_path(kind: str, gains_dir: Path = CONTROLLERS_DIR) -> Path:

@@ -20,17 +20,18 @@ from companion.trajectory import Reference
 
 
 @jit.law
-def ftc_step(C: Any, EP: Any, EA: Any, NP: Any, NA: Any, AP: Any, AA: Any, J: Any, F1: Any, L: Any, pos: Any,
-             vel: Any, eta: Any, x2: Any, bz: Any, rp: Any, rv: Any, ra: Any, yaw_ref: float, yaw_rate_ref: float,
-             dt: float, S: Any, Z: Any, out: Any) -> None:
+def ftc_step(C: Any, EP: Any, EA: Any, NP: Any, NA: Any, AP: Any, AA: Any, J: Any, F1: Any, L: Any, SCH: Any,
+             pos: Any, vel: Any, eta: Any, x2: Any, bz: Any, rp: Any, rv: Any, ra: Any, yaw_ref: float,
+             yaw_rate_ref: float, dt: float, S: Any, Z: Any, out: Any) -> None:
     """One controller step. ``S`` rows (4 wide): 0 rho, 1 b, 2 applied, 3 produced, 4 rho_p, 5 b_p,
-    6 s_position, 7 xi|xi_dot, 8 z1, 9 z2 (thrust-axis ESO), 10 [dT, started], 11 s_attitude; ``Z``:
+    6 s_position, 7 xi|xi_dot, 8 z1, 9 z2 (thrust-axis ESO), 10 [dT, started, authority envelope],
+    11 s_attitude; ``Z``:
     the position ESO (3 x [z1 z2 z3]) then the attitude ESO. ``out``: U1, U2..U4, phi_d, theta_d."""
     rho, bh, applied, produced = S[0], S[1], S[2], S[3]
     U1, phi_d, theta_d, x1d, x1d_dot, x1d_ddot = ftc_position_stage(
-        C, EP, NP, AP, pos, vel, eta, x2, bz, rp, rv, ra, yaw_ref, yaw_rate_ref, eta[2], dt, rho, bh,
+        C, EP, NP, AP, SCH, pos, vel, eta, x2, bz, rp, rv, ra, yaw_ref, yaw_rate_ref, eta[2], dt, rho, bh,
         S[4][0:3], S[5][0:3], Z[0:3], Z[3:6], S[8][0:3], S[9][0:3], S[10][0:1], S[6][0:3], applied, produced,
-        S[7][0:2], S[7][2:4], S[10][1:2])
+        S[7][0:2], S[7][2:4], S[10][1:2], S[10][2:3])
     ua = ftc_attitude_stage(C, EA, NA, AA, J, F1, eta, x2, x1d, x1d_dot, x1d_ddot, dt, rho, bh, Z[3:6],
                             S[11][0:3], applied, produced)
     U1, tx, ty = limit_roll_pitch_first(L, U1, ua[0], ua[1])
@@ -58,10 +59,11 @@ def ftc_consts(a: Any) -> Any:
     F1 = (a[110], a[111], a[112])
     L = (a[113], a[114], a[115], a[116], a[117], a[118], a[119], a[120], a[121], a[122], a[123], a[124], a[125],
          a[126])
-    return C, EP, EA, NP, NA, AP, AA, J, F1, L
+    SCH = (a[127], a[128], a[129], a[130])
+    return C, EP, EA, NP, NA, AP, AA, J, F1, L, SCH
 
 
-N_FLAT = 127
+N_FLAT = 131
 
 
 def flat_consts(consts: tuple[Any, ...]) -> np.ndarray:
@@ -94,9 +96,9 @@ def normalized(x: Any) -> Any:
 def ftc_step_flat(a: Any, pos: Any, vel: Any, eta: Any, x2: Any, bz: Any, rp: Any, rv: Any, ra: Any, yaw_ref: float,
                   yaw_rate_ref: float, dt: float, S: Any, Z: Any, out: Any) -> None:
     """``ftc_step`` with the constants as ``flat_consts``'s array (``CompiledFtc.step``'s kernel)."""
-    C, EP, EA, NP, NA, AP, AA, J, F1, L = ftc_consts(a)
-    ftc_step(C, EP, EA, NP, NA, AP, AA, J, F1, L, pos, vel, eta, x2, bz, rp, rv, ra, yaw_ref, yaw_rate_ref, dt, S,
-             Z, out)
+    C, EP, EA, NP, NA, AP, AA, J, F1, L, SCH = ftc_consts(a)
+    ftc_step(C, EP, EA, NP, NA, AP, AA, J, F1, L, SCH, pos, vel, eta, x2, bz, rp, rv, ra, yaw_ref, yaw_rate_ref, dt,
+             S, Z, out)
 
 
 _KERNEL: list[Any] = []
@@ -117,7 +119,7 @@ class CompiledFtc:
         self.kernel = kernel()
         c = ctrl
         self.consts = normalized((c._C, c._eso_p, c._eso_a, c._ntsm_p, c._ntsm_a, c._ad_p, c._ad_a, tuple(c.J),
-                                  c._f1c, c._L))
+                                  c._f1c, c._L, c._sch))
         self.flat = flat_consts(self.consts)
         self.S = np.zeros((12, 4))
         self.S[0, :] = 1.0
@@ -166,5 +168,5 @@ class CompiledFtc:
         c.rho_hat, c.b_hat, c.applied, c.produced = S[0], S[1], S[2], S[3]
         c.rho_p, c.b_p, c.s_position, c.s_attitude = S[4][:3], S[5][:3], S[6][:3], S[11][:3]
         c._xi, c._xi_dot, c.ta_z1, c.ta_z2 = S[7][:2], S[7][2:], S[8][:3], S[9][:3]
-        c._dT, c._started = [S[10][0]], [S[10][1]]
+        c._dT, c._started, c._env = [S[10][0]], [S[10][1]], [S[10][2]]
         c.eso_position, c.eso_attitude = Z[:3], Z[3:]

@@ -53,10 +53,11 @@ FALLBACK = 99  # metrics[10]: the kernel met what only the scalar engine flies
 def ftc_position_kstep(K: Any, S: Any, Z: Any, pos: Any, vel: Any, eta: Any, er: Any, bz: Any, rp: Any, rv: Any,
                        ra: Any, yaw_ref: float, dt: float) -> tuple[float, float, float, Any, Any]:
     """``BacksteppingNtsmController.position_stage`` on controllers.py's state layout."""
-    C, EP, NP, AP = K[0], K[1], K[3], K[5]  # controllers.CompiledFtc.consts: the position stage's
+    C, EP, NP, AP, SCH = K[0], K[1], K[3], K[5], K[10]  # controllers.CompiledFtc.consts: the position stage's
     U1, phi_d, theta_d, x1d, x1d_dot, _ = ftc_position_stage(
-        C, EP, NP, AP, pos, vel, eta, er, bz, rp, rv, ra, yaw_ref, 0.0, eta[2], dt, S[0], S[1], S[4][0:3], S[5][0:3],
-        Z[0:3], Z[3:6], S[8][0:3], S[9][0:3], S[10][0:1], S[6][0:3], S[2], S[3], S[7][0:2], S[7][2:4], S[10][1:2])
+        C, EP, NP, AP, SCH, pos, vel, eta, er, bz, rp, rv, ra, yaw_ref, 0.0, eta[2], dt, S[0], S[1], S[4][0:3],
+        S[5][0:3], Z[0:3], Z[3:6], S[8][0:3], S[9][0:3], S[10][0:1], S[6][0:3], S[2], S[3], S[7][0:2], S[7][2:4],
+        S[10][1:2], S[10][2:3])
     return U1, phi_d, theta_d, x1d, x1d_dot
 
 

@@ -50,10 +50,11 @@ def ftc_kstep(K: Any, S: Any, Z: Any, applied: Any, pos: Any, vel: Any, eta: Any
               ra: Any, yaw_ref: float, dt: float, out: Any) -> None:
     """The FTC/NTSM behind the run kernel's controller interface (``applied``: the last step's
     realized input, None-like (NaN) on the first step: ``note_applied``)."""
-    C, EP, EA, NP, NA, AP, AA, J, F1, L = K
+    C, EP, EA, NP, NA, AP, AA, J, F1, L, SCH = K
     if applied[0] == applied[0]:  # not NaN
         S[2][0], S[2][1], S[2][2], S[2][3] = applied[0], applied[1], applied[2], applied[3]
-    ftc_step(C, EP, EA, NP, NA, AP, AA, J, F1, L, pos, vel, eta, er, bz, rp, rv, ra, yaw_ref, 0.0, dt, S, Z, out)
+    ftc_step(C, EP, EA, NP, NA, AP, AA, J, F1, L, SCH, pos, vel, eta, er, bz, rp, rv, ra, yaw_ref, 0.0, dt, S, Z,
+             out)
 
 
 @jit.law
