@@ -324,6 +324,22 @@ def test_the_tuned_rates_ftc_survives_the_feasible_rotor_faults_and_no_stuck_rot
     assert all(r["least_thrust_to_weight"] > 1.0 for r in stuck if r["thrust_to_weight"] >= 1.2)
 
 
+def test_on_the_rates_path_the_authority_schedule_keeps_vehicles_the_ftc_lost_without_it(tmp_path: Path) -> None:
+    """The first 80 vehicles runs on the rates path: ftc_rates_tuned (its schedule loaded by the share
+    of the rate demand MC_*RATE_MAX clips) survives 78, the same file with the schedule off 75
+    (loses 47, 51 and 75 besides 9 and 29; measured). Asserted: >= 77 against <= 76."""
+    text = (FP / "controllers" / "ftc_rates_tuned.toml").read_text()
+    assert "exponent = 2.0" in text
+    off = tmp_path / "rates_off.toml"
+    off.write_text(text.replace("exponent = 2.0", "exponent = 0.0").replace('name = "ftc_rates_tuned"',
+                                                                           'name = "rates_off"'))
+    spec = dataclasses.replace(load_spec(FP / "campaigns" / "vehicles.toml"),
+                               controllers_rates=(FP / "controllers" / "ftc_rates_tuned.toml", off))
+    s = run_campaign(spec, tmp_path / "v", CampaignOptions(80, 4, "rates", quiet=True))
+    assert s["feasible_runs"] == 80
+    assert s["controllers"]["ftc_rates_tuned"]["survived"] >= 77 and s["controllers"]["rates_off"]["survived"] <= 76
+
+
 def test_the_torque_ftc_survives_the_feasible_rotor_faults_and_more_vehicles_than_ftc_rotor(
         tmp_path: Path) -> None:
     """Issue #10's survival target on the torque path (the shipped specs fly the PX4-order allocation,

@@ -217,19 +217,38 @@ def test_hover_torque_authority_is_the_quad_x_lever_times_the_smaller_rotor_marg
     assert tx == pytest.approx(4 * 0.212132 * 4.905, rel=1e-6) and ty == pytest.approx(tx, rel=1e-9)
 
 
-def test_authority_scale_is_one_when_off_and_follows_the_decaying_peak_of_the_attitude_disturbance() -> None:
+def test_authority_scale_is_one_when_off_and_follows_the_decaying_peak_of_the_load() -> None:
+    """Torque path: the load is the roll/pitch attitude ESO disturbance over the authority A; rates
+    path: the rate stage's clipped share, given directly."""
     from companion.control.ftc_laws import authority_scale
 
     za = [[0.0, 0.0, 30.0], [0.0, 0.0, -50.0], [0.0, 0.0, 900.0]]  # yaw's is not roll/pitch: ignored
     env = [0.0]
-    assert authority_scale((0.0, 1.0, 0.2, 100.0), za, 0.001, env) == 1.0 and env == [0.0]
-    r = authority_scale((2.0, 1.0, 0.2, 100.0), za, 0.001, env)
-    assert env[0] == 50.0 and r == pytest.approx(0.25)  # (1 - 50/100)^2
+    assert authority_scale((0.0, 1.0, 0.2, 100.0), za, 0.001, env, -1.0) == 1.0 and env == [0.0]
+    r = authority_scale((2.0, 1.0, 0.2, 100.0), za, 0.001, env, -1.0)
+    assert env[0] == 0.5 and r == pytest.approx(0.25)  # (1 - 50/100)^2
     za[0][2] = za[1][2] = 0.0
-    r = authority_scale((2.0, 1.0, 0.2, 100.0), za, 1.0, env)  # one decay time later: 50/e
-    assert env[0] == pytest.approx(50.0 / math.e) and r == pytest.approx((1.0 - 0.5 / math.e) ** 2)
+    r = authority_scale((2.0, 1.0, 0.2, 100.0), za, 1.0, env, -1.0)  # one decay time later: 0.5/e
+    assert env[0] == pytest.approx(0.5 / math.e) and r == pytest.approx((1.0 - 0.5 / math.e) ** 2)
     za[0][2] = 500.0  # beyond the authority: the floor
-    assert authority_scale((2.0, 1.0, 0.2, 100.0), za, 0.001, env) == pytest.approx(0.04)
+    assert authority_scale((2.0, 1.0, 0.2, 100.0), za, 0.001, env, -1.0) == pytest.approx(0.04)
+    env = [0.0]  # the rates path's load replaces the ESO's
+    assert authority_scale((2.0, 1.0, 0.2, 100.0), za, 0.001, env, 0.3) == pytest.approx(0.49) and env == [0.3]
+
+
+def test_the_rate_load_is_the_share_of_the_roll_pitch_rate_demand_the_limits_clip() -> None:
+    from companion.control.rates import N_ATT, rates_attitude_command
+
+    A = [0.0] * N_ATT
+    lim = (2.0, 2.0, 2.0)
+    # c1 = 10 1/s on a 0.1 rad roll error: 1 rad/s asked, inside the limit: no load
+    rates_attitude_command((10.0, 10.0, 1.0), (0.0, 0.0, 0.0), 0.7, 0.0, lim, (0.1, 0.0, 0.0), (0.0, 0.0, 0.0),
+                           (0.0, 0.0, 0.0), 0.004, A)
+    assert A[10] == 0.0
+    # a 0.5 rad pitch error: 5 rad/s asked against 2: 60 % clipped
+    w = rates_attitude_command((10.0, 10.0, 1.0), (0.0, 0.0, 0.0), 0.7, 0.0, lim, (0.0, 0.5, 0.0), (0.0, 0.0, 0.0),
+                               (0.0, 0.0, 0.0), 0.004, A)
+    assert w[1] == pytest.approx(-2.0) and A[10] == pytest.approx(0.6)
 
 
 def test_authority_schedule_keys_are_checked_and_only_the_ftc_has_them(tmp_path: Path) -> None:

@@ -134,11 +134,12 @@ class BacksteppingNtsmController:
         return out
 
     def position_stage(
-        self, meas: Measurement, ref: Reference, dt: float
+        self, meas: Measurement, ref: Reference, dt: float, rate_load: float = -1.0
     ) -> tuple[float, float, float, tuple[float, float, float], tuple[float, float, float],
                tuple[float, float, float]]:
         """Steps 1-3 of spec 2.5: position ESO, NTSM and adaptation -> U1 [N] and the filtered
-        desired attitude (x1d, x1d_dot, x1d_ddot). Also the position stage of the rates cascade.
+        desired attitude (x1d, x1d_dot, x1d_ddot). Also the position stage of the rates cascade,
+        which gives ``rate_load`` (the authority schedule's load; < 0: the attitude ESO's).
         The laws: ftc_laws.ftc_position_stage."""
         return ftc_position_stage(
             self._C, self._eso_p, self._ntsm_p, self._ad_p, self._sch, meas.position_m, meas.velocity_m_s,
@@ -146,7 +147,7 @@ class BacksteppingNtsmController:
             ref.acceleration_m_s2, ref.yaw_rad, ref.yaw_rate_rad_s, meas.euler_rad[2], dt, self.rho_hat,
             self.b_hat, self.rho_p, self.b_p, self.eso_position, self.eso_attitude, self.ta_z1, self.ta_z2,
             self._dT, self.s_position, self.applied, self.produced, self._xi, self._xi_dot, self._started,
-            self._env)
+            self._env, rate_load)
 
     def attitude_stage(self, meas: Measurement, x1d: tuple[float, float, float],
                        x1d_dot: tuple[float, float, float], x1d_ddot: tuple[float, float, float],

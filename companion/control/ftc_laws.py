@@ -30,11 +30,12 @@ V3 = tuple[float, float, float]
 def ftc_position_stage(C: Any, EP: Any, NP: Any, AP: Any, SCH: Any, pos: Any, vel: Any, eta: Any, x2: Any,
                        bz: Any, rp: Any, rv: Any, ra: Any, yaw_ref: float, yaw_rate_ref: float, yaw_meas: float,
                        dt: float, rho: Any, bh: Any, rho_p: Any, b_p: Any, zp: Any, za: Any, z1: Any, z2: Any, dT: Any,
-                       sp: Any, applied: Any, produced: Any, xi: Any, xid: Any, started: Any, env: Any
-                       ) -> tuple[float, float, float, V3, V3, V3]:
+                       sp: Any, applied: Any, produced: Any, xi: Any, xid: Any, started: Any, env: Any,
+                       rate_load: float) -> tuple[float, float, float, V3, V3, V3]:
     """Steps 1-3 of spec 2.5: position ESO, NTSM and adaptation -> U1 [N], (phi_d, theta_d) and the
-    filtered desired attitude (x1d, x1d_dot, x1d_ddot). ``SCH``/``env``: the authority schedule's
-    constants and envelope state (``authority_scale``)."""
+    filtered desired attitude (x1d, x1d_dot, x1d_ddot). ``SCH``/``env``/``rate_load``: the authority
+    schedule's constants, envelope state and (rates path; < 0 on the torque path) load
+    (``authority_scale``)."""
     m, g, tilt_max, wf, wf2, two_zw, zeta_f, tau_act, yaw_meas_on, use_eso, adaptive, thrust_axis, varA = C
     first = started[0] == 0.0
     if first:
@@ -65,7 +66,7 @@ def ftc_position_stage(C: Any, EP: Any, NP: Any, AP: Any, SCH: Any, pos: Any, ve
                 model -= g
             eso_step(z, z[0] - pos[i], model, dt, k1[i], k2[i], k3[i], z1e, z2e, v, v1, v2)
     # 2. position NTSM -> u_p, its feedback scaled by the authority schedule (1 when off)
-    r = authority_scale(SCH, za, dt, env)
+    r = authority_scale(SCH, za, dt, env, rate_load)
     up0, up1, up2 = 0.0, 0.0, 0.0
     N0, N1, N2 = 0.0, 0.0, 0.0
     eso_on = use_eso and not thrust_axis
@@ -110,20 +111,27 @@ def ftc_position_stage(C: Any, EP: Any, NP: Any, AP: Any, SCH: Any, pos: Any, ve
 
 
 @law
-def authority_scale(SCH: Any, za: Any, dt: float, env: Any) -> float:
+def authority_scale(SCH: Any, za: Any, dt: float, env: Any, rate_load: float) -> float:
     """The authority schedule's factor in (0, 1] on the position stage (ours; gains.AuthoritySchedule):
-    max(min_scale, 1 - E / A)^k with E [rad/s^2] the peak of |z3| of the roll and pitch attitude ESO,
-    decaying with envelope_time_s, and A [rad/s^2] the roll/pitch authority at hover. A heavy arm
-    whose moment takes most of the torque leaves little to tilt with: the position stage then
-    asks for less (slower, smaller tilts) instead of tilts the rotors cannot brake. ``env`` (E) is
-    updated in place. SCH = (k, envelope time [s], min_scale, A); k = 0: 1, E untouched."""
+    max(min_scale, 1 - E)^k with E the decaying peak (envelope_time_s) of the load, the share of the
+    vehicle's roll/pitch authority that is already taken:
+    - torque path (``rate_load`` < 0): |z3| of the roll and pitch attitude ESO [rad/s^2] over A, the
+      roll/pitch authority at hover [rad/s^2];
+    - rates path (``rate_load`` >= 0, from the rates stage): the share of the roll/pitch rate demand
+      that MC_*RATE_MAX clips away, max(0, 1 - 1/q) with q the demand over the limit.
+    A heavy arm whose moment takes most of the torque leaves little to tilt with: the position stage
+    then asks for less (slower, smaller tilts) instead of tilts the rotors cannot brake. ``env`` (E)
+    is updated in place. SCH = (k, envelope time [s], min_scale, A); k = 0: 1, E untouched."""
     k, tau, rmin, authority = SCH[0], SCH[1], SCH[2], SCH[3]
     if k == 0.0:
         return 1.0
-    d = max(abs(za[0][2]), abs(za[1][2]))
+    if rate_load >= 0.0:
+        load = rate_load
+    else:
+        load = max(abs(za[0][2]), abs(za[1][2])) / authority
     decayed = env[0] * math.exp(-dt / tau)
-    env[0] = d if d > decayed else decayed
-    x = 1.0 - env[0] / authority
+    env[0] = load if load > decayed else decayed
+    x = 1.0 - env[0]
     return (x if x > rmin else rmin) ** k
 
 

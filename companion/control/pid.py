@@ -92,10 +92,11 @@ class PidController:
         return ControlOutput(U1, (tx, ty, ua[2]), (phi_d, theta_d, ref.yaw_rad))
 
     def position_stage(
-        self, meas: Measurement, ref: Reference, dt: float
+        self, meas: Measurement, ref: Reference, dt: float, rate_load: float = -1.0
     ) -> tuple[float, float, float, tuple[float, float, float], tuple[float, float, float],
                tuple[float, float, float]]:
-        """Position PID -> U1 [N] and the filtered desired attitude (x1d, x1d_dot, x1d_ddot)."""
+        """Position PID -> U1 [N] and the filtered desired attitude (x1d, x1d_dot, x1d_ddot).
+        ``rate_load`` (the FTC's authority schedule) is not used: the PID has no schedule."""
         gn = self.gains
         return pid_position_stage(self._K, gn.kp_position, gn.kd_position, gn.ki_position, meas.position_m,
                                   meas.velocity_m_s, meas.euler_rad[2], meas.body_z, ref.position_m, ref.velocity_m_s,

@@ -107,7 +107,8 @@ class RatesCascade:
         vals = (*meas.position_m, *meas.velocity_m_s, *meas.euler_rad, *meas.euler_rates_rad_s)
         if not all(math.isfinite(v) for v in vals) or not dt > 0.0:
             return None
-        U1, phi_d, theta_d, x1d, x1d_dot, _ = self.ctrl.position_stage(meas, ref, dt)
+        # the last command's clipped share of the rate demand: the FTC's authority schedule load
+        U1, phi_d, theta_d, x1d, x1d_dot, _ = self.ctrl.position_stage(meas, ref, dt, self.att[10])
         g = self.gains
         omega = rates_attitude_command(g.c1, g.k1, g.lam, g.eso_bandwidth_rad_s, g.rate_max_rad_s, meas.euler_rad,
                                        x1d, x1d_dot, dt, self.att)
@@ -116,7 +117,7 @@ class RatesCascade:
         return RatesSetpoint(thrust_norm, omega, U1, (phi_d, theta_d, ref.yaw_rad))
 
 
-N_ATT = 10  # rates_attitude_command's state: z (3 x 2), omega_sp (3), started
+N_ATT = 11  # rates_attitude_command's state: z (3 x 2), omega_sp (3), started, rate load
 
 
 @law
@@ -130,7 +131,8 @@ def rates_attitude_command(c1: Any, k1: Any, lam: float, wo: float, rate_max: An
                            dt: float, A: Any) -> tuple[float, float, float]:
     """The module docstring's kinematic attitude stage: the body-rate setpoint [rad/s] for the
     desired attitude x1d [rad] and its rate, with the ESO on eta_dot = W(eta) omega_sp(previous) + d
-    (``wo`` [rad/s], 0: off); ``A``: its state (``N_ATT``), updated in place."""
+    (``wo`` [rad/s], 0: off); ``A``: its state (``N_ATT``), updated in place; A[10]: the share of
+    the roll/pitch rate demand the rate limits clipped (the FTC's authority schedule load)."""
     if A[9] == 0.0:
         for i in range(3):
             A[2 * i], A[2 * i + 1] = eta[i], 0.0
@@ -143,6 +145,9 @@ def rates_attitude_command(c1: Any, k1: Any, lam: float, wo: float, rate_max: An
     rm = rate_max
     omega = (max(-rm[0], min(rm[0], w[0])), max(-rm[1], min(rm[1], w[1])), max(-rm[2], min(rm[2], w[2])))
     A[6], A[7], A[8] = omega[0], omega[1], omega[2]
+    # the rate load: the share of the roll/pitch rate demand the limits clip away, max(0, 1 - 1/q)
+    q = max(abs(w[0]) / rm[0], abs(w[1]) / rm[1])
+    A[10] = 1.0 - 1.0 / q if q > 1.0 else 0.0
     return omega
 
 

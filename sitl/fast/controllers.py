@@ -31,7 +31,7 @@ def ftc_step(C: Any, EP: Any, EA: Any, NP: Any, NA: Any, AP: Any, AA: Any, J: An
     U1, phi_d, theta_d, x1d, x1d_dot, x1d_ddot = ftc_position_stage(
         C, EP, NP, AP, SCH, pos, vel, eta, x2, bz, rp, rv, ra, yaw_ref, yaw_rate_ref, eta[2], dt, rho, bh,
         S[4][0:3], S[5][0:3], Z[0:3], Z[3:6], S[8][0:3], S[9][0:3], S[10][0:1], S[6][0:3], applied, produced,
-        S[7][0:2], S[7][2:4], S[10][1:2], S[10][2:3])
+        S[7][0:2], S[7][2:4], S[10][1:2], S[10][2:3], -1.0)
     ua = ftc_attitude_stage(C, EA, NA, AA, J, F1, eta, x2, x1d, x1d_dot, x1d_ddot, dt, rho, bh, Z[3:6],
                             S[11][0:3], applied, produced)
     U1, tx, ty = limit_roll_pitch_first(L, U1, ua[0], ua[1])

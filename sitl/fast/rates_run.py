@@ -51,13 +51,13 @@ FALLBACK = 99  # metrics[10]: the kernel met what only the scalar engine flies
 
 @jit.law
 def ftc_position_kstep(K: Any, S: Any, Z: Any, pos: Any, vel: Any, eta: Any, er: Any, bz: Any, rp: Any, rv: Any,
-                       ra: Any, yaw_ref: float, dt: float) -> tuple[float, float, float, Any, Any]:
+                       ra: Any, yaw_ref: float, dt: float, rate_load: float) -> tuple[float, float, float, Any, Any]:
     """``BacksteppingNtsmController.position_stage`` on controllers.py's state layout."""
     C, EP, NP, AP, SCH = K[0], K[1], K[3], K[5], K[10]  # controllers.CompiledFtc.consts: the position stage's
     U1, phi_d, theta_d, x1d, x1d_dot, _ = ftc_position_stage(
         C, EP, NP, AP, SCH, pos, vel, eta, er, bz, rp, rv, ra, yaw_ref, 0.0, eta[2], dt, S[0], S[1], S[4][0:3],
         S[5][0:3], Z[0:3], Z[3:6], S[8][0:3], S[9][0:3], S[10][0:1], S[6][0:3], S[2], S[3], S[7][0:2], S[7][2:4],
-        S[10][1:2], S[10][2:3])
+        S[10][1:2], S[10][2:3], rate_load)
     return U1, phi_d, theta_d, x1d, x1d_dot
 
 
@@ -75,8 +75,8 @@ def ftc_take_estimate(S: Any, rho1: float) -> None:
 
 @jit.law
 def pid_position_kstep(K: Any, S: Any, Z: Any, pos: Any, vel: Any, eta: Any, er: Any, bz: Any, rp: Any, rv: Any,
-                       ra: Any, yaw_ref: float, dt: float) -> tuple[float, float, float, Any, Any]:
-    """``PidController.position_stage`` on torque_run.py's PID state layout."""
+                       ra: Any, yaw_ref: float, dt: float, rate_load: float) -> tuple[float, float, float, Any, Any]:
+    """``PidController.position_stage`` on torque_run.py's PID state layout (``rate_load`` unused)."""
     Kc, kpp, kdp, kip = K[0], K[1], K[2], K[3]
     U1, phi_d, theta_d, x1d, x1d_dot, _ = pid_position_stage(Kc, kpp, kdp, kip, pos, vel, eta[2], bz, rp, rv, ra,
                                                              yaw_ref, 0.0, dt, S[0], S[2][0:2], S[2][2:4], S[3])
@@ -151,7 +151,7 @@ def cascade_frame(pos_step: Any, note_thrust: Any, take_estimate: Any, K: Any, S
     rp, rv, ra = helix_reference(t, H[0], H[1], H[2], H[3], H[4], H[5], H[6], H[7])
     eta = (roll, pitch, yaw)
     U1, _, _, x1d, x1d_dot = pos_step(K, S, Z, (s[0], s[1], s[2]), (s[3], s[4], s[5]), eta, er, bz, rp, rv, ra,
-                                      yaw_ref, frame_dt)
+                                      yaw_ref, frame_dt, A[10])
     omega = rates_attitude_command((st[0], st[1], st[2]), (st[3], st[4], st[5]), st[6], st[7], (st[8], st[9], st[10]),
                                    eta, x1d, x1d_dot, frame_dt, A)
     tn = thrust_norm_for(U1, st[11])
