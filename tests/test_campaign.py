@@ -12,6 +12,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -324,20 +325,29 @@ def test_the_tuned_rates_ftc_survives_the_feasible_rotor_faults_and_no_stuck_rot
     assert all(r["least_thrust_to_weight"] > 1.0 for r in stuck if r["thrust_to_weight"] >= 1.2)
 
 
+def _with_schedule_off(tmp_path: Path, gains: str, campaign: str, path: str) -> tuple[Any, str]:
+    """The campaign flying the shipped ``gains`` file and a copy of it with the authority schedule
+    off (exponent 0, named ``<gains>_off``) on ``path``; returns (spec, the copy's name)."""
+    text = (FP / "controllers" / f"{gains}.toml").read_text()
+    assert "exponent = 2.0" in text
+    off = tmp_path / f"{gains}_off.toml"
+    off.write_text(text.replace("exponent = 2.0", "exponent = 0.0").replace(f'name = "{gains}"',
+                                                                           f'name = "{gains}_off"'))
+    pair = (FP / "controllers" / f"{gains}.toml", off)
+    spec = load_spec(FP / "campaigns" / f"{campaign}.toml")
+    spec = dataclasses.replace(spec, controllers_rates=pair) if path == "rates" else \
+        dataclasses.replace(spec, controllers=pair)
+    return spec, f"{gains}_off"
+
+
 def test_on_the_rates_path_the_authority_schedule_keeps_vehicles_the_ftc_lost_without_it(tmp_path: Path) -> None:
     """The first 80 vehicles runs on the rates path: ftc_rates_tuned (its schedule loaded by the share
     of the rate demand MC_*RATE_MAX clips) survives 78, the same file with the schedule off 75
     (loses 47, 51 and 75 besides 9 and 29; measured). Asserted: >= 77 against <= 76."""
-    text = (FP / "controllers" / "ftc_rates_tuned.toml").read_text()
-    assert "exponent = 2.0" in text
-    off = tmp_path / "rates_off.toml"
-    off.write_text(text.replace("exponent = 2.0", "exponent = 0.0").replace('name = "ftc_rates_tuned"',
-                                                                           'name = "rates_off"'))
-    spec = dataclasses.replace(load_spec(FP / "campaigns" / "vehicles.toml"),
-                               controllers_rates=(FP / "controllers" / "ftc_rates_tuned.toml", off))
+    spec, off = _with_schedule_off(tmp_path, "ftc_rates_tuned", "vehicles", "rates")
     s = run_campaign(spec, tmp_path / "v", CampaignOptions(80, 4, "rates", quiet=True))
     assert s["feasible_runs"] == 80
-    assert s["controllers"]["ftc_rates_tuned"]["survived"] >= 77 and s["controllers"]["rates_off"]["survived"] <= 76
+    assert s["controllers"]["ftc_rates_tuned"]["survived"] >= 77 and s["controllers"][off]["survived"] <= 76
 
 
 def test_the_torque_ftc_survives_the_feasible_rotor_faults_and_more_vehicles_than_ftc_rotor(
@@ -362,18 +372,12 @@ def test_the_authority_schedule_keeps_the_heavy_arm_no_fault_flights_the_ftc_los
     """The first 140 nofault runs (torque path): ftc_rotor_jc survives all 140; the same file with the
     schedule off (exponent 0) loses runs 5, 54, 106 and 135, heavy long links (x1.7-2.3, x1.3-1.4)
     swinging about 1 rad at 1.4 Hz (measured). Asserted: >= 139 against <= 137."""
-    text = (FP / "controllers" / "ftc_rotor_jc.toml").read_text()
-    assert "exponent = 2.0" in text
-    off = tmp_path / "jc_off.toml"
-    off.write_text(text.replace("exponent = 2.0", "exponent = 0.0").replace('name = "ftc_rotor_jc"',
-                                                                           'name = "jc_off"'))
-    spec = dataclasses.replace(load_spec(FP / "campaigns" / "nofault.toml"),
-                               controllers=(FP / "controllers" / "ftc_rotor_jc.toml", off))
+    spec, off = _with_schedule_off(tmp_path, "ftc_rotor_jc", "nofault", "torque")
     s = run_campaign(spec, tmp_path / "nf", CampaignOptions(140, 3, "torque", quiet=True))
     assert s["feasible_runs"] == 140
-    assert s["controllers"]["ftc_rotor_jc"]["survived"] >= 139 and s["controllers"]["jc_off"]["survived"] <= 137
+    assert s["controllers"]["ftc_rotor_jc"]["survived"] >= 139 and s["controllers"][off]["survived"] <= 137
     lost = sorted(r["run"] for r in read_records(tmp_path / "nf" / "runs.jsonl")
-                  if r["controller"] == "jc_off" and not r["survived"])
+                  if r["controller"] == off and not r["survived"])
     assert set(lost) <= {5, 54, 106, 135}
 
 
