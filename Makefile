@@ -52,9 +52,9 @@ NTSM_POS := --grid position.b1=4,8,15,30 --grid position.b2=1,2,4,8
 # every torque-path candidate keeps its own command inside the rotors' limits (roll/pitch as one vector)
 TSET := --set limits.output_saturation=roll_pitch_first
 # the FTC's position stage softened while the arm takes the roll/pitch authority (its attitude ESO's
-# estimate, which the PID and NTSM lack): exponent 2 of the three flown on vehicles (README). The
-# rates-path FTC ships the schedule on top of its search's winner: the same search with it set picks
-# c1_fraction 0.4, b1 20, which loses rotor_faults (0.987) and vehicles (0.935) (README)
+# estimate, which the PID and NTSM lack): exponent 2 of the three flown on vehicles (README). On the
+# rates path the FTC and the PID ship the schedule on top of their searches' winners: the FTC's search
+# with it set picks c1_fraction 0.4, b1 20, which loses rotor_faults (0.987) and vehicles (0.935)
 FTC_SCHED := --set position.authority_schedule.exponent=2 --set position.authority_schedule.envelope_time_s=1 \
   --set position.authority_schedule.min_scale=0.2
 tune: tune-rates tune-torque

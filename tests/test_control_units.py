@@ -251,7 +251,20 @@ def test_the_rate_load_is_the_share_of_the_roll_pitch_rate_demand_the_limits_cli
     assert w[1] == pytest.approx(-2.0) and A[10] == pytest.approx(0.6)
 
 
-def test_authority_schedule_keys_are_checked_and_only_the_ftc_has_them(tmp_path: Path) -> None:
+def test_the_pids_schedule_scales_its_position_feedback_by_the_rates_load_only(vehicle: VehicleModel) -> None:
+    """pid_rates_tuned's schedule (k 2): a rate load of 0.5 scales the horizontal force of a 0.1 m
+    error by (1 - 0.5)^2 = 0.25, so the desired tilt by about that; without a load (the torque path's
+    -1) the PID is as before."""
+    g = load_gains(CONTROLLERS_DIR / "pid_rates_tuned.toml")
+    tilts = []
+    for load in (-1.0, 0.5):
+        ctrl = make_controller(g, vehicle)
+        m = measure(0.0, (0.1, 0.0, 0.0), (0.0, 0.0, 0.0), euler_to_quat(0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        tilts.append(ctrl.position_stage(m, Hover((0.0, 0.0, 0.0))(0.0), 4e-3, load)[2])
+    assert tilts[0] < -0.01 and tilts[1] / tilts[0] == pytest.approx(0.25, rel=0.02)
+
+
+def test_authority_schedule_keys_are_checked_and_the_ntsm_has_none(tmp_path: Path) -> None:
     p = tmp_path / "g.toml"
     text = (CONTROLLERS_DIR / "ftc_rotor_jc.toml").read_text()
     p.write_text(text.replace("min_scale = 0.2", "min_scale = 0.0"))

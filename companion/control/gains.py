@@ -159,6 +159,8 @@ class PidGains:
     attitude_shape: LoopShape | None = None
     derived_for: str | None = None
     output_saturation: str = "mixer"  # as FtcGains.output_saturation
+    # as FtcGains'; the PID has no attitude ESO, so only the rates path's load drives it
+    authority_schedule: AuthoritySchedule = AuthoritySchedule()
 
     @property
     def needs_vehicle(self) -> bool:
@@ -255,14 +257,15 @@ def _rates(root: Table) -> RatesStage | None:
     return RatesStage(_v3(rt, "c1", positive=True, hi=40.0), k1)
 
 
-def _pid_loop(t: Table) -> tuple[V3, V3, V3, LoopShape | None]:
-    """kp/kd/ki as written (force or torque per unit error), or the loop's shape (derive.py)."""
+def _pid_loop(t: Table, extra: tuple[str, ...] = ()) -> tuple[V3, V3, V3, LoopShape | None]:
+    """kp/kd/ki as written (force or torque per unit error), or the loop's shape (derive.py);
+    ``extra``: further keys the table may hold (read elsewhere)."""
     if t.has("omega_n_rad_s") or t.has("zeta") or t.has("ki_per_s3"):
-        t.unknown_keys(["omega_n_rad_s", "zeta", "ki_per_s3"])
+        t.unknown_keys(["omega_n_rad_s", "zeta", "ki_per_s3", *extra])
         shape = LoopShape(_v3(t, "omega_n_rad_s", positive=True), _v3(t, "zeta", positive=True),
                           _v3(t, "ki_per_s3", 0.0, nonnegative=True))
         return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), shape
-    t.unknown_keys(["kp", "kd", "ki"])
+    t.unknown_keys(["kp", "kd", "ki", *extra])
     return _v3(t, "kp", positive=True), _v3(t, "kd", positive=True), _v3(t, "ki", nonnegative=True), None
 
 
@@ -290,11 +293,12 @@ def load_gains(path: str | Path) -> Gains:
     wf, zf, tilt, ext_yaw, out_sat = _common(root)
     if kind == "pid":
         root.unknown_keys(["controller", "command_filter", "limits", "position", "attitude", "rates"])
-        pkp, pkd, pki, pshape = _pid_loop(root.table("position"))
+        pt = root.table("position")
+        pkp, pkd, pki, pshape = _pid_loop(pt, ("authority_schedule",))
         akp, akd, aki, ashape = _pid_loop(root.table("attitude"))
         return PidGains(name, str(path), pkp, pkd, pki, akp, akd, aki, wf, zf, tilt, extraction_yaw=ext_yaw,
                         rates=_rates(root), position_shape=pshape, attitude_shape=ashape,
-                        output_saturation=out_sat)
+                        output_saturation=out_sat, authority_schedule=_authority_schedule(pt))
     root.unknown_keys(["controller", "command_filter", "limits", "position", "attitude", "rates"])
     pt, at = root.table("position"), root.table("attitude")
     sections = ["gamma", "mu", "lambda", "b1", "b2"]

@@ -32,12 +32,14 @@ from companion.control.common import (
     extract_thrust_attitude,
     wrap_pi,
 )
+from companion.control.ftc_laws import authority_scale
 from companion.control.gains import PidGains
 from companion.jit import law
 from companion.trajectory import Reference
 from companion.vehicle import VehicleModel
 
 INT_LIM_FRACTION = 0.3  # PX4's MC_RR_INT_LIM / MC_PR_INT_LIM / MC_YR_INT_LIM default
+NO_ESO = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))  # authority_scale's ESO slot: the PID has none
 
 
 class PidController:
@@ -61,6 +63,9 @@ class PidController:
         self._K = self._constants()
         # [limits] output_saturation: the command kept inside the rotors' limits (allocation.py)
         self._L = output_limit_constants(vehicle, gains.output_saturation == "roll_pitch_first")
+        # [position.authority_schedule] (k, envelope time [s], min scale, unused): the rates path's load
+        sch = gains.authority_schedule
+        self._sch = (sch.exponent, sch.envelope_time_s, sch.min_scale, 1.0)
         self.reset()
 
     def reset(self) -> None:
@@ -69,6 +74,7 @@ class PidController:
         self._xi = [0.0, 0.0]
         self._xi_dot = [0.0, 0.0]
         self._filter_started = [0.0]  # 1 once the command filter started from the first measurement
+        self._env = [0.0]  # the authority schedule's envelope (rates path)
         # estimates a logger may ask every controller for: PID has none
         self.rho_hat = [1.0, 1.0, 1.0, 1.0]
         self.b_hat = [0.0, 0.0, 0.0, 0.0]
@@ -96,26 +102,31 @@ class PidController:
     ) -> tuple[float, float, float, tuple[float, float, float], tuple[float, float, float],
                tuple[float, float, float]]:
         """Position PID -> U1 [N] and the filtered desired attitude (x1d, x1d_dot, x1d_ddot).
-        ``rate_load`` (the FTC's authority schedule) is not used: the PID has no schedule."""
+        ``rate_load``: the rates cascade's load for the authority schedule (< 0, the torque path:
+        the PID has no disturbance estimate, the schedule stays at 1)."""
         gn = self.gains
-        return pid_position_stage(self._K, gn.kp_position, gn.kd_position, gn.ki_position, meas.position_m,
-                                  meas.velocity_m_s, meas.euler_rad[2], meas.body_z, ref.position_m, ref.velocity_m_s,
-                                  ref.acceleration_m_s2, ref.yaw_rad, ref.yaw_rate_rad_s, dt, self.int_position,
-                                  self._xi, self._xi_dot, self._filter_started)
+        return pid_position_stage(self._K, gn.kp_position, gn.kd_position, gn.ki_position, self._sch,
+                                  meas.position_m, meas.velocity_m_s, meas.euler_rad[2], meas.body_z, ref.position_m,
+                                  ref.velocity_m_s, ref.acceleration_m_s2, ref.yaw_rad, ref.yaw_rate_rad_s, dt,
+                                  self.int_position, self._xi, self._xi_dot, self._filter_started, self._env,
+                                  rate_load)
 
 
 @law
-def pid_position_stage(K: Any, kp: Any, kd: Any, ki: Any, pos: Any, vel: Any, yaw_meas: float, bz: Any, rp: Any,
-                       rv: Any, ra: Any, yaw_ref: float, yaw_rate_ref: float, dt: float, ip: Any, xi: Any, xid: Any,
-                       started: Any) -> tuple[float, float, float, tuple[float, float, float],
-                                              tuple[float, float, float], tuple[float, float, float]]:
+def pid_position_stage(K: Any, kp: Any, kd: Any, ki: Any, SCH: Any, pos: Any, vel: Any, yaw_meas: float, bz: Any,
+                       rp: Any, rv: Any, ra: Any, yaw_ref: float, yaw_rate_ref: float, dt: float, ip: Any, xi: Any,
+                       xid: Any, started: Any, env: Any, rate_load: float
+                       ) -> tuple[float, float, float, tuple[float, float, float],
+                                  tuple[float, float, float], tuple[float, float, float]]:
     """Position PID with gravity and reference feed-forward -> U1 [N], (phi_d, theta_d), and the
     command-filtered attitude; the integrators are updated in place (``pid_integrate_position``)."""
     m, g, tilt_max, tan_tilt, max_thrust, wf, wf2, two_zw, zeta, yaw_meas_on = K
     e0, e1, e2 = rp[0] - pos[0], rp[1] - pos[1], rp[2] - pos[2]
-    up0 = m * ra[0] + kp[0] * e0 + kd[0] * (rv[0] - vel[0]) + ki[0] * ip[0]
-    up1 = m * ra[1] + kp[1] * e1 + kd[1] * (rv[1] - vel[1]) + ki[1] * ip[1]
-    up2 = m * ra[2] + kp[2] * e2 + kd[2] * (rv[2] - vel[2]) + ki[2] * ip[2]
+    # the authority schedule on the feedback (as the FTC's; only the rates path gives a load)
+    r = authority_scale(SCH, NO_ESO, dt, env, rate_load) if rate_load >= 0.0 else 1.0
+    up0 = m * ra[0] + r * (kp[0] * e0 + kd[0] * (rv[0] - vel[0]) + ki[0] * ip[0])
+    up1 = m * ra[1] + r * (kp[1] * e1 + kd[1] * (rv[1] - vel[1]) + ki[1] * ip[1])
+    up2 = m * ra[2] + r * (kp[2] * e2 + kd[2] * (rv[2] - vel[2]) + ki[2] * ip[2])
     up2 += m * g
     yaw_x = yaw_meas if yaw_meas_on > 0.5 else yaw_ref
     upz_min = 0.1 * m * g

@@ -76,10 +76,11 @@ def ftc_take_estimate(S: Any, rho1: float) -> None:
 @jit.law
 def pid_position_kstep(K: Any, S: Any, Z: Any, pos: Any, vel: Any, eta: Any, er: Any, bz: Any, rp: Any, rv: Any,
                        ra: Any, yaw_ref: float, dt: float, rate_load: float) -> tuple[float, float, float, Any, Any]:
-    """``PidController.position_stage`` on torque_run.py's PID state layout (``rate_load`` unused)."""
-    Kc, kpp, kdp, kip = K[0], K[1], K[2], K[3]
-    U1, phi_d, theta_d, x1d, x1d_dot, _ = pid_position_stage(Kc, kpp, kdp, kip, pos, vel, eta[2], bz, rp, rv, ra,
-                                                             yaw_ref, 0.0, dt, S[0], S[2][0:2], S[2][2:4], S[3])
+    """``PidController.position_stage`` on torque_run.py's PID state layout."""
+    Kc, kpp, kdp, kip, SCH = K[0], K[1], K[2], K[3], K[9]
+    U1, phi_d, theta_d, x1d, x1d_dot, _ = pid_position_stage(Kc, kpp, kdp, kip, SCH, pos, vel, eta[2], bz, rp, rv,
+                                                             ra, yaw_ref, 0.0, dt, S[0], S[2][0:2], S[2][2:4], S[3],
+                                                             S[3][1:2], rate_load)
     return U1, phi_d, theta_d, x1d, x1d_dot
 
 

@@ -61,10 +61,11 @@ def ftc_kstep(K: Any, S: Any, Z: Any, applied: Any, pos: Any, vel: Any, eta: Any
 def pid_kstep(K: Any, S: Any, Z: Any, applied: Any, pos: Any, vel: Any, eta: Any, er: Any, bz: Any, rp: Any, rv: Any,
               ra: Any, yaw_ref: float, dt: float, out: Any) -> None:
     """The PID behind the run kernel's controller interface. ``S`` rows: position integrators,
-    attitude integrators, xi|xi_dot, [started]."""
-    Kc, kpp, kdp, kip, kpa, kda, kia, int_max, L = K
-    U1, phi_d, theta_d, x1d, x1d_dot, _ = pid_position_stage(Kc, kpp, kdp, kip, pos, vel, eta[2], bz, rp, rv, ra,
-                                                             yaw_ref, 0.0, dt, S[0], S[2][0:2], S[2][2:4], S[3])
+    attitude integrators, xi|xi_dot, [started, authority envelope]."""
+    Kc, kpp, kdp, kip, kpa, kda, kia, int_max, L, SCH = K
+    U1, phi_d, theta_d, x1d, x1d_dot, _ = pid_position_stage(Kc, kpp, kdp, kip, SCH, pos, vel, eta[2], bz, rp, rv,
+                                                             ra, yaw_ref, 0.0, dt, S[0], S[2][0:2], S[2][2:4], S[3],
+                                                             S[3][1:2], -1.0)
     ua = pid_attitude(kpa, kda, kia, int_max, eta, er, x1d, x1d_dot, dt, S[1])
     U1, tx, ty = limit_roll_pitch_first(L, U1, ua[0], ua[1])
     out[0], out[1], out[2], out[3], out[4], out[5] = U1, tx, ty, ua[2], phi_d, theta_d
@@ -210,7 +211,7 @@ def controller_arrays(controller: Any, motor_time_constant_s: float | None) -> t
         K = (controller._K, *(tuple(float(x) for x in v) for v in (gn.kp_position, gn.kd_position, gn.ki_position,
                                                                  gn.kp_attitude, gn.kd_attitude, gn.ki_attitude,
                                                                  controller.int_attitude_max)),
-             tuple(float(x) for x in controller._L))
+             tuple(float(x) for x in controller._L), tuple(float(x) for x in controller._sch))
         return "pid", K, np.zeros((4, 4)), np.zeros((1, 1)), False
     raise ValueError(f"the fast engine flies the FTC, NTSM and PID, not {type(controller).__name__}")
 
