@@ -107,7 +107,7 @@ class BacksteppingNtsmController:
         self._xi = [0.0, 0.0]
         self._xi_dot = [0.0, 0.0]
         self._started = [0.0]  # 1: started (the ESOs and the command filter start from the first measurement)
-        self._env = [0.0]  # the authority schedule's disturbance envelope [rad/s^2]
+        self._env = [0.0]  # the authority schedule's load envelope (a share of the authority, 0..)
 
     def note_applied(self, u: tuple[float, float, float, float] | list[float]) -> None:
         """The input actually applied after saturation/allocation (fed to the ESOs, spec 5.2.3)."""

@@ -89,10 +89,11 @@ class EsoGains:
 
 @dataclass(frozen=True)
 class AuthoritySchedule:
-    """``[position.authority_schedule]`` (ours, torque path): the position stage's feedback and its
-    horizontal ESO compensation scaled by max(min_scale, 1 - E / A)^exponent, E the decaying peak of
-    the attitude ESO's roll/pitch disturbance [rad/s^2], A the roll/pitch authority at hover
-    [rad/s^2] from the vehicle (ftc_laws.authority_scale). exponent 0: off (the paper's)."""
+    """``[position.authority_schedule]`` (ours): the position stage's feedback (and the FTC's
+    horizontal ESO compensation) scaled by max(min_scale, 1 - E)^exponent, E the decaying peak of the
+    load: on the torque path the FTC's attitude ESO roll/pitch disturbance over the vehicle's hover
+    authority, on the rates path the share of the rate demand MC_*RATE_MAX clips (the FTC and the
+    PID; ftc_laws.authority_scale). exponent 0: off (the paper's)."""
 
     exponent: float = 0.0
     envelope_time_s: float = 1.0  # the peak's decay time constant [s]
