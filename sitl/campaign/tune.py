@@ -42,6 +42,11 @@ class TuneError(ValueError):
     """A grid that cannot be searched (a key the gain file lacks, a value that is not a number)."""
 
 
+def _number_or_list(v: str) -> float | list[float]:
+    """A grid or --set value: a number, or a list written ``[a;b;c]`` (ValueError otherwise)."""
+    return [float(x) for x in v.strip("[]").split(";")] if v.startswith("[") else float(v)
+
+
 def parse_grid(items: Sequence[str]) -> dict[str, list[Any]]:
     """``KEY=v1,v2,...`` items (dotted gain-file keys) -> {key: values}. A list value is written
     ``[a;b;c]`` (semicolons inside the brackets)."""
@@ -53,7 +58,7 @@ def parse_grid(items: Sequence[str]) -> dict[str, list[Any]]:
         out: list[Any] = []
         for v in vals.split(","):
             try:
-                out.append([float(x) for x in v.strip("[]").split(";")] if v.startswith("[") else float(v))
+                out.append(_number_or_list(v))
             except ValueError:
                 raise TuneError(f"--grid {key}: {v!r} is not a number (or [a;b;c])") from None
         grid[key] = out
@@ -68,7 +73,7 @@ def parse_set(items: Sequence[str]) -> dict[str, Any]:
         if not sep or not key or not v:
             raise TuneError(f"--set {item!r}: expected KEY=VALUE (e.g. limits.output_saturation=roll_pitch_first)")
         try:
-            fixed[key] = [float(x) for x in v.strip("[]").split(";")] if v.startswith("[") else float(v)
+            fixed[key] = _number_or_list(v)
         except ValueError:
             fixed[key] = v
     return fixed
