@@ -57,12 +57,22 @@ TSET := --set limits.output_saturation=roll_pitch_first
 # with it set picks c1_fraction 0.4, b1 20, which loses rotor_faults (0.987) and vehicles (0.935)
 FTC_SCHED := --set position.authority_schedule.exponent=2 --set position.authority_schedule.envelope_time_s=1 \
   --set position.authority_schedule.min_scale=0.2
+# Rates path, a second search for both controllers: the heading gain rates.c1_yaw [1/s] from the
+# first search's best, with the schedule and the measured-yaw extraction set, on the vehicles
+# campaign at a seed the shipped figures do not use (41, 200 runs): the yaw demand takes collective
+# in PX4's yaw desaturation (up to 15 % of the range), which only the heavy-arm, low-T/W corner shows.
+# The grid stops at 0.5 1/s (a 2 s heading time constant): an arm needs its heading, and survival
+# alone would push the gain to zero (README).
+YAW_TUNE := $(BIN)/sitl campaign tune firmware_params/campaigns/vehicles.toml --seed 41 --runs 200 --quiet \
+  --path rates $(FTC_SCHED) --set limits.extraction_yaw=measured --grid rates.c1_yaw=0.5,0.7,1,1.4,2,2.8
 tune: tune-rates tune-torque
 tune-rates: $(STAMP)
 	$(TUNE) --path rates --gains $(C)/pid_c8.toml --out $(T)/pid_c8 \
 	  --grid rates.c1_fraction=0.2,0.28,0.34,0.4 --grid position.omega_n_rad_s=5,6.3245553,8,10
+	$(YAW_TUNE) --gains $(T)/pid_c8/best.toml --out $(T)/pid_c8_yaw
 	$(TUNE) --path rates --gains $(C)/ftc_rates_ta.toml --out $(T)/ftc_rates_ta \
 	  --grid rates.c1_fraction=0.2,0.28,0.34,0.4 --grid position.b1=10,20,30,45
+	$(YAW_TUNE) --gains $(T)/ftc_rates_ta/best.toml --out $(T)/ftc_rates_ta_yaw
 tune-torque: $(STAMP)
 	$(TUNE) --path torque $(TSET) --gains $(C)/pid_rotor.toml --out $(T)/pid_rotor \
 	  --grid "attitude.omega_n_rad_s=[9;9;11],[13.1186542;13.1186542;15.8113883],[18;18;22],[24;24;29]" \

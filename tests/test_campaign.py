@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -325,29 +326,64 @@ def test_the_tuned_rates_ftc_survives_the_feasible_rotor_faults_and_no_stuck_rot
     assert all(r["least_thrust_to_weight"] > 1.0 for r in stuck if r["thrust_to_weight"] >= 1.2)
 
 
+def _with_variants(tmp_path: Path, gains: Sequence[str], campaign: str, path: str, edits: Sequence[tuple[str, str]],
+                   suffix: str) -> Any:
+    """The campaign flying each shipped ``gains`` file and a copy of it with the text ``edits``
+    (old, new) applied, named ``<gains>_<suffix>``, on ``path``."""
+    files: list[Path] = []
+    for name in gains:
+        text = (FP / "controllers" / f"{name}.toml").read_text()
+        for old, new in (*edits, (f'name = "{name}"', f'name = "{name}_{suffix}"')):
+            assert old in text, (name, old)
+            text = text.replace(old, new)
+        copy = tmp_path / f"{name}_{suffix}.toml"
+        copy.write_text(text)
+        files += [FP / "controllers" / f"{name}.toml", copy]
+    spec = load_spec(FP / "campaigns" / f"{campaign}.toml")
+    return dataclasses.replace(spec, controllers_rates=tuple(files)) if path == "rates" else \
+        dataclasses.replace(spec, controllers=tuple(files))
+
+
 def _with_schedule_off(tmp_path: Path, gains: str, campaign: str, path: str) -> tuple[Any, str]:
     """The campaign flying the shipped ``gains`` file and a copy of it with the authority schedule
     off (exponent 0, named ``<gains>_off``) on ``path``; returns (spec, the copy's name)."""
-    text = (FP / "controllers" / f"{gains}.toml").read_text()
-    assert "exponent = 2.0" in text
-    off = tmp_path / f"{gains}_off.toml"
-    off.write_text(text.replace("exponent = 2.0", "exponent = 0.0").replace(f'name = "{gains}"',
-                                                                           f'name = "{gains}_off"'))
-    pair = (FP / "controllers" / f"{gains}.toml", off)
-    spec = load_spec(FP / "campaigns" / f"{campaign}.toml")
-    spec = dataclasses.replace(spec, controllers_rates=pair) if path == "rates" else \
-        dataclasses.replace(spec, controllers=pair)
-    return spec, f"{gains}_off"
+    return _with_variants(tmp_path, (gains,), campaign, path, (("exponent = 2.0", "exponent = 0.0"),), "off"), \
+        f"{gains}_off"
 
 
-def test_on_the_rates_path_the_authority_schedule_keeps_vehicles_the_ftc_lost_without_it(tmp_path: Path) -> None:
-    """The first 80 vehicles runs on the rates path: ftc_rates_tuned (its schedule loaded by the share
-    of the rate demand MC_*RATE_MAX clips) survives 78, the same file with the schedule off 75
-    (loses 47, 51 and 75 besides 9 and 29; measured). Asserted: >= 77 against <= 76."""
-    spec, off = _with_schedule_off(tmp_path, "ftc_rates_tuned", "vehicles", "rates")
-    s = run_campaign(spec, tmp_path / "v", CampaignOptions(80, 4, "rates", quiet=True))
-    assert s["feasible_runs"] == 80
-    assert s["controllers"]["ftc_rates_tuned"]["survived"] >= 77 and s["controllers"][off]["survived"] <= 76
+RATES_PAIR = ("ftc_rates_tuned", "pid_rates_tuned")
+
+
+def _survived(s: dict[str, Any], name: str) -> int:
+    return int(s["controllers"][name]["survived"])
+
+
+def test_on_the_rates_path_the_authority_schedule_keeps_vehicles_both_controllers_lost_without_it(
+        tmp_path: Path) -> None:
+    """The shipped vehicles campaign (200 runs, 199 feasible) on the rates path, each rates file with
+    its schedule (loaded by the share of the rate demand MC_*RATE_MAX clips) and without it. Measured:
+    ftc_rates_tuned 197 against 196 (run 9), pid_rates_tuned 195 against 189. Asserted: the FTC
+    with it >= 197 and not below itself without it; the PID >= 194 against <= 190."""
+    spec = _with_variants(tmp_path, RATES_PAIR, "vehicles", "rates", (("exponent = 2.0", "exponent = 0.0"),), "off")
+    s = run_campaign(spec, tmp_path / "v", CampaignOptions(200, 4, "rates", quiet=True))
+    assert s["feasible_runs"] == 199
+    ftc = _survived(s, "ftc_rates_tuned")
+    assert ftc >= 197 and ftc >= _survived(s, "ftc_rates_tuned_off")
+    assert _survived(s, "pid_rates_tuned") >= 194 and _survived(s, "pid_rates_tuned_off") <= 190
+
+
+def test_on_the_rates_path_the_soft_heading_loop_about_the_measured_yaw_keeps_vehicles_the_stiff_one_lost(
+        tmp_path: Path) -> None:
+    """The shipped vehicles campaign on the rates path: each rates file against a copy with the
+    heading loop as it was before its search (c1_yaw 2.8 1/s, roll/pitch extracted about the
+    reference yaw). The stiff loop's yaw demand takes collective in PX4's yaw desaturation (up to 15 %
+    of the range) when a heavy arm and a weak rotor leave none. Measured: ftc_rates_tuned 197 against
+    194, pid_rates_tuned 195 against 184. Asserted: >= 196 against <= 195, >= 194 against <= 186."""
+    edits = (("c1_yaw = 0.5", "c1_yaw = 2.8"), ('extraction_yaw = "measured"', 'extraction_yaw = "reference"'))
+    spec = _with_variants(tmp_path, RATES_PAIR, "vehicles", "rates", edits, "stiff")
+    s = run_campaign(spec, tmp_path / "v", CampaignOptions(200, 4, "rates", quiet=True))
+    assert _survived(s, "ftc_rates_tuned") >= 196 and _survived(s, "ftc_rates_tuned_stiff") <= 195
+    assert _survived(s, "pid_rates_tuned") >= 194 and _survived(s, "pid_rates_tuned_stiff") <= 186
 
 
 def test_the_torque_ftc_survives_the_feasible_rotor_faults_and_more_vehicles_than_ftc_rotor(
