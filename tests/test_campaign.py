@@ -290,6 +290,8 @@ def test_the_fast_engine_writes_the_scalar_engines_records_on_every_executor(tmp
         out[name] = _records(read_records(tmp_path / name / "runs.jsonl"))
     assert len(out["scalar"]) == 4 * len(spec.controllers_for(path)) >= 20
     assert sum(bool(r["alarms"]) for r in out["scalar"]) >= 5
+    # every flight that reached the metrics window carries its heading error (kept equal below too)
+    assert all(0.0 <= r["heading_rmse_deg"] <= r["heading_max_deg"] < 180.0 for r in out["scalar"] if r["survived"])
     assert out["scalar"] == out["fast"] == out["fast_pool"] == out["fast_dask"]
 
 

@@ -32,6 +32,7 @@ from sitl.campaign.run import (
     RunTask,
     cached_gains,
     faulted_rotor,
+    heading_fields,
     prepare,
 )
 from sitl.harness.experiment import Limits, Tracking
@@ -139,7 +140,8 @@ def evaluate(scen: Scenario, companion: dict[str, Any], tlog: Path, task: RunTas
             tp = st.t_s - HOLD_S
             if tp < -1e-9 or tp > scen.duration_s - 1e-9:
                 continue
-            e = track.add(tp, st.position_m, scen.trajectory(tp).position_m)
+            ref = scen.trajectory(tp)
+            e = track.add(tp, st.position_m, ref.position_m, st.attitude_q, ref.yaw_rad)
             samples += 1
             track.check(tp, st.position_m, st.attitude_q, e)
     finally:
@@ -152,6 +154,7 @@ def evaluate(scen: Scenario, companion: dict[str, Any], tlog: Path, task: RunTas
     return {"survived": track.diverged_at is None, "t_diverged_s": track.diverged_at,
             "diverged_reason": track.reason, "rmse_m": [round(x, 6) for x in track.rmse()],
             "mae_m": [round(x, 6) for x in track.mx], "max_error_m": round(track.max_norm, 6),
+            **heading_fields(*track.heading_deg()),
             "steps": round(samples * 1000.0 / 250.0), "controller_rho_hat_final": None, "alarms": alarms,
             "rho_hat_final": companion["rho_hat"], "rho_hat_after_onset": rho_after,
             "companion_exit_code": companion.get("exit_code"), "telemetry_samples": samples}

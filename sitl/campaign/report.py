@@ -20,16 +20,21 @@ def _rate(x: float | None) -> str:
     return "-" if x is None else f"{x:.3f}"
 
 
+def _heading(c: dict[str, Any]) -> str:
+    vals = (c.get("heading_rmse_deg_p50"), c.get("heading_rmse_deg_p90"), c.get("heading_max_deg_p90"))
+    return "-" if vals[0] is None else "{:.1f}/{:.1f}, {:.1f}".format(*vals)
+
+
 def summary_table(s: dict[str, Any]) -> str:
     lines = [f"campaign {s['campaign']} ({s['fault_model']} fault model, {s['path']} path, {s['transport']}): "
              f"{s['runs']} runs, {s['feasible_runs']} feasible ({s['infeasible_runs']} that no controller can fly "
              f"are left out), {s['errors']} errors",
              "RMSE and max |e| (the tables' MAE: maximum absolute error) over the feasible runs survived, x/y/z mm:",
              f"{'controller':<12} {'survival':>9} {'RMSE p50':<17} {'RMSE p90':<17} {'RMSE p99':<17} "
-             f"{'max|e| p90':<17}"]
+             f"{'max|e| p90':<17} {'heading RMSE p50/p90, max p90 [deg]'}"]
     for name, c in s["controllers"].items():
         lines.append(f"{name:<12} {_rate(c['survival_rate']):>9} {_mm(c['rmse_m_p50']):<17} {_mm(c['rmse_m_p90']):<17} "
-                     f"{_mm(c['rmse_m_p99']):<17} {_mm(c['mae_m_p90']):<17}")
+                     f"{_mm(c['rmse_m_p99']):<17} {_mm(c['mae_m_p90']):<17} {_heading(c)}")
     for key, p in s["paired"].items():
         win = "/".join(_rate(x) for x in p["win_rate"])
         ratio = "/".join(_rate(x) for x in p["median_rmse_ratio"])

@@ -176,6 +176,12 @@ def faulted_rotor(c: dict[str, Any], scen: Scenario) -> int | None:
     return scen.rotor_faults[0].rotor if len({f.rotor for f in scen.rotor_faults}) == 1 else None
 
 
+def heading_fields(rmse_deg: float, max_deg: float) -> dict[str, float | None]:
+    """A record's heading error figures [deg] (None without a sample)."""
+    return {"heading_rmse_deg": round(rmse_deg, 3) if math.isfinite(rmse_deg) else None,
+            "heading_max_deg": round(max_deg, 3) if math.isfinite(max_deg) else None}
+
+
 def record(res: RunResult, est: EstimatorTap | None) -> dict[str, Any]:
     def r(v: list[float]) -> list[float | None]:
         return [None if not math.isfinite(x) else round(x, 6) for x in v]
@@ -184,6 +190,7 @@ def record(res: RunResult, est: EstimatorTap | None) -> dict[str, Any]:
         "survived": not res.diverged, "t_diverged_s": res.diverged_at_s, "diverged_reason": res.diverged_reason,
         "rmse_m": r(res.rmse_m), "mae_m": r(res.mae_m), "max_error_m": round(res.max_error_m, 6),
         "steps": res.steps, "controller_rho_hat_final": r(res.final_rho_hat) if res.final_rho_hat else None,
+        **heading_fields(res.heading_rmse_deg, res.heading_max_deg),
     }
     if est is None:
         out.update(alarms=[], rho_hat_final=None, rho_hat_after_onset=None)
@@ -284,7 +291,8 @@ def fly_rates(g: Gains, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleModel,
             tk = k * dt
             u = core.step(tk, state, dt)
             prev, state = state, plant.step_rotor(state, u, dt)
-            e = track.add(tk, prev.position_m, traj(tk).position_m)
+            ref = traj(tk)
+            e = track.add(tk, prev.position_m, ref.position_m, prev.attitude_q, ref.yaw_rad)
             k += 1
             if track.check(tk + dt, state.position_m, state.attitude_q, e) or k >= n:
                 break
@@ -293,7 +301,8 @@ def fly_rates(g: Gains, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleModel,
     adaptive = bool(getattr(cascade.ctrl, "adaptive", False))
     return RunResult(g.name, scen.name, "rotor", track.rmse(), track.mx, track.diverged_at is not None,
                      track.diverged_at, k, list(cascade.rho_hat) if adaptive else [],
-                     list(cascade.b_hat) if adaptive else [], None, track.reason, track.max_norm)
+                     list(cascade.b_hat) if adaptive else [], None, track.reason, track.max_norm,
+                     *track.heading_deg())
 
 
 def px4_params(vehicle: VehicleModel) -> Any:

@@ -3,6 +3,7 @@
 Definitions (issue #9):
 * survival rate: over the feasible runs a controller flew without an error;
 * RMSE / MAE percentiles: over the feasible runs it survived (a cut-short run's window is shorter);
+  the heading error's RMSE (p50, p90) and maximum (p90) [deg] over the same runs;
   "MAE" is the maximum absolute error per axis, as in the tables;
 * paired (the first controller against each other one): per axis, the win rate is the fraction of the
   feasible runs both survived in which the first has the lower RMSE; ``median_rmse_ratio`` is the
@@ -75,10 +76,14 @@ def controller_stats(recs: list[dict[str, Any]]) -> dict[str, Any]:
     alive = [r for r in flown if r["survived"]]
     rmse = [r["rmse_m"] for r in alive]
     mae = [r["mae_m"] for r in alive]
+    heading = [r["heading_rmse_deg"] for r in alive if r.get("heading_rmse_deg") is not None]
+    heading_max = [r["heading_max_deg"] for r in alive if r.get("heading_max_deg") is not None]
     return {"flown": len(flown), "errors": len(recs) - len(flown), "survived": len(alive),
             "survival_rate": round(len(alive) / len(flown), 4) if flown else None,
             "rmse_m_p50": _axes(rmse, 50), "rmse_m_p90": _axes(rmse, 90), "rmse_m_p99": _axes(rmse, 99),
-            "mae_m_p50": _axes(mae, 50), "mae_m_p90": _axes(mae, 90)}
+            "mae_m_p50": _axes(mae, 50), "mae_m_p90": _axes(mae, 90),
+            "heading_rmse_deg_p50": _pct(heading, 50), "heading_rmse_deg_p90": _pct(heading, 90),
+            "heading_max_deg_p90": _pct(heading_max, 90)}
 
 
 def paired(by_run: dict[int, dict[str, dict[str, Any]]], feasible: list[int], a: str, b: str) -> dict[str, Any]:

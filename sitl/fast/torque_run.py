@@ -37,7 +37,17 @@ from companion.rotation import euler_rates_from_body, quat_to_euler, world_to_bo
 from companion.trajectory import Helix, helix_reference
 from companion.vehicle import VehicleModel, signal_from_thrust
 from sitl.fast.controllers import CompiledFtc, ftc_step
-from sitl.harness.experiment import LOST_REASONS, Limits, RunResult, tracking_add, tracking_lost, tracking_rmse
+from sitl.harness.experiment import (
+    LOST_REASONS,
+    Limits,
+    RunResult,
+    heading_add,
+    heading_error,
+    heading_stats,
+    tracking_add,
+    tracking_lost,
+    tracking_rmse,
+)
 from sitl.plant.compiled import FX, N_OUT, N_S, N_WK, CompiledPlant, coupled_terms, lumped_terms, rotor_step
 from sitl.plant.faults import rotor_effects
 from sitl.plant.rigid_body import derivative_planar, derivative_planar_lumped
@@ -83,7 +93,8 @@ def plant_inputs_at(s: Any, t: float, faults: Any, wind_on: bool, wind_f: Any, w
 
 
 TAP_ALARM_T, TAP_RHO_AFTER = 11, 15  # metrics slots of the estimator tap
-N_METRICS = 16
+HEADING = 16  # metrics slots of heading_add (sum of squares, max |e| [rad])
+N_METRICS = 18
 
 
 @jit.law
@@ -122,7 +133,8 @@ def run_torque(deriv: Any, terms_at: Any, ctrl_step: Any, K: Any, col: Any, B: A
     (error [m], cos of the tilt limit, floor z [m]). ``EP``/``E``: the per-rotor estimator's constants and
     state (``rotor_box_ls``), fed as ``EstimatorTap.on_step`` feeds it when ``tap`` (on, g, t_rho [s],
     rotor index) is on. ``metrics`` (zeros in): ``tracking_add``'s accumulator (8), steps, diverged at
-    [s] (-1: no), the ``tracking_lost`` code, then ``estimator_tap``'s (alarm times 4, rho after onset)."""
+    [s] (-1: no), the ``tracking_lost`` code, ``estimator_tap``'s (alarm times 4, rho after onset), then
+    ``heading_add``'s (2)."""
     po = np.zeros(N_OUT)
     ctrl_out = np.zeros(6)
     applied = (math.nan, 0.0, 0.0, 0.0)
@@ -156,6 +168,7 @@ def run_torque(deriv: Any, terms_at: Any, ctrl_step: Any, K: Any, col: Any, B: A
         t_new = tp + dt
         e0, e1, e2 = rp[0] - p0, rp[1] - p1, rp[2] - p2  # Tracking.add, on the step's start
         tracking_add(t, t_from, e0, e1, e2, metrics)
+        heading_add(t, t_from, heading_error(q[0], q[1], q[2], q[3], yaw_ref), metrics, HEADING)
         if tap[0] and k % 4 == 3:
             estimator_feed(EP, E, tap, tp, t_new, v_prev, s, sig, metrics)
         tp = t_new
@@ -308,7 +321,8 @@ def kernel_result(name: str, scenario: Scenario, metrics: Any, S: Any, adaptive:
     return RunResult(name, scenario.name, "rotor", tracking_rmse(metrics), [float(metrics[i]) for i in (3, 4, 5)],
                      diverged, float(metrics[9]) if diverged else None, int(metrics[8]),
                      [float(x) for x in S[0]] if adaptive else [], [float(x) for x in S[1]] if adaptive else [],
-                     None, LOST_REASONS[int(metrics[10])] if diverged else None, float(metrics[6]))
+                     None, LOST_REASONS[int(metrics[10])] if diverged else None, float(metrics[6]),
+                     *heading_stats(metrics, HEADING, metrics[7]))
 
 
 def fast_run_one(controller: Any, vehicle: VehicleModel, scenario: Scenario, limits: Limits | None = None,

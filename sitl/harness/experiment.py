@@ -7,7 +7,9 @@ plant's rotor mode with per-rotor faults, saturation and motor lag. The ESOs are
 actually applied (after allocation and saturation; spec 5.2 item 3).
 
 Metrics (spec 4.3): e = p_d - p per axis for samples with t >= the fault onset; RMSE and MAE
-(maximum absolute error). A run whose state goes non-finite, whose position error exceeds
+(maximum absolute error). Beside them (ours) the heading error psi_d - psi, wrapped, as an RMSE and
+a maximum in degrees: an arm works in the body frame, and a controller that lets its heading go to
+save collective must show what it costs. A run whose state goes non-finite, whose position error exceeds
 ``DIVERGED_ERROR_M`` or whose tilt exceeds ``DIVERGED_TILT_DEG`` stops and is reported as
 diverged, with the time.
 """
@@ -21,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from companion.control.allocation import QuadXAllocator
-from companion.control.common import measure
+from companion.control.common import measure, wrap_pi
 from companion.control.factory import Controller, make_controller
 from companion.control.ftc import BacksteppingNtsmController
 from companion.control.gains import FtcGains, PidGains, default_gains_path, load_gains
@@ -49,6 +51,8 @@ class RunResult:
     series: dict[str, list[Any]] | None = None
     diverged_reason: str | None = None  # "error", "tilt", "ground" or "non-finite"
     max_error_m: float = 0.0  # largest |p_d - p| over the metrics window
+    heading_rmse_deg: float = math.nan  # RMSE of psi_d - psi (wrapped) over the metrics window
+    heading_max_deg: float = math.nan  # its largest magnitude
 
     def summary(self) -> dict[str, Any]:
         out: dict[str, Any] = {"rmse_m": self.rmse_m, "mae_m": self.mae_m, "diverged": self.diverged}
@@ -135,7 +139,7 @@ def run_one(
                 controller.note_applied(applied)
                 signals = [rotors.signal_from_thrust(x) for x in T]
                 new = plant.step_rotor(state, signals, dt)
-            e = track.add(t, state.position_m, ref.position_m)
+            e = track.add(t, state.position_m, ref.position_m, state.attitude_q, ref.yaw_rad)
             if series is not None:
                 _record(series, t, state, new, meas, ref, out, applied, e, controller, is_ftc, plant, m_ctrl)
             if on_step is not None:
@@ -152,7 +156,8 @@ def run_one(
     adaptive = bool(getattr(controller, "adaptive", False))  # PID and NTSM have no estimates to report
     return RunResult(controller.name, scenario.name, fault_model, track.rmse(), track.mx, track.diverged_at is not None,
                      track.diverged_at, k + 1, list(controller.rho_hat) if adaptive else [],
-                     list(controller.b_hat) if adaptive else [], series, track.reason, track.max_norm)
+                     list(controller.b_hat) if adaptive else [], series, track.reason, track.max_norm,
+                     *track.heading_deg())
 
 
 @dataclass(frozen=True)
@@ -177,6 +182,7 @@ class Tracking:
         self.limits = limits
         self.cos_tilt_min = math.cos(math.radians(limits.tilt_deg))
         self.acc = [0.0] * 8  # tracking_add's accumulator
+        self.heading_acc = [0.0, 0.0]  # heading_add's: sum of squares, max |e| [rad]
         self.diverged_at: float | None = None
         self.reason: str | None = None
 
@@ -196,11 +202,13 @@ class Tracking:
     def count(self) -> int:
         return int(self.acc[7])
 
-    def add(self, t: float, p: tuple[float, float, float], rp: tuple[float, float, float]
-            ) -> tuple[float, float, float]:
-        """One sample at time t; returns the error p_d - p [m]."""
+    def add(self, t: float, p: tuple[float, float, float], rp: tuple[float, float, float],
+            q: tuple[float, float, float, float], yaw_ref_rad: float) -> tuple[float, float, float]:
+        """One sample at time t (position p [m] and attitude q against the reference's rp and
+        heading); returns the error p_d - p [m]."""
         e = (rp[0] - p[0], rp[1] - p[1], rp[2] - p[2])
         tracking_add(t, self.t_from, e[0], e[1], e[2], self.acc)
+        heading_add(t, self.t_from, heading_error(q[0], q[1], q[2], q[3], yaw_ref_rad), self.heading_acc, 0)
         return e
 
     def check(self, t: float, p: tuple[float, float, float], q: tuple[float, float, float, float],
@@ -218,6 +226,10 @@ class Tracking:
 
     def rmse(self) -> list[float]:
         return tracking_rmse(self.acc)
+
+    def heading_deg(self) -> tuple[float, float]:
+        """(RMSE, max |e|) of the heading error [deg]; NaN without a sample."""
+        return heading_stats(self.heading_acc, 0, self.acc[7])
 
 
 @law
@@ -253,6 +265,30 @@ def tracking_lost(px: float, py: float, pz: float, qw: float, qx: float, qy: flo
     if pz < floor_z_m:
         return 4
     return 0
+
+
+@law
+def heading_error(qw: float, qx: float, qy: float, qz: float, yaw_ref_rad: float) -> float:
+    """psi_d - psi [rad], wrapped to (-pi, pi], with psi the ZYX yaw of the attitude q."""
+    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    return wrap_pi(yaw_ref_rad - yaw)
+
+
+@law
+def heading_add(t: float, t_from: float, e: float, acc: Any, i: int) -> None:
+    """Accumulate one heading error e [rad] at t if t >= t_from (the samples ``tracking_add`` counts):
+    acc[i] += e^2, acc[i + 1] = max |e|."""
+    if t >= t_from - 1e-12:
+        acc[i] += e * e
+        if abs(e) > acc[i + 1]:
+            acc[i + 1] = abs(e)
+
+
+def heading_stats(acc: Any, i: int, n: float) -> tuple[float, float]:
+    """(RMSE, max |e|) [deg] from ``heading_add``'s slots at ``i`` over ``n`` samples (NaN without)."""
+    if not n:
+        return math.nan, math.nan
+    return math.degrees(math.sqrt(acc[i] / n)), math.degrees(acc[i + 1])
 
 
 def tracking_rmse(acc: Any) -> list[float]:
