@@ -26,7 +26,7 @@ from typing import Any
 
 from companion.control.common import measure
 from companion.control.factory import make_controller
-from companion.control.gains import CONTROLLERS_DIR, load_gains
+from companion.control.gains import load_gains
 from companion.control.rates import RatesCascade, rates_stage_for
 from companion.link.ports import free_udp_ports
 from companion.rotation import euler_to_quat
@@ -35,7 +35,9 @@ from companion.vehicle import FIRMWARE_PARAMS, VehicleModel
 
 
 def controller_step_us(vehicle: VehicleModel, steps: int = 1000, blocks: int = 15) -> float:
-    gains = load_gains(CONTROLLERS_DIR / "ftc_rates_ta.toml")  # the companion's default FTC
+    from companion.cli import CONTROLLERS
+
+    gains = load_gains(CONTROLLERS["ftc"])  # the companion's default FTC
     casc = RatesCascade(make_controller(gains, vehicle), vehicle, rates_stage_for(gains, vehicle))
     traj = Helix()
     q = euler_to_quat(0.02, -0.01, 0.005)

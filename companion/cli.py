@@ -15,9 +15,12 @@ from companion.estimation.rotor_fault import ESTIMATORS
 from companion.mission import MISSIONS_DIR, load_mission
 from companion.vehicle import DEFAULT_VEHICLE, load_vehicle
 
-# ftc: the thrust-axis FTC (CONTROL_SPEC 2.6.1) at c1 = 8, the default since issue #10's campaigns
-# (ftc_rates.toml, the world-frame ESO at c1 = 16, stays for --gains); pid: the paper-gain PID at c1 = 16
-CONTROLLERS = {"ftc": CONTROLLERS_DIR / "ftc_rates_ta.toml", "pid": CONTROLLERS_DIR / "pid.toml"}
+# ftc: the thrust-axis FTC (CONTROL_SPEC 2.6.1) as `make tune-rates` found it (its position gain and
+# attitude stage, the authority schedule, the soft heading loop), the default since it survives every
+# shipped campaign best (README, issue #10); ftc_rates_ta (its untuned twin, which tracks a nominal
+# vehicle closer and survives less) and ftc_rates.toml (the world-frame ESO) stay for --gains;
+# pid: the paper-gain PID at c1 = 16
+CONTROLLERS = {"ftc": CONTROLLERS_DIR / "ftc_rates_tuned.toml", "pid": CONTROLLERS_DIR / "pid.toml"}
 # the torque path is the full paper scheme on real rotors: ftc_rates.toml is a rates-cascade gain
 # set, and ftc_tuned.toml's 4x ESO diverges with a 30 ms motor (see ftc_rotor.toml's header);
 # ftc_rotor_jc (the arm's inertia in the attitude law) since issue #10's campaigns (README)

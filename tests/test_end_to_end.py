@@ -38,10 +38,11 @@ def test_lockstep_flight_completes_and_ftc_beats_pid(tmp_path) -> None:
     # lockstep is reproducible: the same flight twice gives the same numbers, to the bit
     assert again["rmse_m"] == ftc["rmse_m"] and again["rho_hat"] == ftc["rho_hat"]
     assert again["alarms"] == ftc["alarms"]
-    # a 30 % loss on rotor 1: measured FTC (ftc_rates_ta, the default) 8.1/7.4/15.4 mm, PID (pid.toml,
-    # c1 = 16, with PX4's anti-windup since issue #11) 19.2/22.8/89.9 mm (PID sags)
-    assert all(f < 0.5 * p for f, p in zip(ftc["rmse_m"], pid["rmse_m"], strict=True))
-    assert max(ftc["rmse_m"]) < 0.018
+    # a 30 % loss on rotor 1: measured FTC (ftc_rates_tuned, the default since its heading search;
+    # ftc_rates_ta, the default before, 8.1/7.4/15.4) 10.1/6.5/14.0 mm, PID (pid.toml, c1 = 16, with
+    # PX4's anti-windup since issue #11) 19.2/22.8/89.9 mm (PID sags): ratios 0.53/0.29/0.16
+    assert all(f < 0.6 * p for f, p in zip(ftc["rmse_m"], pid["rmse_m"], strict=True))
+    assert max(ftc["rmse_m"]) < 0.017  # 14.0 mm measured, +20 %
     # the per-rotor estimator (box_ls_track) finds the faulty rotor from telemetry alone: measured 0.96 s
     # after the onset, final estimate 0.695 (truth 0.70), the others >= 0.99
     for r in (ftc, pid):
@@ -49,7 +50,7 @@ def test_lockstep_flight_completes_and_ftc_beats_pid(tmp_path) -> None:
         assert abs(rho[0] - 0.7) < 0.03 and min(rho[1:]) > 0.97, rho
         assert r["alarms"] and r["alarms"][0]["rotor"] == 1
         assert 0.0 < r["alarms"][0]["t_s"] - r["fault"]["t_s"] < 1.3
-    # ftc_rates_ta gives c1 as a fraction of the rate loop's crossover: derived from the SITL's own
+    # ftc_rates_tuned gives c1 as a fraction of the rate loop's crossover: derived from the SITL's own
     # MC_*RATE_P/K (0.4, 1: w_L = 28.5 rad/s), 8.0 1/s; and the motor outputs were read as PWM
     events = " ".join(e["event"] for e in ftc["events"])
     assert "rates stage: c1 = 8/8 1/s = 0.280428 x w_L (28.5/28.5 rad/s" in events, events
@@ -67,9 +68,10 @@ def test_lockstep_with_one_frame_of_lag_is_reproducible_too(tmp_path) -> None:
     a, b = runs
     assert a["exit_code"] == 0 and a["tracking_samples"] > 1500 and a["sitl_lockstep_timeouts"] <= 1
     assert a["rmse_m"] == b["rmse_m"] and a["alarms"] == b["alarms"]
-    # the thrust-axis FTC hardly notices the extra 4 ms: measured 8.0/7.4/15.5 mm (lag 0: 8.1/7.4/15.4;
-    # ftc_rates.toml's world-frame ESO went from 16.2/13.3/20.5 to 23.1/21.1/41.5)
-    assert max(a["rmse_m"]) < 0.018
+    # the thrust-axis FTC hardly notices the extra 4 ms: measured 10.0/7.1/15.0 mm (lag 0: 10.1/6.5/14.0;
+    # ftc_rates_ta 8.0/7.4/15.5 against 8.1/7.4/15.4; ftc_rates.toml's world-frame ESO went from
+    # 16.2/13.3/20.5 to 23.1/21.1/41.5)
+    assert max(a["rmse_m"]) < 0.018  # 15.0 mm measured, +20 %
 
 
 def test_torque_path_with_a_rotor_fault_ftc_beats_pid(tmp_path) -> None:

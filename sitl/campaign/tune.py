@@ -24,6 +24,7 @@ import hashlib
 import itertools
 import json
 import math
+import re
 import statistics
 import tomllib
 from collections.abc import Sequence
@@ -79,8 +80,13 @@ def parse_set(items: Sequence[str]) -> dict[str, Any]:
     return fixed
 
 
+_ELEMENT = re.compile(r"^(?P<name>[A-Za-z_][A-Za-z0-9_]*)\[(?P<index>[0-2])\]$")
+
+
 def _set(doc: dict[str, Any], key: str, value: Any, source: Path, create: bool = False) -> None:
-    """Set a dotted key; ``create`` (``--set``): tables and key may be new, else both must exist."""
+    """Set a dotted key; ``create`` (``--set``): tables and key may be new, else both must exist.
+    ``KEY[i]`` (i in 0..2) sets one axis of a per-axis gain: a scalar there becomes [v, v, v] first
+    (the gain files' per-axis keys take either), so the yaw axis can be searched alone."""
     *tables, leaf = key.split(".")
     t = doc
     for name in tables:
@@ -89,6 +95,19 @@ def _set(doc: dict[str, Any], key: str, value: Any, source: Path, create: bool =
         if not isinstance(t.get(name), dict):
             raise TuneError(f"{source}: no table [{'.'.join(tables)}] for --grid {key}")
         t = t[name]
+    element = _ELEMENT.match(leaf)
+    if element is not None:
+        name, index = element["name"], int(element["index"])
+        current = t.get(name)
+        if isinstance(current, int | float) and not isinstance(current, bool):
+            current = [float(current)] * 3
+        if not (isinstance(current, list) and len(current) == 3 and isinstance(value, int | float)):
+            raise TuneError(f"{source}: {key} needs {'.'.join([*tables, name])} to be a number or a 3-vector "
+                            f"and a number to put there (got {t.get(name)!r} and {value!r})")
+        current = list(current)
+        current[index] = value
+        t[name] = current
+        return
     if leaf not in t and not create:
         raise TuneError(f"{source}: no key {key} to vary (the grid varies what the file states)")
     t[leaf] = value

@@ -138,7 +138,7 @@ def flight_result(r: dict[str, Any]) -> str:
 
 
 def _print_table(results: dict[str, dict[str, Any]]) -> None:
-    print(f"{'controller':<13} {'RMSE x/y/z [mm]':<19} {'max|e| x/y/z [mm]':<19} {'rho_hat rotors 1-4':<24} "
+    print(f"{'controller':<16} {'RMSE x/y/z [mm]':<19} {'max|e| x/y/z [mm]':<19} {'rho_hat rotors 1-4':<24} "
           f"{'alarm':<18} {'latency med/p99 [ms]':<21} result")
     for r in results.values():
         lat = r["latency_ms"]
@@ -148,7 +148,7 @@ def _print_table(results: dict[str, dict[str, Any]]) -> None:
         al = r["alarms"][0] if r["alarms"] else None
         fault_t = r["fault"].get("t_s")
         al_s = "none" if al is None else f"rotor {al['rotor']} +{al['t_s'] - fault_t:.2f} s" if fault_t else "-"
-        print(f"{r['controller']:<13} {_mm(r['rmse_m']):<19} {_mm(r['mae_m']):<19} {rho:<24} {al_s:<18} "
+        print(f"{r['controller']:<16} {_mm(r['rmse_m']):<19} {_mm(r['mae_m']):<19} {rho:<24} {al_s:<18} "
               f"{lat_s:<21} {ok} ({r['wall_s']:.1f} s wall)")
     f = results["ftc"]
     for key in [k for k in results if k != "ftc"]:
@@ -173,8 +173,8 @@ def run_demo(realtime_speed: float | None = None, motor: int = 1, effectiveness:
     print(f"make demo: sitl run {clock}{who} flying companion run over MAVLink (127.0.0.1), the paper's helix")
     print(f"with the arm swinging; {100 * (1 - effectiveness):.0f} % loss of effectiveness on rotor {motor} "
           "from 1 s into the helix.")
-    print("Rates path: FTC ftc_rates_ta.toml (thrust-axis ESO, attitude stage c1 = 8 1/s); PID pid.toml (c1 = 16)")
-    print("and pid_c8.toml (c1 = 8, the FTC's attitude stage):\n")
+    print("Rates path: FTC ftc_rates_tuned.toml (thrust-axis ESO, the companion's default); PID pid.toml (the")
+    print("paper's gains, c1 = 16) and pid_rates_tuned.toml (the same search as the FTC's, `make tune-rates`):\n")
     for output in ("rates", "torque") if autopilot == "px4" else ("rates",):
         if output == "torque":
             print("The same flight on the torque path (--output torque: U1 and body torques through PX4's mix,")
@@ -184,8 +184,8 @@ def run_demo(realtime_speed: float | None = None, motor: int = 1, effectiveness:
             print("pid_rotor.toml (attitude gains re-tuned for the motors):")
         results = {}
         runs: list[tuple[str, str, Path | None]] = [("ftc", "ftc", None), ("pid", "pid", None)]
-        if output == "rates":  # the PID at the FTC's attitude stage (c1 = 8) as well as at the shipped 16
-            runs.append(("pid_c8", "pid", FIRMWARE_PARAMS / "controllers" / "pid_c8.toml"))
+        if output == "rates":  # the PID as the FTC's search tuned it, beside the paper's gains
+            runs.append(("pid_rates_tuned", "pid", FIRMWARE_PARAMS / "controllers" / "pid_rates_tuned.toml"))
         if output == "torque":
             runs.append(("pid_rotor", "pid", FIRMWARE_PARAMS / "controllers" / "pid_rotor.toml"))
         for key, ctrl, gains in runs:
