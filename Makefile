@@ -49,8 +49,9 @@ C := firmware_params/controllers
 T := out/tune
 NTSM_ATT := --grid attitude.b1=100,150,220,300 --grid attitude.gamma=8,12,18,25
 NTSM_POS := --grid position.b1=4,8,15,30 --grid position.b2=1,2,4,8
-# every torque-path candidate keeps its own command inside the rotors' limits (roll/pitch as one vector)
-TSET := --set limits.output_saturation=roll_pitch_first
+# every torque-path candidate keeps its own command inside the rotors' limits (roll/pitch as one vector,
+# then the yaw clipped to what is left: PX4's mixYaw would cut the collective for it)
+TSET := --set limits.output_saturation=roll_pitch_first_yaw_last
 # the FTC's position stage softened while the arm takes the roll/pitch authority (its attitude ESO's
 # estimate, which the PID and NTSM lack): exponent 2 of the three flown on vehicles (README). On the
 # rates path the FTC and the PID ship the schedule on top of their searches' winners: the FTC's search

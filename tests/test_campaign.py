@@ -394,15 +394,17 @@ def test_the_torque_ftc_survives_the_feasible_rotor_faults_and_more_vehicles_tha
     aerial_manipulator_px4mix.toml): ftc_rotor_jc with its tuned position stage on the first 100 runs
     of rotor_faults (measured: 82 feasible, 82 survived; asserted: at most one lost), and on the first
     60 of vehicles against ftc_rotor (body J, the position stage as before the tuning, no output limit;
-    measured 60 and 30 of 60 survived, 53 for ftc_rotor_jc before its output limit, 59 before its
-    authority schedule; asserted: >= 59 and <= 34)."""
+    measured 60 and 42 of 60 survived since the PX4-order mixer has PX4's yaw step (30 before: the
+    yaw taking the 15 % margin in place of roll/pitch-scaled yaw changes the paper-structure FTC's
+    flights); 53 for ftc_rotor_jc before its output limit, 59 before its authority schedule;
+    asserted: >= 59 and <= 44)."""
     s = run_campaign(load_spec(FP / "campaigns" / "rotor_faults.toml"), tmp_path / "rf",
                      CampaignOptions(100, 1, "torque", quiet=True, controllers=("ftc_rotor_jc",)))
     assert s["feasible_runs"] == 82 and s["controllers"]["ftc_rotor_jc"]["survived"] >= 81
     s = run_campaign(load_spec(FP / "campaigns" / "vehicles.toml"), tmp_path / "v",
                      CampaignOptions(60, 4, "torque", quiet=True, controllers=("ftc_rotor_jc", "ftc_rotor")))
     assert s["feasible_runs"] == 60
-    assert s["controllers"]["ftc_rotor_jc"]["survived"] >= 59 and s["controllers"]["ftc_rotor"]["survived"] <= 34
+    assert s["controllers"]["ftc_rotor_jc"]["survived"] >= 59 and s["controllers"]["ftc_rotor"]["survived"] <= 44
 
 
 def test_the_authority_schedule_keeps_the_heavy_arm_no_fault_flights_the_ftc_lost_without_it(
@@ -579,6 +581,19 @@ def test_tune_set_fixes_a_new_key_in_every_candidate_and_names_them_apart(tmp_pa
     assert [load_gains(p["file"]).output_saturation for p in fixed_pts] == ["roll_pitch_first"] * 2
     with pytest.raises(TuneError, match=r"no key attitude\.nope"):
         write_candidates(CONTROLLERS_DIR / "ntsm.toml", parse_grid(["attitude.nope=1"]), tmp_path / "c", veh)
+
+
+def test_tune_grid_key_with_an_index_varies_one_axis_of_a_per_axis_gain(tmp_path: Path) -> None:
+    """``attitude.b1[2]``: the yaw axis alone. A scalar there (ntsm.toml's b1 300) becomes a 3-vector
+    with the other axes kept; a key that is not a number or a 3-vector is refused with its name."""
+    from companion.control.gains import CONTROLLERS_DIR, load_gains
+    from sitl.campaign.tune import TuneError, parse_grid, write_candidates
+
+    veh = FP / "vehicles" / "aerial_manipulator_px4mix.toml"
+    pts = write_candidates(CONTROLLERS_DIR / "ntsm.toml", parse_grid(["attitude.b1[2]=30,60"]), tmp_path / "a", veh)
+    assert [load_gains(p["file"]).attitude.b1 for p in pts] == [(300.0, 300.0, 30.0), (300.0, 300.0, 60.0)]
+    with pytest.raises(TuneError, match=r"controller\.name\[0\] needs controller\.name to be a number or a 3-vector"):
+        write_candidates(CONTROLLERS_DIR / "ntsm.toml", parse_grid(["controller.name[0]=1"]), tmp_path / "b", veh)
 
 
 def test_paper_cases_tuned_ftc_meets_the_papers_targets_and_the_report_prints_them(tmp_path: Path) -> None:

@@ -122,7 +122,8 @@ def test_allocation_exact_when_feasible_and_prioritized_when_not(vehicle: Vehicl
 def test_attitude_first_desaturation_keeps_roll_by_cutting_the_collective_as_px4_does(vehicle: VehicleModel) -> None:
     """A full collective (40 N: every rotor at T_max) with a roll demand: collective-first leaves no
     roll torque at all; attitude-first (PX4's mixer order) delivers the roll torque and cuts the
-    collective by what it needs; yaw stays last in both; a feasible demand is exact in both."""
+    collective by what it needs; yaw stays last in both (PX4's takes collective for it, up to its 15 %
+    margin); a feasible demand is exact in both."""
     import dataclasses
 
     from companion.vehicle import load_vehicle
@@ -137,8 +138,11 @@ def test_attitude_first_desaturation_keeps_roll_by_cutting_the_collective_as_px4
     assert rb[1] == pytest.approx(0.5, abs=1e-9) and rb[0] < 40.0 and max(Tb) == pytest.approx(10.0)
     _, rb = b.allocate((19.62, 0.2, -0.1, 0.03))
     assert rb == pytest.approx((19.62, 0.2, -0.1, 0.03), abs=1e-9)
-    _, rb = b.allocate((39.0, 0.0, 0.0, 2.0))  # yaw gets what is left: the collective is kept
-    assert rb[0] == pytest.approx(39.0) and 0.0 < rb[3] < 2.0
+    # yaw last in both, but PX4's mixYaw lets it take the 15 % margin off the collective
+    _, ra = a.allocate((39.0, 0.0, 0.0, 2.0))
+    _, rb = b.allocate((39.0, 0.0, 0.0, 2.0))
+    assert ra[0] == pytest.approx(39.0) and 0.0 < ra[3] < 2.0
+    assert rb[0] == pytest.approx(39.0 - 4 * 0.15 * 10.0) and ra[3] < rb[3] < 2.0
 
 
 def test_a_vehicle_file_with_an_unknown_desaturation_names_the_key(tmp_path: Path) -> None:
@@ -168,7 +172,7 @@ def test_roll_pitch_first_limit_keeps_the_torque_direction_where_px4s_order_drop
     alloc = QuadXAllocator(px4)
     _, px4_realized = alloc.allocate((37.3, 3.15, 7.25, 0.0))
     assert abs(px4_realized[1]) < 0.05 and px4_realized[2] > 4.0  # roll dropped, pitch at its most
-    L = output_limit_constants(px4, True)
+    L = output_limit_constants(px4, "roll_pitch_first")
     U1, tx, ty = limit_roll_pitch_first(L, 37.3, 3.15, 7.25)
     assert tx / ty == pytest.approx(3.15 / 7.25, rel=1e-12) and 0.0 < ty < 7.25
     assert U1 < 37.3
@@ -179,7 +183,7 @@ def test_roll_pitch_first_limit_keeps_the_torque_direction_where_px4s_order_drop
     assert limit_roll_pitch_first(L, 19.62, 0.2, -0.1) == (19.62, 0.2, -0.1)
     U1, tx, ty = limit_roll_pitch_first(L, 38.0, 1.0, 0.5)
     assert (tx, ty) == (1.0, 0.5) and U1 < 38.0
-    off = output_limit_constants(px4, False)
+    off = output_limit_constants(px4, "mixer")
     assert limit_roll_pitch_first(off, 37.3, 3.15, 7.25) == (37.3, 3.15, 7.25)
 
 
@@ -190,7 +194,7 @@ def test_roll_pitch_first_limit_fits_the_rotors_never_raises_the_collective_and_
     from companion.control.allocation import limit_roll_pitch_first, output_limit_constants
 
     px4 = _px4mix()
-    U1, tx, ty = limit_roll_pitch_first(output_limit_constants(px4, True), U0, tau_x, tau_y)
+    U1, tx, ty = limit_roll_pitch_first(output_limit_constants(px4, "roll_pitch_first"), U0, tau_x, tau_y)
     cap = min(max(U0, 0.0), 40.0)
     assert cap + 1e-12 >= U1  # never raised
     k = [a / b for a, b in ((tx, tau_x), (ty, tau_y)) if abs(b) > 1e-9]
@@ -200,10 +204,46 @@ def test_roll_pitch_first_limit_fits_the_rotors_never_raises_the_collective_and_
     assert all(-1e-9 <= x <= 10.0 + 1e-9 for x in T)
 
 
+def test_in_px4s_order_a_yaw_demand_at_the_top_takes_collective_up_to_the_yaw_margin() -> None:
+    """PX4's mixYaw (PX4_CORE 4.4): yaw desaturated against a top raised by 15 % of the range, then
+    the collective cut to fit. At 38 N of 40 (every rotor at 0.95) with 2 N m of yaw, far more than
+    is left, the yaw takes the two raised rotors to 1.15 and the cut brings all four down 0.15: the
+    whole margin, 4 x 1.5 N, so 32 N are realized. The default order scales the yaw into what is
+    left instead and keeps the 38 N, with less yaw."""
+    from companion.vehicle import load_vehicle
+
+    px4, plain = QuadXAllocator(_px4mix()), QuadXAllocator(load_vehicle())
+    T, realized = px4.allocate((38.0, 0.0, 0.0, 2.0))
+    _, plain_realized = plain.allocate((38.0, 0.0, 0.0, 2.0))
+    assert plain_realized[0] == pytest.approx(38.0, abs=1e-9)
+    assert realized[0] == pytest.approx(38.0 - 4 * 0.15 * 10.0, abs=1e-9)
+    assert realized[3] > plain_realized[3] > 0.0
+    assert all(0.0 <= x <= 10.0 for x in T)
+
+
+@given(st.floats(min_value=0.0, max_value=40.0), st.floats(min_value=-8.0, max_value=8.0),
+       st.floats(min_value=-8.0, max_value=8.0), st.floats(min_value=-3.0, max_value=3.0))
+def test_yaw_last_limit_fits_the_rotors_so_px4s_mixer_keeps_the_collective(
+        U0: float, tau_x: float, tau_y: float, tau_z: float) -> None:
+    """``roll_pitch_first_yaw_last``: after the roll/pitch limit the yaw is clipped into what the
+    rotors have left (never more than asked, never the other sign), and PX4's mixer then realizes
+    the whole command, the collective included: no yaw margin is spent, no lift is cut."""
+    from companion.control.allocation import limit_roll_pitch_first, limit_yaw_last, output_limit_constants
+
+    px4 = _px4mix()
+    L = output_limit_constants(px4, "roll_pitch_first_yaw_last")
+    U1, tx, ty = limit_roll_pitch_first(L, U0, tau_x, tau_y)
+    tz = limit_yaw_last(L, U1, tx, ty, tau_z)
+    assert abs(tz) <= abs(tau_z) + 1e-12 and tz * tau_z >= 0.0
+    _, realized = QuadXAllocator(px4).allocate((U1, tx, ty, tz))
+    assert realized == pytest.approx((U1, tx, ty, tz), abs=1e-6)
+    assert limit_yaw_last(output_limit_constants(px4, "roll_pitch_first"), U1, tx, ty, tau_z) == tau_z
+
+
 def test_a_gain_file_with_an_unknown_output_saturation_names_the_key(tmp_path: Path) -> None:
     p = tmp_path / "g.toml"
     p.write_text((CONTROLLERS_DIR / "ftc_rotor_jc.toml").read_text()
-                 .replace('output_saturation = "roll_pitch_first"', 'output_saturation = "clip"'))
+                 .replace('output_saturation = "roll_pitch_first_yaw_last"', 'output_saturation = "clip"'))
     with pytest.raises(ConfigError, match=r"limits.output_saturation.*roll_pitch_first"):
         load_gains(p)
 

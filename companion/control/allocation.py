@@ -10,8 +10,12 @@ Pure function of floats; the realized U = B T is returned too, for the ESOs ("ap
 PX4's mixer does instead (``src/modules/control_allocator/ControlAllocation/
 ControlAllocationSequentialDesaturation.cpp``, airmode 0, PX4_CORE 4.4, the
 laws below that the SITL's PX4-like core calls too): roll/pitch kept by cutting the collective (it is
-only ever reduced), then roll and pitch reduced if still saturated; yaw last, scaled into what is
-left as above. A position loop that saturates the collective then keeps its attitude authority.
+only ever reduced), then roll and pitch reduced if still saturated; then ``mixYaw``: yaw added,
+desaturated along yaw against a top raised by 15 % of the range, and the collective cut (reduce
+only) to fit what that left above the top. A position loop that saturates the collective then keeps
+its attitude authority, and a yaw demand at the top takes lift. (Until this was modelled the yaw
+was scaled into what was left, as the default order does: kinder than PX4 to every torque-path
+controller that asks for more yaw than the rotors have left.)
 
 ``limit_roll_pitch_first`` is the controllers' side (gain files' ``[limits] output_saturation =
 "roll_pitch_first"``): a torque-path controller that knows its rotors keeps its own command inside
@@ -21,6 +25,11 @@ PX4's sequential desaturation reduces roll before pitch: asked for more pitch th
 drops roll to zero (measured on the heavy-arm ``vehicles`` runs: roll 40 deg off with a 39 N m roll
 demand and 0 applied). Scaling the vector keeps the torque's direction, so the larger error keeps
 the larger share. Yaw is left to the mixer (it already comes last there).
+
+``output_saturation = "roll_pitch_first_yaw_last"`` adds ``limit_yaw_last``: the yaw torque clipped
+to what the rotors have left around that collective and roll/pitch, so that PX4's ``mixYaw`` never
+has to cut the collective for it. Without it, on the heavy-arm ``vehicles`` campaign a PX4-order
+mixer takes the lift the yaw demand asks for (README, issue #10).
 """
 
 from __future__ import annotations
@@ -28,6 +37,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+from companion.control.gains import OUTPUT_SATURATIONS
 from companion.jit import law
 from companion.vehicle import VehicleModel
 
@@ -64,6 +74,7 @@ def allocate_quadx(U0: float, U1_: float, U2: float, U3: float, col: Any, B: Any
     U1 = min(max(U0, 0.0), 4.0 * tmax)
     if attitude_first:
         t0, t1, t2, t3 = attitude_first_thrusts(U1, U1_, U2, c0, c1, c2, tmax)
+        return px4_mix_yaw(t0, t1, t2, t3, U3, c0, c3, B, tmax)
     else:
         b0, b1, b2, b3 = c0[0] * U1, c0[1] * U1, c0[2] * U1, c0[3] * U1
         p0, p1, p2, p3 = (c1[0] * U1_ + c2[0] * U2, c1[1] * U1_ + c2[1] * U2, c1[2] * U1_ + c2[2] * U2,
@@ -76,6 +87,31 @@ def allocate_quadx(U0: float, U1_: float, U2: float, U3: float, col: Any, B: Any
     T1 = min(max(t1 + k * y1, 0.0), tmax)
     T2 = min(max(t2 + k * y2, 0.0), tmax)
     T3 = min(max(t3 + k * y3, 0.0), tmax)
+    r = [0.0, 0.0, 0.0, 0.0]
+    for i in range(4):
+        r[i] = 0.0 + B[i][0] * T0 + B[i][1] * T1 + B[i][2] * T2 + B[i][3] * T3
+    return T0, T1, T2, T3, r[0], r[1], r[2], r[3]
+
+
+YAW_MARGIN = 0.15  # PX4's MINIMUM_YAW_MARGIN: yaw may reach this share of the range above the top
+
+
+@law
+def px4_mix_yaw(t0: float, t1: float, t2: float, t3: float, U3: float, c0: Any, c3: Any, B: Any,
+                tmax: float) -> tuple[float, float, float, float, float, float, float, float]:
+    """PX4's ``mixYaw`` on the thrusts ``attitude_first_thrusts`` left [N]: the yaw part added,
+    desaturated along yaw against a top raised by YAW_MARGIN of the range, then the collective cut
+    (reduce only) to fit; clipped to [0, T_max]. Returns the thrusts and the U = B T they realize."""
+    inv = 1.0 / tmax
+    u = [(t0 + c3[0] * U3) * inv, (t1 + c3[1] * U3) * inv, (t2 + c3[2] * U3) * inv, (t3 + c3[3] * U3) * inv]
+    if min(u) < 0.0 or max(u) > 1.0:
+        top = 1.0 + YAW_MARGIN
+        desaturate(u, (c3[0], c3[1], c3[2], c3[3]), (top, top, top, top), False)
+        desaturate(u, (-c0[0], -c0[1], -c0[2], -c0[3]), (1.0, 1.0, 1.0, 1.0), True)
+    T0 = min(max(u[0], 0.0), 1.0) * tmax
+    T1 = min(max(u[1], 0.0), 1.0) * tmax
+    T2 = min(max(u[2], 0.0), 1.0) * tmax
+    T3 = min(max(u[3], 0.0), 1.0) * tmax
     r = [0.0, 0.0, 0.0, 0.0]
     for i in range(4):
         r[i] = 0.0 + B[i][0] * T0 + B[i][1] * T1 + B[i][2] * T2 + B[i][3] * T3
@@ -215,11 +251,34 @@ def ardupilot_torque_scale_nm(vehicle: VehicleModel) -> tuple[float, float, floa
     return (roll, pitch, yaw)
 
 
-def output_limit_constants(vehicle: VehicleModel, on: bool) -> tuple[float, ...]:
-    """``limit_roll_pitch_first``'s constants L for this vehicle: (on 1/0, T_max [N], then the
-    collective, roll and pitch columns of B^-1, 4 rotors each)."""
+def output_limit_constants(vehicle: VehicleModel, mode: str) -> tuple[float, ...]:
+    """``limit_roll_pitch_first`` / ``limit_yaw_last``'s constants L for this vehicle: (the mode's
+    index in OUTPUT_SATURATIONS, T_max [N], then the collective, roll, pitch and yaw columns of
+    B^-1, 4 rotors each)."""
     a = QuadXAllocator(vehicle)
-    return (1.0 if on else 0.0, a.t_max, *a.col[0], *a.col[1], *a.col[2])
+    return (float(OUTPUT_SATURATIONS.index(mode)), a.t_max, *a.col[0], *a.col[1], *a.col[2], *a.col[3])
+
+
+@law
+def limit_yaw_last(L: Any, U1: float, tau_x: float, tau_y: float, tau_z: float) -> float:
+    """tau_z [N*m] clipped so that no rotor leaves [0, T_max] around U1 [N] and (tau_x, tau_y) as
+    ``limit_roll_pitch_first`` left them (module docstring); never more yaw than asked nor the
+    other sign. Unchanged unless L[0] is 2 ("roll_pitch_first_yaw_last")."""
+    if L[0] != 2.0:
+        return tau_z
+    tmax = L[1]
+    zlo, zhi = -1e30, 1e30
+    for i in range(4):
+        base = L[2 + i] * U1 + L[6 + i] * tau_x + L[10 + i] * tau_y
+        y = L[14 + i]
+        if y > 1e-12:
+            zlo, zhi = max(zlo, -base / y), min(zhi, (tmax - base) / y)
+        elif y < -1e-12:
+            zlo, zhi = max(zlo, (tmax - base) / y), min(zhi, -base / y)
+    if zlo > zhi:  # the rest does not fit either (a rotor the collective does not reach): no yaw
+        return 0.0
+    lo, hi = min(zlo, 0.0), max(zhi, 0.0)
+    return hi if tau_z > hi else (lo if tau_z < lo else tau_z)
 
 
 @law

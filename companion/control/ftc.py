@@ -32,7 +32,12 @@ from __future__ import annotations
 
 import math
 
-from companion.control.allocation import hover_torque_authority_nm, limit_roll_pitch_first, output_limit_constants
+from companion.control.allocation import (
+    hover_torque_authority_nm,
+    limit_roll_pitch_first,
+    limit_yaw_last,
+    output_limit_constants,
+)
 from companion.control.common import ControlOutput, Measurement
 from companion.control.ftc_laws import ftc_attitude_stage, ftc_position_stage, thrust_axis_eso
 from companion.control.gains import FtcGains
@@ -74,7 +79,7 @@ class BacksteppingNtsmController:
         self._ad_p = _adaptation(gains.position_adaptation)
         self._ad_a = _adaptation(gains.attitude_adaptation)
         # [limits] output_saturation: the command kept inside the rotors' limits (allocation.py)
-        self._L = output_limit_constants(vehicle, gains.output_saturation == "roll_pitch_first")
+        self._L = output_limit_constants(vehicle, gains.output_saturation)
         # [position.authority_schedule]: (k, envelope time [s], min scale, roll/pitch authority [rad/s^2])
         sch = gains.authority_schedule
         tx, ty = hover_torque_authority_nm(vehicle)
@@ -129,6 +134,7 @@ class BacksteppingNtsmController:
         U1, phi_d, theta_d, x1d, x1d_dot, x1d_ddot = self.position_stage(meas, ref, dt)
         ua = self.attitude_stage(meas, x1d, x1d_dot, x1d_ddot, dt)
         U1, ua[0], ua[1] = limit_roll_pitch_first(self._L, U1, ua[0], ua[1])
+        ua[2] = limit_yaw_last(self._L, U1, ua[0], ua[1], ua[2])
         out = ControlOutput(U1, (ua[0], ua[1], ua[2]), (phi_d, theta_d, ref.yaw_rad))
         self.applied = [U1, ua[0], ua[1], ua[2]]  # until the shell says otherwise (note_applied)
         return out

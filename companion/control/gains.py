@@ -171,7 +171,9 @@ class PidGains:
 
 
 Gains = FtcGains | PidGains
-OUTPUT_SATURATIONS = ("mixer", "roll_pitch_first")  # [limits] output_saturation
+# [limits] output_saturation, torque path (companion/control/allocation.py): the mixer alone, the
+# command kept inside the rotors with roll/pitch first, and with the yaw clipped to what is left
+OUTPUT_SATURATIONS = ("mixer", "roll_pitch_first", "roll_pitch_first_yaw_last")
 
 
 def _v3(t: Table, name: str, default: object = None, **rules: object) -> V3:

@@ -24,7 +24,12 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from companion.control.allocation import limit_roll_pitch_first, normalized_torque_scale_nm, output_limit_constants
+from companion.control.allocation import (
+    limit_roll_pitch_first,
+    limit_yaw_last,
+    normalized_torque_scale_nm,
+    output_limit_constants,
+)
 from companion.control.common import (
     ControlOutput,
     Measurement,
@@ -62,7 +67,7 @@ class PidController:
         self._2zw = 2.0 * gains.filter_zeta * gains.filter_omega_rad_s
         self._K = self._constants()
         # [limits] output_saturation: the command kept inside the rotors' limits (allocation.py)
-        self._L = output_limit_constants(vehicle, gains.output_saturation == "roll_pitch_first")
+        self._L = output_limit_constants(vehicle, gains.output_saturation)
         # [position.authority_schedule] (k, envelope time [s], min scale, unused): the rates path's load
         sch = gains.authority_schedule
         self._sch = (sch.exponent, sch.envelope_time_s, sch.min_scale, 1.0)
@@ -95,7 +100,8 @@ class PidController:
         ua = pid_attitude(gn.kp_attitude, gn.kd_attitude, gn.ki_attitude, self.int_attitude_max, meas.euler_rad,
                           meas.euler_rates_rad_s, x1d, x1d_dot, dt, self.int_attitude)
         U1, tx, ty = limit_roll_pitch_first(self._L, U1, ua[0], ua[1])
-        return ControlOutput(U1, (tx, ty, ua[2]), (phi_d, theta_d, ref.yaw_rad))
+        tz = limit_yaw_last(self._L, U1, tx, ty, ua[2])
+        return ControlOutput(U1, (tx, ty, tz), (phi_d, theta_d, ref.yaw_rad))
 
     def position_stage(
         self, meas: Measurement, ref: Reference, dt: float, rate_load: float = -1.0

@@ -12,7 +12,7 @@ import numpy as np
 from numba.core.errors import TypingError  # this module runs only where numba is (companion.jit)
 
 from companion import jit
-from companion.control.allocation import limit_roll_pitch_first
+from companion.control.allocation import limit_roll_pitch_first, limit_yaw_last
 from companion.control.common import ControlOutput, Measurement
 from companion.control.ftc import BacksteppingNtsmController
 from companion.control.ftc_laws import ftc_attitude_stage, ftc_position_stage
@@ -35,8 +35,9 @@ def ftc_step(C: Any, EP: Any, EA: Any, NP: Any, NA: Any, AP: Any, AA: Any, J: An
     ua = ftc_attitude_stage(C, EA, NA, AA, J, F1, eta, x2, x1d, x1d_dot, x1d_ddot, dt, rho, bh, Z[3:6],
                             S[11][0:3], applied, produced)
     U1, tx, ty = limit_roll_pitch_first(L, U1, ua[0], ua[1])
-    applied[0], applied[1], applied[2], applied[3] = U1, tx, ty, ua[2]
-    out[0], out[1], out[2], out[3], out[4], out[5] = U1, tx, ty, ua[2], phi_d, theta_d
+    tz = limit_yaw_last(L, U1, tx, ty, ua[2])
+    applied[0], applied[1], applied[2], applied[3] = U1, tx, ty, tz
+    out[0], out[1], out[2], out[3], out[4], out[5] = U1, tx, ty, tz, phi_d, theta_d
 
 
 @jit.law
@@ -58,12 +59,12 @@ def ftc_consts(a: Any) -> Any:
     J = (a[107], a[108], a[109])
     F1 = (a[110], a[111], a[112])
     L = (a[113], a[114], a[115], a[116], a[117], a[118], a[119], a[120], a[121], a[122], a[123], a[124], a[125],
-         a[126])
-    SCH = (a[127], a[128], a[129], a[130])
+         a[126], a[127], a[128], a[129], a[130])
+    SCH = (a[131], a[132], a[133], a[134])
     return C, EP, EA, NP, NA, AP, AA, J, F1, L, SCH
 
 
-N_FLAT = 131
+N_FLAT = 135
 
 
 def flat_consts(consts: tuple[Any, ...]) -> np.ndarray:

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from companion import jit
-from companion.control.allocation import QuadXAllocator, allocate_quadx, limit_roll_pitch_first
+from companion.control.allocation import QuadXAllocator, allocate_quadx, limit_roll_pitch_first, limit_yaw_last
 from companion.control.ftc import BacksteppingNtsmController
 from companion.control.pid import PidController, pid_attitude, pid_position_stage
 from companion.estimation.rotor_box_ls import (
@@ -78,7 +78,8 @@ def pid_kstep(K: Any, S: Any, Z: Any, applied: Any, pos: Any, vel: Any, eta: Any
                                                              S[3][1:2], -1.0)
     ua = pid_attitude(kpa, kda, kia, int_max, eta, er, x1d, x1d_dot, dt, S[1])
     U1, tx, ty = limit_roll_pitch_first(L, U1, ua[0], ua[1])
-    out[0], out[1], out[2], out[3], out[4], out[5] = U1, tx, ty, ua[2], phi_d, theta_d
+    tz = limit_yaw_last(L, U1, tx, ty, ua[2])
+    out[0], out[1], out[2], out[3], out[4], out[5] = U1, tx, ty, tz, phi_d, theta_d
 
 @jit.law
 def plant_inputs_at(s: Any, t: float, faults: Any, wind_on: bool, wind_f: Any, wind_terms: Any) -> None:
