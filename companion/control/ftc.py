@@ -15,7 +15,8 @@ With ``adaptive`` and ``eso`` off (``ntsm.toml``) this is the NTSM baseline: rho
 u_b_hat = 0, z3 = 0. Errors are e = actual - desired (spec 5.2 item 10).
 
 Step 5, ours (``[limits] output_saturation = "roll_pitch_first"``, torque path): (U1, tau_x, tau_y)
-kept inside the rotors' limits before the mixer, roll/pitch as one vector (allocation.py).
+kept inside the rotors' limits before the mixer, roll/pitch as one vector; ``"roll_pitch_first_yaw_last"``
+clips tau_z into what is left too, so that PX4's mixer never cuts lift for yaw (allocation.py).
 
 Our additions (all off in the paper gain sets): ``[position.authority_schedule]`` (the position
 stage softened while the arm's moment takes the roll/pitch authority; ftc_laws.authority_scale),

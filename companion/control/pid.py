@@ -6,7 +6,8 @@ Attitude: u_a = Kp e_eta + Kd (x1d_dot - x2) + Ki int(e_eta) [N*m], e_eta = x1d 
 (Classical error sign: desired - actual; spec 5.2 item 10.)
 
 ``[limits] output_saturation = "roll_pitch_first"`` keeps the torque path's command inside the
-rotors' limits before the mixer, as the FTC's can (allocation.py).
+rotors' limits before the mixer, as the FTC's can, and ``"roll_pitch_first_yaw_last"`` the yaw too
+(allocation.py).
 
 Anti-windup, as PX4 does where its loops saturate (issue #11):
 - position: an axis's integrator stops while the force it helps demand is clipped and the error
