@@ -66,6 +66,8 @@ FTC_SCHED := --set position.authority_schedule.exponent=2 --set position.authori
 # alone would push the gain to zero (README).
 YAW_TUNE := $(BIN)/sitl campaign tune firmware_params/campaigns/vehicles.toml --seed 41 --runs 200 --quiet \
   --path rates $(FTC_SCHED) --set limits.extraction_yaw=measured --grid rates.c1_yaw=0.5,0.7,1,1.4,2,2.8
+TYAW_TUNE := $(BIN)/sitl campaign tune firmware_params/campaigns/vehicles.toml --seed 41 --runs 200 --quiet \
+  --path torque $(TSET)
 tune: tune-rates tune-torque
 tune-rates: $(STAMP)
 	$(TUNE) --path rates --gains $(C)/pid_c8.toml --out $(T)/pid_c8 \
@@ -89,6 +91,14 @@ tune-torque: $(STAMP)
 	  $(NTSM_POS)
 	$(TUNE) --path torque $(TSET) --gains $(C)/ntsm.toml --out $(T)/ntsm $(NTSM_ATT)
 	$(TUNE) --path torque $(TSET) --gains $(T)/ntsm/best.toml --out $(T)/ntsm_pos $(NTSM_POS)
+	# a third search, the yaw axis alone (KEY[2]), 3 x 4 points each, on vehicles at seed 41; a winner
+	# ships only if it loses no survival on rotor_faults and nofault at seed 41 (README): the FTC's did
+	$(TYAW_TUNE) --gains $(T)/pid_rotor_pos/best.toml --out $(T)/pid_rotor_yaw \
+	  --grid "attitude.omega_n_rad_s[2]=5,11,22" --grid "attitude.zeta[2]=1.5,2.5,3.3,5"
+	$(TYAW_TUNE) $(FTC_SCHED) --gains $(T)/ftc_rotor_jc_pos/best.toml --out $(T)/ftc_rotor_jc_yaw \
+	  --grid "attitude.b1[2]=30,60,300" --grid "attitude.gamma[2]=1,2,4,8"
+	$(TYAW_TUNE) --gains $(T)/ntsm_pos/best.toml --out $(T)/ntsm_yaw \
+	  --grid "attitude.b1[2]=30,60,100" --grid "attitude.gamma[2]=1,2,4,25"
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache *.egg-info
