@@ -74,19 +74,19 @@ def allocate_quadx(U0: float, U1_: float, U2: float, U3: float, col: Any, B: Any
     U1 = min(max(U0, 0.0), 4.0 * tmax)
     if attitude_first:
         t0, t1, t2, t3 = attitude_first_thrusts(U1, U1_, U2, c0, c1, c2, tmax)
-        return px4_mix_yaw(t0, t1, t2, t3, U3, c0, c3, B, tmax)
+        T0, T1, T2, T3 = px4_mix_yaw(t0, t1, t2, t3, U3, c0, c3, tmax)
     else:
         b0, b1, b2, b3 = c0[0] * U1, c0[1] * U1, c0[2] * U1, c0[3] * U1
         p0, p1, p2, p3 = (c1[0] * U1_ + c2[0] * U2, c1[1] * U1_ + c2[1] * U2, c1[2] * U1_ + c2[2] * U2,
                           c1[3] * U1_ + c2[3] * U2)
         k = scale_into_limits((b0, b1, b2, b3), (p0, p1, p2, p3), tmax)
         t0, t1, t2, t3 = b0 + k * p0, b1 + k * p1, b2 + k * p2, b3 + k * p3
-    y0, y1, y2, y3 = c3[0] * U3, c3[1] * U3, c3[2] * U3, c3[3] * U3
-    k = scale_into_limits((t0, t1, t2, t3), (y0, y1, y2, y3), tmax)
-    T0 = min(max(t0 + k * y0, 0.0), tmax)
-    T1 = min(max(t1 + k * y1, 0.0), tmax)
-    T2 = min(max(t2 + k * y2, 0.0), tmax)
-    T3 = min(max(t3 + k * y3, 0.0), tmax)
+        y0, y1, y2, y3 = c3[0] * U3, c3[1] * U3, c3[2] * U3, c3[3] * U3
+        k = scale_into_limits((t0, t1, t2, t3), (y0, y1, y2, y3), tmax)
+        T0 = min(max(t0 + k * y0, 0.0), tmax)
+        T1 = min(max(t1 + k * y1, 0.0), tmax)
+        T2 = min(max(t2 + k * y2, 0.0), tmax)
+        T3 = min(max(t3 + k * y3, 0.0), tmax)
     r = [0.0, 0.0, 0.0, 0.0]
     for i in range(4):
         r[i] = 0.0 + B[i][0] * T0 + B[i][1] * T1 + B[i][2] * T2 + B[i][3] * T3
@@ -97,25 +97,19 @@ YAW_MARGIN = 0.15  # PX4's MINIMUM_YAW_MARGIN: yaw may reach this share of the r
 
 
 @law
-def px4_mix_yaw(t0: float, t1: float, t2: float, t3: float, U3: float, c0: Any, c3: Any, B: Any,
-                tmax: float) -> tuple[float, float, float, float, float, float, float, float]:
+def px4_mix_yaw(t0: float, t1: float, t2: float, t3: float, U3: float, c0: Any, c3: Any,
+                tmax: float) -> tuple[float, float, float, float]:
     """PX4's ``mixYaw`` on the thrusts ``attitude_first_thrusts`` left [N]: the yaw part added,
     desaturated along yaw against a top raised by YAW_MARGIN of the range, then the collective cut
-    (reduce only) to fit; clipped to [0, T_max]. Returns the thrusts and the U = B T they realize."""
+    (reduce only) to fit; the thrusts [N], clipped to [0, T_max]."""
     inv = 1.0 / tmax
     u = [(t0 + c3[0] * U3) * inv, (t1 + c3[1] * U3) * inv, (t2 + c3[2] * U3) * inv, (t3 + c3[3] * U3) * inv]
     if min(u) < 0.0 or max(u) > 1.0:
         top = 1.0 + YAW_MARGIN
         desaturate(u, (c3[0], c3[1], c3[2], c3[3]), (top, top, top, top), False)
         desaturate(u, (-c0[0], -c0[1], -c0[2], -c0[3]), (1.0, 1.0, 1.0, 1.0), True)
-    T0 = min(max(u[0], 0.0), 1.0) * tmax
-    T1 = min(max(u[1], 0.0), 1.0) * tmax
-    T2 = min(max(u[2], 0.0), 1.0) * tmax
-    T3 = min(max(u[3], 0.0), 1.0) * tmax
-    r = [0.0, 0.0, 0.0, 0.0]
-    for i in range(4):
-        r[i] = 0.0 + B[i][0] * T0 + B[i][1] * T1 + B[i][2] * T2 + B[i][3] * T3
-    return T0, T1, T2, T3, r[0], r[1], r[2], r[3]
+    return (min(max(u[0], 0.0), 1.0) * tmax, min(max(u[1], 0.0), 1.0) * tmax, min(max(u[2], 0.0), 1.0) * tmax,
+            min(max(u[3], 0.0), 1.0) * tmax)
 
 
 @law
