@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from sitl.harness.experiment import Limits, Tracking, heading_error
+from sitl.harness.experiment import Limits, Tracking
 
 
 def _yaw_q(yaw_rad: float) -> tuple[float, float, float, float]:
@@ -16,9 +16,12 @@ def _yaw_q(yaw_rad: float) -> tuple[float, float, float, float]:
 
 def test_the_heading_error_is_wrapped_across_pi() -> None:
     # flying 179 deg against a reference of -179 deg is 2 deg off, not 358
-    e = heading_error(*_yaw_q(math.radians(179.0)), math.radians(-179.0))
-    assert math.degrees(e) == pytest.approx(2.0, abs=1e-9)
-    assert math.degrees(heading_error(*_yaw_q(math.radians(-30.0)), 0.0)) == pytest.approx(30.0, abs=1e-9)
+    for yaw_deg, ref_deg, off_deg in ((179.0, -179.0, 2.0), (-30.0, 0.0, 30.0)):
+        track = Tracking(0.0, Limits())
+        p = (0.0, 0.0, 0.0)
+        track.add(0.0, p, p, _yaw_q(math.radians(yaw_deg)), math.radians(ref_deg))
+        rmse, mx = track.heading_deg()
+        assert rmse == pytest.approx(off_deg, abs=1e-9) and mx == pytest.approx(off_deg, abs=1e-9)
 
 
 def test_the_heading_rmse_and_maximum_count_only_the_metrics_window() -> None:

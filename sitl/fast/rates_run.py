@@ -42,7 +42,7 @@ from sitl.fast.torque_run import (
     tap_arrays,
     tap_results,
 )
-from sitl.harness.experiment import Limits, RunResult, heading_add, heading_error, tracking_add, tracking_lost
+from sitl.harness.experiment import Limits, RunResult, heading_add, tracking_add, tracking_lost
 from sitl.plant.compiled import N_OUT, coupled_terms, lumped_terms, rotor_step
 from sitl.plant.rigid_body import derivative_planar, derivative_planar_lumped
 from sitl.scenario import Scenario
@@ -197,7 +197,7 @@ def run_rates(deriv: Any, terms_at: Any, pos_step: Any, note_thrust: Any, take_e
                 break
             sig = (inner_out[7], inner_out[8], inner_out[9], inner_out[10])
             p0, p1, p2 = s[0], s[1], s[2]
-            he = heading_error(s[6], s[7], s[8], s[9], yaw_ref)
+            yaw0 = quat_to_euler((s[6], s[7], s[8], s[9]))[2]
             v_prev = (s[3], s[4], s[5])
             plant_inputs_at(s, tp, faults, wind_on, wind_f, wind_terms)
             rotor_step(deriv, terms_at, s, prm, sig[0], sig[1], sig[2], sig[3], tp, dt, po)
@@ -205,7 +205,7 @@ def run_rates(deriv: Any, terms_at: Any, pos_step: Any, note_thrust: Any, take_e
             rp, _, _ = helix_reference(tk, H[0], H[1], H[2], H[3], H[4], H[5], H[6], H[7])
             e0, e1, e2 = rp[0] - p0, rp[1] - p1, rp[2] - p2
             tracking_add(tk, t_from, e0, e1, e2, metrics)
-            heading_add(tk, t_from, he, metrics, HEADING)
+            heading_add(tk, t_from, yaw0, yaw_ref, metrics, HEADING)
             k += 1
             code = tracking_lost(s[0], s[1], s[2], s[6], s[7], s[8], s[9], e0, e1, e2, lim[0], lim[1], lim[2])
             if code != 0:

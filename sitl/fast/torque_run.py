@@ -42,7 +42,6 @@ from sitl.harness.experiment import (
     Limits,
     RunResult,
     heading_add,
-    heading_error,
     heading_stats,
     tracking_add,
     tracking_lost,
@@ -169,7 +168,7 @@ def run_torque(deriv: Any, terms_at: Any, ctrl_step: Any, K: Any, col: Any, B: A
         t_new = tp + dt
         e0, e1, e2 = rp[0] - p0, rp[1] - p1, rp[2] - p2  # Tracking.add, on the step's start
         tracking_add(t, t_from, e0, e1, e2, metrics)
-        heading_add(t, t_from, heading_error(q[0], q[1], q[2], q[3], yaw_ref), metrics, HEADING)
+        heading_add(t, t_from, yaw, yaw_ref, metrics, HEADING)  # yaw: the step's start, as p0
         if tap[0] and k % 4 == 3:
             estimator_feed(EP, E, tap, tp, t_new, v_prev, s, sig, metrics)
         tp = t_new

@@ -28,6 +28,7 @@ from companion.control.factory import Controller, make_controller
 from companion.control.ftc import BacksteppingNtsmController
 from companion.control.gains import FtcGains, PidGains, default_gains_path, load_gains
 from companion.jit import law
+from companion.rotation import quat_to_euler
 from companion.vehicle import VehicleModel
 from sitl.plant.jsbsim_engine import make_plant
 from sitl.scenario import Scenario, start_state
@@ -208,7 +209,7 @@ class Tracking:
         heading); returns the error p_d - p [m]."""
         e = (rp[0] - p[0], rp[1] - p[1], rp[2] - p[2])
         tracking_add(t, self.t_from, e[0], e[1], e[2], self.acc)
-        heading_add(t, self.t_from, heading_error(q[0], q[1], q[2], q[3], yaw_ref_rad), self.heading_acc, 0)
+        heading_add(t, self.t_from, quat_to_euler(q)[2], yaw_ref_rad, self.heading_acc, 0)
         return e
 
     def check(self, t: float, p: tuple[float, float, float], q: tuple[float, float, float, float],
@@ -268,17 +269,11 @@ def tracking_lost(px: float, py: float, pz: float, qw: float, qx: float, qy: flo
 
 
 @law
-def heading_error(qw: float, qx: float, qy: float, qz: float, yaw_ref_rad: float) -> float:
-    """psi_d - psi [rad], wrapped to (-pi, pi], with psi the ZYX yaw of the attitude q."""
-    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-    return wrap_pi(yaw_ref_rad - yaw)
-
-
-@law
-def heading_add(t: float, t_from: float, e: float, acc: Any, i: int) -> None:
-    """Accumulate one heading error e [rad] at t if t >= t_from (the samples ``tracking_add`` counts):
-    acc[i] += e^2, acc[i + 1] = max |e|."""
+def heading_add(t: float, t_from: float, yaw_rad: float, yaw_ref_rad: float, acc: Any, i: int) -> None:
+    """Accumulate one heading error e = psi_d - psi [rad], wrapped to (-pi, pi], at t if t >= t_from
+    (the samples ``tracking_add`` counts): acc[i] += e^2, acc[i + 1] = max |e|."""
     if t >= t_from - 1e-12:
+        e = wrap_pi(yaw_ref_rad - yaw_rad)
         acc[i] += e * e
         if abs(e) > acc[i + 1]:
             acc[i + 1] = abs(e)
