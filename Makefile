@@ -58,6 +58,8 @@ TSET := --set limits.output_saturation=roll_pitch_first_yaw_last
 # with it set picks c1_fraction 0.4, b1 20, which loses rotor_faults (0.987) and vehicles (0.935)
 FTC_SCHED := --set position.authority_schedule.exponent=2 --set position.authority_schedule.envelope_time_s=1 \
   --set position.authority_schedule.min_scale=0.2
+# the torque default ftc_rotor_tuned: ftc_rotor_jc's searches with the thrust-axis position ESO (CONTROL_SPEC 2.6.1)
+FTC_TA := --set position.eso.form=thrust_axis
 # Rates path, a second search for both controllers: the heading gain rates.c1_yaw [1/s] from the
 # first search's best, with the schedule and the measured-yaw extraction set, on the vehicles
 # campaign at a seed the shipped figures do not use (41, 200 runs): the yaw demand takes collective
@@ -89,6 +91,11 @@ tune-torque: $(STAMP)
 	  --grid position.b1=30 --grid position.b2=8
 	$(TUNE) --path torque $(TSET) $(FTC_SCHED) --gains $(T)/ftc_rotor_jc/best.toml --out $(T)/ftc_rotor_jc_pos \
 	  $(NTSM_POS)
+	# ftc_rotor_tuned.toml (the torque default) ships the winners of the same three searches, thrust-axis ESO set
+	$(TUNE) --path torque $(TSET) $(FTC_SCHED) $(FTC_TA) --gains $(C)/ftc_rotor_jc.toml --out $(T)/ftc_rotor_tuned \
+	  $(NTSM_ATT) --grid position.b1=30 --grid position.b2=8
+	$(TUNE) --path torque $(TSET) $(FTC_SCHED) $(FTC_TA) --gains $(T)/ftc_rotor_tuned/best.toml \
+	  --out $(T)/ftc_rotor_tuned_pos $(NTSM_POS)
 	$(TUNE) --path torque $(TSET) --gains $(C)/ntsm.toml --out $(T)/ntsm $(NTSM_ATT)
 	$(TUNE) --path torque $(TSET) --gains $(T)/ntsm/best.toml --out $(T)/ntsm_pos $(NTSM_POS)
 	# a third search, the yaw axis alone (KEY[2]), 3 x 4 points each, on vehicles at seed 41; a winner
@@ -96,6 +103,8 @@ tune-torque: $(STAMP)
 	$(TYAW_TUNE) --gains $(T)/pid_rotor_pos/best.toml --out $(T)/pid_rotor_yaw \
 	  --grid "attitude.omega_n_rad_s[2]=5,11,22" --grid "attitude.zeta[2]=1.5,2.5,3.3,5"
 	$(TYAW_TUNE) $(FTC_SCHED) --gains $(T)/ftc_rotor_jc_pos/best.toml --out $(T)/ftc_rotor_jc_yaw \
+	  --grid "attitude.b1[2]=30,60,300" --grid "attitude.gamma[2]=1,2,4,8"
+	$(TYAW_TUNE) $(FTC_SCHED) $(FTC_TA) --gains $(T)/ftc_rotor_tuned_pos/best.toml --out $(T)/ftc_rotor_tuned_yaw \
 	  --grid "attitude.b1[2]=30,60,300" --grid "attitude.gamma[2]=1,2,4,8"
 	$(TYAW_TUNE) --gains $(T)/ntsm_pos/best.toml --out $(T)/ntsm_yaw \
 	  --grid "attitude.b1[2]=30,60,100" --grid "attitude.gamma[2]=1,2,4,25"

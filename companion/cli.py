@@ -23,8 +23,9 @@ from companion.vehicle import DEFAULT_VEHICLE, load_vehicle
 CONTROLLERS = {"ftc": CONTROLLERS_DIR / "ftc_rates_tuned.toml", "pid": CONTROLLERS_DIR / "pid.toml"}
 # the torque path is the full paper scheme on real rotors: ftc_rates.toml is a rates-cascade gain
 # set, and ftc_tuned.toml's 4x ESO diverges with a 30 ms motor (see ftc_rotor.toml's header);
-# ftc_rotor_jc (the arm's inertia in the attitude law) since issue #10's campaigns (README)
-CONTROLLERS_TORQUE = {"ftc": CONTROLLERS_DIR / "ftc_rotor_jc.toml", "pid": CONTROLLERS_DIR / "pid.toml"}
+# ftc_rotor_tuned (ftc_rotor_jc, the arm's inertia in the attitude law, with the thrust-axis ESO, as
+# `make tune-torque` found it) since issue #10's campaigns (README); ftc_rotor_jc stays for --gains
+CONTROLLERS_TORQUE = {"ftc": CONTROLLERS_DIR / "ftc_rotor_tuned.toml", "pid": CONTROLLERS_DIR / "pid.toml"}
 
 
 def cmd_run(args: argparse.Namespace) -> int:

@@ -391,20 +391,36 @@ def test_on_the_rates_path_the_soft_heading_loop_about_the_measured_yaw_keeps_ve
 def test_the_torque_ftc_survives_the_feasible_rotor_faults_and_more_vehicles_than_ftc_rotor(
         tmp_path: Path) -> None:
     """Issue #10's survival target on the torque path (the shipped specs fly the PX4-order allocation,
-    aerial_manipulator_px4mix.toml): ftc_rotor_jc with its tuned position stage on the first 100 runs
-    of rotor_faults (measured: 82 feasible, 82 survived; asserted: at most one lost), and on the first
-    60 of vehicles against ftc_rotor (body J, the position stage as before the tuning, no output limit;
-    measured 60 and 42 of 60 survived since the PX4-order mixer has PX4's yaw step (30 before: the
-    yaw taking the 15 % margin in place of roll/pitch-scaled yaw changes the paper-structure FTC's
-    flights); 53 for ftc_rotor_jc before its output limit, 59 before its authority schedule;
-    asserted: >= 59 and <= 44)."""
+    aerial_manipulator_px4mix.toml): ftc_rotor_tuned, the torque default, on the first 100 runs of
+    rotor_faults (measured: 82 feasible, 82 survived; asserted: at most one lost), and on the first 60
+    of vehicles against ftc_rotor (body J, the position stage as before the tuning, no output limit;
+    measured 60 and 42 of 60 survived since the PX4-order mixer has PX4's yaw step (30 before); 53 for
+    ftc_rotor_jc before its output limit, 59 before its authority schedule; asserted: >= 59 and <= 44)."""
     s = run_campaign(load_spec(FP / "campaigns" / "rotor_faults.toml"), tmp_path / "rf",
-                     CampaignOptions(100, 1, "torque", quiet=True, controllers=("ftc_rotor_jc",)))
-    assert s["feasible_runs"] == 82 and s["controllers"]["ftc_rotor_jc"]["survived"] >= 81
+                     CampaignOptions(100, 1, "torque", quiet=True, controllers=("ftc_rotor_tuned",)))
+    assert s["feasible_runs"] == 82 and s["controllers"]["ftc_rotor_tuned"]["survived"] >= 81
     s = run_campaign(load_spec(FP / "campaigns" / "vehicles.toml"), tmp_path / "v",
-                     CampaignOptions(60, 4, "torque", quiet=True, controllers=("ftc_rotor_jc", "ftc_rotor")))
+                     CampaignOptions(60, 4, "torque", quiet=True, controllers=("ftc_rotor_tuned", "ftc_rotor")))
     assert s["feasible_runs"] == 60
-    assert s["controllers"]["ftc_rotor_jc"]["survived"] >= 59 and s["controllers"]["ftc_rotor"]["survived"] <= 44
+    assert s["controllers"]["ftc_rotor_tuned"]["survived"] >= 59 and s["controllers"]["ftc_rotor"]["survived"] <= 44
+
+
+def test_the_thrust_axis_eso_tracks_the_heavy_arm_vehicles_closer_than_the_world_frame_one(
+        tmp_path: Path) -> None:
+    """ftc_rotor_tuned (the thrust-axis position ESO, CONTROL_SPEC 2.6.1) against ftc_rotor_jc (the
+    world-frame ESO, the same attitude law and output limit) on the first 60 vehicles runs (torque
+    path): the world-frame z channel lags the heavy arm's vertical reaction and its compensation
+    pushes z further off. Measured: both survive 60 of 60; the thrust-axis FTC has the smaller RMSE
+    norm in 58 of 60 paired runs and the smaller z RMSE in 43. Asserted: >= 54 and >= 36."""
+    s = run_campaign(load_spec(FP / "campaigns" / "vehicles.toml"), tmp_path / "v",
+                     CampaignOptions(60, 4, "torque", quiet=True, controllers=("ftc_rotor_tuned", "ftc_rotor_jc")))
+    recs = read_records(tmp_path / "v" / "runs.jsonl")
+    by = {(r["controller"], r["run"]): r for r in recs}
+    pairs = [(by["ftc_rotor_tuned", k]["rmse_m"], by["ftc_rotor_jc", k]["rmse_m"]) for k in range(60)
+             if by["ftc_rotor_tuned", k]["survived"] and by["ftc_rotor_jc", k]["survived"]]
+    assert s["feasible_runs"] == 60 and len(pairs) >= 59
+    assert sum(1 for a, b in pairs if sum(x * x for x in a) < sum(x * x for x in b)) >= 54
+    assert sum(1 for a, b in pairs if a[2] < b[2]) >= 36
 
 
 def test_the_authority_schedule_keeps_the_heavy_arm_no_fault_flights_the_ftc_lost_without_it(

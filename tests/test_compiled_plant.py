@@ -261,7 +261,8 @@ def test_compiled_ftc_step_equals_the_controller_to_the_bit(vehicle: VehicleMode
 
 
 @needs_numba
-@pytest.mark.parametrize("controller", ["ftc_rotor", "ntsm", "ftc_rotor_jc", "pid_rotor", "pid_rotor_tuned"])
+@pytest.mark.parametrize("controller", ["ftc_rotor", "ntsm", "ftc_rotor_jc", "ftc_rotor_tuned", "pid_rotor",
+                                        "pid_rotor_tuned"])
 def test_fast_torque_run_agrees_with_run_one_on_a_sampled_fault_with_wind(controller: str) -> None:
     """sitl/fast/torque_run.py: a whole torque-path run in one kernel, the per-rotor estimator riding
     along, against ``run_one`` with ``EstimatorTap`` on the same sampled conditions (30 % loss on rotor 1

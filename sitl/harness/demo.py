@@ -179,7 +179,7 @@ def run_demo(realtime_speed: float | None = None, motor: int = 1, effectiveness:
         if output == "torque":
             print("The same flight on the torque path (--output torque: U1 and body torques through PX4's mix,")
             print("SET_ACTUATOR_CONTROL_TARGET; the bundled SITL only, PX4 >= 1.14 dropped it). "
-                  "FTC: ftc_rotor_jc.toml;")
+                  "FTC: ftc_rotor_tuned.toml;")
             print("PID: the paper's gains (faster than the 30 ms motors: it does not fly the helix) and")
             print("pid_rotor.toml (attitude gains re-tuned for the motors):")
         results = {}
