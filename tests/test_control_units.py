@@ -282,13 +282,13 @@ def test_the_rate_load_is_the_share_of_the_roll_pitch_rate_demand_the_limits_cli
     A = [0.0] * N_ATT
     lim = (2.0, 2.0, 2.0)
     # c1 = 10 1/s on a 0.1 rad roll error: 1 rad/s asked, inside the limit: no load
-    rates_attitude_command((10.0, 10.0, 1.0), (0.0, 0.0, 0.0), 0.7, 0.0, lim, (0.1, 0.0, 0.0), (0.0, 0.0, 0.0),
-                           (0.0, 0.0, 0.0), 0.004, A)
-    assert A[10] == 0.0
+    rates_attitude_command((10.0, 10.0, 1.0), (0.0, 0.0, 0.0), 0.7, lim, (0.1, 0.0, 0.0), (0.0, 0.0, 0.0),
+                           (0.0, 0.0, 0.0), A)
+    assert A[0] == 0.0
     # a 0.5 rad pitch error: 5 rad/s asked against 2: 60 % clipped
-    w = rates_attitude_command((10.0, 10.0, 1.0), (0.0, 0.0, 0.0), 0.7, 0.0, lim, (0.0, 0.5, 0.0), (0.0, 0.0, 0.0),
-                               (0.0, 0.0, 0.0), 0.004, A)
-    assert w[1] == pytest.approx(-2.0) and A[10] == pytest.approx(0.6)
+    w = rates_attitude_command((10.0, 10.0, 1.0), (0.0, 0.0, 0.0), 0.7, lim, (0.0, 0.5, 0.0), (0.0, 0.0, 0.0),
+                               (0.0, 0.0, 0.0), A)
+    assert w[1] == pytest.approx(-2.0) and A[0] == pytest.approx(0.6)
 
 
 def test_the_pids_schedule_scales_its_position_feedback_by_the_rates_load_only(vehicle: VehicleModel) -> None:

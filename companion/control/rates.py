@@ -8,14 +8,11 @@ Design (ours, after spec 2.6):
   the autopilot's normalized collective thrust through the vehicle model: PX4 inverts THR_MDL_FAC in
   its output driver and adds no hover compensation, so T_norm = U1 / (n_rotors * T_max).
 * **Attitude stage, kinematic level**: with e1 = eta - eta_d (yaw wrapped),
-  eta_dot_cmd = eta_d_dot - c1 e1 - k1 sig^lambda(e1) - z2, where z2 is the extended state of a
-  second-order linear ESO on eta_dot = W(eta) omega whose known input is W(eta) omega_sp (the previous
-  setpoint). z2 estimates how far the achieved Euler rates fall short of the commanded ones: that
-  is where a rotor fault and the arm's reaction moment show up at this level (the autopilot's rate
-  integrator removes the steady part; the ESO only sees the residual, so the two do not fight).
-  Then omega_sp = W(eta)^-1 eta_dot_cmd, clipped to MC_*RATE_MAX. c1 is bounded by the rate loop's
-  bandwidth (PX4 defaults ~20-30 rad/s); the terminal term k1 sig^lambda gives finite-time
-  convergence near zero error.
+  eta_dot_cmd = eta_d_dot - c1 e1 - k1 sig^lambda(e1), then omega_sp = W(eta)^-1 eta_dot_cmd,
+  clipped to MC_*RATE_MAX. c1 is bounded by the rate loop's bandwidth (spec 2.6: c1 <= 0.4 w_L on
+  roll/pitch); the terminal term k1 sig^lambda gives finite-time convergence near zero error. No
+  ESO on eta_dot = W(eta) omega_sp + d: its "disturbance" holds the rate loop's own lag, and
+  compensating it diverged in flight at every bandwidth tried (spec 2.6; issue #10 removed it).
 * **PID in rates mode**: the same stage with k1 = 0 and no ESO (a proportional attitude loop, as
   PX4's own MC_*_P), so that the comparison isolates the fault-tolerant parts.
 
@@ -32,7 +29,7 @@ from typing import Any, NamedTuple
 from companion.control.common import Measurement, wrap_pi
 from companion.control.factory import Controller
 from companion.jit import law
-from companion.rotation import body_rates_from_euler, euler_rates_from_body
+from companion.rotation import body_rates_from_euler
 from companion.trajectory import Reference
 from companion.vehicle import VehicleModel
 
@@ -42,7 +39,6 @@ class RatesStageGains:
     c1: tuple[float, float, float] = (6.0, 6.0, 2.8)  # 1/s, as PX4's MC_ROLL_P/MC_PITCH_P/MC_YAW_P
     k1: tuple[float, float, float] = (0.5, 0.5, 0.2)  # terminal attractor gain
     lam: float = 0.7  # 0 < lambda < 1
-    eso_bandwidth_rad_s: float = 15.0  # 0 disables the ESO
     rate_max_rad_s: tuple[float, float, float] = (math.radians(220.0), math.radians(220.0), math.radians(200.0))
 
 
@@ -51,8 +47,8 @@ class RatesStageGains:
 # -> 14.3/13.2/18.9), but the per-rotor estimator then raised false alarms in 5 of 12 no-fault
 # runs of sitl/harness/estimator_study.py (0 of 12 at 16) and named the wrong rotor in 3 of 12
 # fault runs. Kept at 16 for the estimator; at 16 the PID's x/y is not at its best (README).
-FTC_RATES = RatesStageGains(c1=(16.0, 16.0, 2.8), eso_bandwidth_rad_s=0.0)
-PID_RATES = RatesStageGains(c1=(16.0, 16.0, 2.8), k1=(0.0, 0.0, 0.0), eso_bandwidth_rad_s=0.0)
+FTC_RATES = RatesStageGains(c1=(16.0, 16.0, 2.8))
+PID_RATES = RatesStageGains(c1=(16.0, 16.0, 2.8), k1=(0.0, 0.0, 0.0))
 
 
 def rates_stage_for(gains: Any, vehicle: VehicleModel | None = None, loop: Any = None) -> RatesStageGains:
@@ -88,7 +84,7 @@ class RatesCascade:
 
     def reset(self) -> None:
         self.ctrl.reset()
-        # the attitude stage's state: ESO [eta estimate, rate shortfall] per axis, the last omega_sp, started
+        # the attitude stage's state: the share of the last rate demand the limits clipped
         self.att = [0.0] * N_ATT
 
     @property
@@ -108,16 +104,15 @@ class RatesCascade:
         if not all(math.isfinite(v) for v in vals) or not dt > 0.0:
             return None
         # the last command's clipped share of the rate demand: the FTC's authority schedule load
-        U1, phi_d, theta_d, x1d, x1d_dot, _ = self.ctrl.position_stage(meas, ref, dt, self.att[10])
+        U1, phi_d, theta_d, x1d, x1d_dot, _ = self.ctrl.position_stage(meas, ref, dt, self.att[0])
         g = self.gains
-        omega = rates_attitude_command(g.c1, g.k1, g.lam, g.eso_bandwidth_rad_s, g.rate_max_rad_s, meas.euler_rad,
-                                       x1d, x1d_dot, dt, self.att)
+        omega = rates_attitude_command(g.c1, g.k1, g.lam, g.rate_max_rad_s, meas.euler_rad, x1d, x1d_dot, self.att)
         thrust_norm = thrust_norm_for(U1, self.max_total_thrust_n)
         self.note_thrust(thrust_norm * self.max_total_thrust_n)
         return RatesSetpoint(thrust_norm, omega, U1, (phi_d, theta_d, ref.yaw_rad))
 
 
-N_ATT = 11  # rates_attitude_command's state: z (3 x 2), omega_sp (3), started, rate load
+N_ATT = 1  # rates_attitude_command's state: the rate load
 
 
 @law
@@ -127,33 +122,25 @@ def thrust_norm_for(U1: float, max_total_thrust_n: float) -> float:
 
 
 @law
-def rates_attitude_command(c1: Any, k1: Any, lam: float, wo: float, rate_max: Any, eta: Any, x1d: Any, x1d_dot: Any,
-                           dt: float, A: Any) -> tuple[float, float, float]:
+def rates_attitude_command(c1: Any, k1: Any, lam: float, rate_max: Any, eta: Any, x1d: Any, x1d_dot: Any,
+                           A: Any) -> tuple[float, float, float]:
     """The module docstring's kinematic attitude stage: the body-rate setpoint [rad/s] for the
-    desired attitude x1d [rad] and its rate, with the ESO on eta_dot = W(eta) omega_sp(previous) + d
-    (``wo`` [rad/s], 0: off); ``A``: its state (``N_ATT``), updated in place; A[10]: the share of
-    the roll/pitch rate demand the rate limits clipped (the FTC's authority schedule load)."""
-    if A[9] == 0.0:
-        for i in range(3):
-            A[2 * i], A[2 * i + 1] = eta[i], 0.0
-        A[9] = 1.0
-    u_prev = euler_rates_from_body(eta[0], eta[1], A[6], A[7], A[8])
-    cmd0 = axis_rate_command(0, c1[0], k1[0], lam, wo, eta[0], x1d[0], x1d_dot[0], u_prev[0], dt, A)
-    cmd1 = axis_rate_command(1, c1[1], k1[1], lam, wo, eta[1], x1d[1], x1d_dot[1], u_prev[1], dt, A)
-    cmd2 = axis_rate_command(2, c1[2], k1[2], lam, wo, eta[2], x1d[2], x1d_dot[2], u_prev[2], dt, A)
+    desired attitude x1d [rad] and its rate; A[0] (``N_ATT``), set in place: the share of the
+    roll/pitch rate demand the rate limits clipped (the FTC's authority schedule load)."""
+    cmd0 = axis_rate_command(0, c1[0], k1[0], lam, eta[0], x1d[0], x1d_dot[0])
+    cmd1 = axis_rate_command(1, c1[1], k1[1], lam, eta[1], x1d[1], x1d_dot[1])
+    cmd2 = axis_rate_command(2, c1[2], k1[2], lam, eta[2], x1d[2], x1d_dot[2])
     w = body_rates_from_euler(eta[0], eta[1], cmd0, cmd1, cmd2)
     rm = rate_max
     omega = (max(-rm[0], min(rm[0], w[0])), max(-rm[1], min(rm[1], w[1])), max(-rm[2], min(rm[2], w[2])))
-    A[6], A[7], A[8] = omega[0], omega[1], omega[2]
     # the rate load: the share of the roll/pitch rate demand the limits clip away, max(0, 1 - 1/q)
     q = max(abs(w[0]) / rm[0], abs(w[1]) / rm[1])
-    A[10] = 1.0 - 1.0 / q if q > 1.0 else 0.0
+    A[0] = 1.0 - 1.0 / q if q > 1.0 else 0.0
     return omega
 
 
 @law
-def axis_rate_command(i: int, c1: float, k1: float, lam: float, wo: float, eta: float, x1d: float, x1d_dot: float,
-                      u_prev: float, dt: float, A: Any) -> float:
+def axis_rate_command(i: int, c1: float, k1: float, lam: float, eta: float, x1d: float, x1d_dot: float) -> float:
     """One axis of ``rates_attitude_command`` (i = 2: yaw, errors wrapped): the Euler-rate command."""
     e1 = eta - x1d
     if i == 2:
@@ -161,13 +148,4 @@ def axis_rate_command(i: int, c1: float, k1: float, lam: float, wo: float, eta: 
     c = x1d_dot - c1 * e1
     if k1 > 0.0 and e1 != 0.0:
         c -= k1 * math.copysign(abs(e1) ** lam, e1)
-    if wo > 0.0:
-        z0, z1 = A[2 * i], A[2 * i + 1]
-        err = z0 - eta
-        if i == 2:
-            err = wrap_pi(err)
-        A[2 * i] = z0 + dt * (z1 + u_prev - 2.0 * wo * err)
-        z1 = z1 - dt * wo * wo * err
-        A[2 * i + 1] = z1
-        c -= z1
     return c

@@ -153,11 +153,11 @@ def cascade_frame(pos_step: Any, note_thrust: Any, take_estimate: Any, K: Any, S
     rp, rv, ra = helix_reference(t, H[0], H[1], H[2], H[3], H[4], H[5], H[6], H[7])
     eta = (roll, pitch, yaw)
     U1, _, _, x1d, x1d_dot = pos_step(K, S, Z, (s[0], s[1], s[2]), (s[3], s[4], s[5]), eta, er, bz, rp, rv, ra,
-                                      yaw_ref, frame_dt, A[10])
-    omega = rates_attitude_command((st[0], st[1], st[2]), (st[3], st[4], st[5]), st[6], st[7], (st[8], st[9], st[10]),
-                                   eta, x1d, x1d_dot, frame_dt, A)
-    tn = thrust_norm_for(U1, st[11])
-    note_thrust(S, tn * st[11])
+                                      yaw_ref, frame_dt, A[0])
+    omega = rates_attitude_command((st[0], st[1], st[2]), (st[3], st[4], st[5]), st[6], (st[7], st[8], st[9]),
+                                   eta, x1d, x1d_dot, A)
+    tn = thrust_norm_for(U1, st[10])
+    note_thrust(S, tn * st[10])
     return True, tn, omega
 
 
@@ -268,7 +268,7 @@ def core_arrays(core: AutopilotCore, frame_dt: float) -> tuple[Any, Any, Any, An
 
 def stage_array(stage: RatesStageGains, vehicle: VehicleModel) -> tuple[float, ...]:
     """The cascade's attitude stage as ``cascade_frame`` takes it."""
-    return (*stage.c1, *stage.k1, stage.lam, stage.eso_bandwidth_rad_s, *stage.rate_max_rad_s,
+    return (*stage.c1, *stage.k1, stage.lam, *stage.rate_max_rad_s,
             len(vehicle.rotors.rotors) * vehicle.rotors.max_thrust_n)
 
 
