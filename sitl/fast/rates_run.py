@@ -137,7 +137,7 @@ def cascade_frame(pos_step: Any, note_thrust: Any, take_estimate: Any, K: Any, S
                   use_est: bool, E: Any, s: Any, t: float, frame_dt: float, H: Any, yaw_ref: float) -> Any:
     """``RatesCascade.step`` at t [s] on the plant state ``s`` (after the estimator's collective
     effectiveness became rho_hat1, as fly_rates hands it): (ok, thrust_norm, body rates 3). ``st``:
-    the stage's c1 (3), k1 (3), lambda, ESO bandwidth, rate limits (3), total thrust [N]."""
+    the stage's c1 (3), k1 (3), lambda, rate limits (3), total thrust [N]."""
     if use_est:
         rho1 = collective_effectiveness(E)
         if rho1 == rho1:
