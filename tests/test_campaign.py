@@ -405,7 +405,7 @@ def test_the_torque_ftc_survives_the_feasible_rotor_faults_and_more_vehicles_tha
     assert s["controllers"]["ftc_rotor_tuned"]["survived"] >= 59 and s["controllers"]["ftc_rotor"]["survived"] <= 44
 
 
-def test_the_thrust_axis_eso_tracks_the_heavy_arm_vehicles_closer_than_the_world_frame_one(
+def test_the_thrust_axis_eso_tracks_the_sampled_vehicles_closer_than_the_world_frame_one(
         tmp_path: Path) -> None:
     """ftc_rotor_tuned (the thrust-axis position ESO, CONTROL_SPEC 2.6.1) against ftc_rotor_jc (the
     world-frame ESO, the same attitude law and output limit) on the first 60 vehicles runs (torque
