@@ -224,11 +224,19 @@ def test_summary_statistics_on_a_hand_made_runs_jsonl(tmp_path: Path) -> None:
     s = summarize(read_records(f), {"campaign": "t", "fault_model": "rotor"}, {})
     assert (s["runs"], s["feasible_runs"], s["infeasible_runs"]) == (5, 4, 1)
     assert s["controllers"]["a"]["survival_rate"] == 0.75 and s["controllers"]["b"]["survival_rate"] == 1.0
+    # 3 of 4 and 4 of 4: the Wilson 95 % intervals (a textbook case: 3/4 -> 0.3006..0.9544)
+    assert (s["controllers"]["a"]["lost"], s["controllers"]["b"]["lost"]) == (1, 0)
+    assert s["controllers"]["a"]["survival_ci95"] == [0.3006, 0.9544]
+    assert s["controllers"]["b"]["survival_ci95"] == [0.5101, 1.0]
     assert s["controllers"]["a"]["rmse_m_p50"] == [0.01, 0.01, 0.01]
     p = s["paired"]["a_vs_b"]
     assert p["both_survived"] == 3 and p["won_by_surviving"] == {"a": 0, "b": 1}
     assert p["win_rate"] == [1.0, pytest.approx(0.6667), 1.0]
     assert p["median_rmse_ratio"] == [0.5, 0.5, 0.5]
+    from sitl.campaign.report import summary_table
+
+    table = summary_table({**s, "path": "torque", "transport": "inprocess"})
+    assert "3/4 0.7500 [0.301, 0.954]" in table and "4/4 1.0000 [0.510, 1.000]" in table
     e = s["estimator"]["a"]
     assert e["faulted_runs"] == 3
     assert (e["detection_rate"], e["right_rotor_rate"]) == (pytest.approx(0.6667), pytest.approx(0.3333))

@@ -20,20 +20,31 @@ def _rate(x: float | None) -> str:
     return "-" if x is None else f"{x:.3f}"
 
 
+def _survival(c: dict[str, Any]) -> str:
+    """'survived/flown rate [95 % interval]': the count first, so that 197/199 never reads as 0.990."""
+    if c.get("survival_rate") is None:
+        return "-"
+    text = f"{c['survived']}/{c['flown']} {c['survival_rate']:.4f}"
+    ci = c.get("survival_ci95")
+    return text if not ci else f"{text} [{ci[0]:.3f}, {ci[1]:.3f}]"
+
+
 def _heading(c: dict[str, Any]) -> str:
     vals = (c.get("heading_rmse_deg_p50"), c.get("heading_rmse_deg_p90"), c.get("heading_max_deg_p90"))
     return "-" if vals[0] is None else "{:.1f}/{:.1f}, {:.1f}".format(*vals)
 
 
 def summary_table(s: dict[str, Any]) -> str:
+    w = max([12, *(len(n) for n in s["controllers"])])
     lines = [f"campaign {s['campaign']} ({s['fault_model']} fault model, {s['path']} path, {s['transport']}): "
              f"{s['runs']} runs, {s['feasible_runs']} feasible ({s['infeasible_runs']} that no controller can fly "
              f"are left out), {s['errors']} errors",
              "RMSE and max |e| (the tables' MAE: maximum absolute error) over the feasible runs survived, x/y/z mm:",
-             f"{'controller':<12} {'survival':>9} {'RMSE p50':<17} {'RMSE p90':<17} {'RMSE p99':<17} "
+             "survival: runs survived / feasible runs flown, the rate and its 95 % Wilson interval",
+             f"{'controller':<{w}} {'survival':<30} {'RMSE p50':<17} {'RMSE p90':<17} {'RMSE p99':<17} "
              f"{'max|e| p90':<17} {'heading RMSE p50/p90, max p90 [deg]'}"]
     for name, c in s["controllers"].items():
-        lines.append(f"{name:<12} {_rate(c['survival_rate']):>9} {_mm(c['rmse_m_p50']):<17} {_mm(c['rmse_m_p90']):<17} "
+        lines.append(f"{name:<{w}} {_survival(c):<30} {_mm(c['rmse_m_p50']):<17} {_mm(c['rmse_m_p90']):<17} "
                      f"{_mm(c['rmse_m_p99']):<17} {_mm(c['mae_m_p90']):<17} {_heading(c)}")
     for key, p in s["paired"].items():
         win = "/".join(_rate(x) for x in p["win_rate"])

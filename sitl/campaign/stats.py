@@ -1,7 +1,10 @@
 """Campaign statistics: ``summary.json`` from the records of ``runs.jsonl`` (pure).
 
 Definitions (issue #9):
-* survival rate: over the feasible runs a controller flew without an error;
+* survival rate: over the feasible runs a controller flew without an error, with ``lost`` (the runs
+  it did not survive) and ``survival_ci95``, the Wilson score interval at 95 % (scipy's
+  ``binomtest``): a 200-run campaign's 0.990 is 197 of 199 and could be anything from 0.964 to 0.997,
+  so a target on it is read against the interval, not the rounded rate;
 * RMSE / MAE percentiles: over the feasible runs it survived (a cut-short run's window is shorter);
   the heading error's RMSE (p50, p90) and maximum (p90) [deg] over the same runs;
   "MAE" is the maximum absolute error per axis, as in the tables;
@@ -79,11 +82,24 @@ def controller_stats(recs: list[dict[str, Any]]) -> dict[str, Any]:
     heading = [r["heading_rmse_deg"] for r in alive if r.get("heading_rmse_deg") is not None]
     heading_max = [r["heading_max_deg"] for r in alive if r.get("heading_max_deg") is not None]
     return {"flown": len(flown), "errors": len(recs) - len(flown), "survived": len(alive),
+            "lost": len(flown) - len(alive),
             "survival_rate": round(len(alive) / len(flown), 4) if flown else None,
+            "survival_ci95": wilson_interval(len(alive), len(flown)),
             "rmse_m_p50": _axes(rmse, 50), "rmse_m_p90": _axes(rmse, 90), "rmse_m_p99": _axes(rmse, 99),
             "mae_m_p50": _axes(mae, 50), "mae_m_p90": _axes(mae, 90),
             "heading_rmse_deg_p50": _pct(heading, 50), "heading_rmse_deg_p90": _pct(heading, 90),
             "heading_max_deg_p90": _pct(heading_max, 90)}
+
+
+def wilson_interval(successes: int, trials: int) -> list[float] | None:
+    """The 95 % Wilson score interval [low, high] of a rate of ``successes`` in ``trials`` (None
+    without trials)."""
+    if trials <= 0:
+        return None
+    from scipy.stats import binomtest
+
+    ci = binomtest(successes, trials).proportion_ci(confidence_level=0.95, method="wilson")
+    return [round(float(ci.low), 4), round(float(ci.high), 4)]
 
 
 def paired(by_run: dict[int, dict[str, dict[str, Any]]], feasible: list[int], a: str, b: str) -> dict[str, Any]:
