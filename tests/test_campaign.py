@@ -232,11 +232,13 @@ def test_summary_statistics_on_a_hand_made_runs_jsonl(tmp_path: Path) -> None:
     p = s["paired"]["a_vs_b"]
     assert p["both_survived"] == 3 and p["won_by_surviving"] == {"a": 0, "b": 1}
     assert p["win_rate"] == [1.0, pytest.approx(0.6667), 1.0]
+    assert p["win_rate_ci95"] == [[0.4385, 1.0], [0.2077, 0.9385], [0.4385, 1.0]]  # 3/3, 2/3, 3/3
     assert p["median_rmse_ratio"] == [0.5, 0.5, 0.5]
     from sitl.campaign.report import summary_table
 
     table = summary_table({**s, "path": "torque", "transport": "inprocess"})
     assert "3/4 0.7500 [0.301, 0.954]" in table and "4/4 1.0000 [0.510, 1.000]" in table
+    assert "win rate x/y/z 1.000/0.667/1.000 (95 %: 0.44-1.00, 0.21-0.94, 0.44-1.00)" in table
     e = s["estimator"]["a"]
     assert e["faulted_runs"] == 3
     assert (e["detection_rate"], e["right_rotor_rate"]) == (pytest.approx(0.6667), pytest.approx(0.3333))

@@ -49,7 +49,9 @@ def summary_table(s: dict[str, Any]) -> str:
     for key, p in s["paired"].items():
         win = "/".join(_rate(x) for x in p["win_rate"])
         ratio = "/".join(_rate(x) for x in p["median_rmse_ratio"])
-        lines.append(f"paired {key}: win rate x/y/z {win}, median RMSE ratio {ratio} over {p['both_survived']} "
+        cis = p.get("win_rate_ci95") or []
+        ci = " (95 %: " + ", ".join(f"{c[0]:.2f}-{c[1]:.2f}" for c in cis) + ")" if cis and None not in cis else ""
+        lines.append(f"paired {key}: win rate x/y/z {win}{ci}, median RMSE ratio {ratio} over {p['both_survived']} "
                      f"runs both survived; won by surviving: {p['won_by_surviving']}")
     for name, e in (s.get("estimator") or {}).items():
         lines.append(f"estimator ({name}'s flights): {e['faulted_runs']} faulted runs, detected "

@@ -11,7 +11,7 @@ Definitions (issue #9):
 * paired (the first controller against each other one): per axis, the win rate is the fraction of the
   feasible runs both survived in which the first has the lower RMSE; ``median_rmse_ratio`` is the
   median of first/other over the same runs; runs only one survived are wins for the survivor, counted
-  apart (``won_by_surviving``);
+  apart (``won_by_surviving``); ``win_rate_ci95``: each win rate's 95 % Wilson interval;
 * estimator (rotor fault model): over feasible runs. A faulted run has one faulted rotor (any kind but
   'none'); it is detected when an alarm comes after the onset, and on the right rotor when the first
   alarm after the onset names the faulted rotor (delay: that alarm's time minus the onset). A false
@@ -113,9 +113,11 @@ def paired(by_run: dict[int, dict[str, dict[str, Any]]], feasible: list[int], a:
             both.append((ra["rmse_m"], rb["rmse_m"]))
         elif ra["survived"] or rb["survived"]:
             only[a if ra["survived"] else b] += 1
-    win = [round(sum(1 for x, y in both if x[i] < y[i]) / len(both), 4) if both else None for i in range(3)]
+    wins = [sum(1 for x, y in both if x[i] < y[i]) for i in range(3)]
+    win = [round(w / len(both), 4) if both else None for w in wins]
     ratio = [_pct([x[i] / y[i] for x, y in both if y[i]], 50) for i in range(3)]
-    return {"both_survived": len(both), "win_rate": win, "median_rmse_ratio": ratio, "won_by_surviving": only}
+    return {"both_survived": len(both), "win_rate": win, "win_rate_ci95": [wilson_interval(w, len(both)) for w in wins],
+            "median_rmse_ratio": ratio, "won_by_surviving": only}
 
 
 def _faulted(r: dict[str, Any]) -> bool:
