@@ -266,13 +266,13 @@ def test_compiled_ftc_step_equals_the_controller_to_the_bit(vehicle: VehicleMode
 def test_fast_torque_run_agrees_with_run_one_on_a_sampled_fault_with_wind(controller: str) -> None:
     """sitl/fast/torque_run.py: a whole torque-path run in one kernel, the per-rotor estimator riding
     along, against ``run_one`` with ``EstimatorTap`` on the same sampled conditions (30 % loss on rotor 1
-    at 1 s, 2 m/s wind with gusts, arm swinging, 5 s): issue #12 asks <= 1e-6 m and <= 1e-6 in every
-    estimate; measured ~1e-16 (not to the bit: one of the transcendental paths rounds differently
-    compiled), asserted at 1e-9."""
+    at 1 s, 2 m/s wind with gusts, arm swinging, 5 s), the estimate handed to the FTC after its alarm on
+    both (``estimate_hook``): issue #12 asks <= 1e-6 m and <= 1e-6 in every estimate; measured ~1e-16
+    (not to the bit: one of the transcendental paths rounds differently compiled), asserted at 1e-9."""
     from companion.control.factory import make_controller
     from companion.control.gains import load_gains
     from companion.estimation.rotor_fault import make_estimator
-    from sitl.campaign.run import EstimatorTap, RunTask, prepare
+    from sitl.campaign.run import EstimatorTap, RunTask, estimate_hook, prepare
     from sitl.fast.torque_run import fast_run_one
     from sitl.harness.experiment import Limits, run_one
 
@@ -285,8 +285,9 @@ def test_fast_torque_run_agrees_with_run_one_on_a_sampled_fault_with_wind(contro
     lim = Limits(0.5, 60.0, pr.scenario.initial_position_m[2] - 1.0)
     g = load_gains(fp / "controllers" / f"{controller}.toml")
     taps = [EstimatorTap(make_estimator("box_ls_track", pr.ctrl_vehicle), 9.81, 1.0, 1) for _ in range(2)]
-    a = run_one(make_controller(g, pr.ctrl_vehicle), pr.plant_vehicle, pr.scenario, "rotor", limits=lim,
-                on_step=taps[0].on_step)
+    ctrl = make_controller(g, pr.ctrl_vehicle)
+    a = run_one(ctrl, pr.plant_vehicle, pr.scenario, "rotor", limits=lim, on_step=estimate_hook(taps[0], ctrl),
+                compiled=False)
     b = fast_run_one(make_controller(g, pr.ctrl_vehicle), pr.plant_vehicle, pr.scenario, lim, tap=taps[1])
     assert a.steps == b.steps == 5000 and a.diverged == b.diverged
     assert b.rmse_m == pytest.approx(a.rmse_m, abs=1e-9) and b.mae_m == pytest.approx(a.mae_m, abs=1e-9)
@@ -298,6 +299,8 @@ def test_fast_torque_run_agrees_with_run_one_on_a_sampled_fault_with_wind(contro
     assert [(r, t) for r, t, _ in eb.alarms] == [(r, t) for r, t, _ in ea.alarms]
     assert [v for *_, v in eb.alarms] == pytest.approx([v for *_, v in ea.alarms], abs=1e-9)
     assert taps[1].rho_after_onset == taps[0].rho_after_onset
+    if a.final_rho_hat and g.kind != "pid":  # the FTC flew its last steps on the estimator's collective
+        assert a.final_rho_hat[0] == ea.collective_effectiveness() < 0.95  # 30 % off one rotor: 0.925
 
 
 def test_the_rates_kernels_core_step_stops_where_the_commander_would_auto_disarm() -> None:

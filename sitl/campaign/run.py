@@ -1,7 +1,9 @@
 """One campaign run: every controller flies the same sampled conditions, in process.
 
 * ``torque`` path: ``sitl.harness.experiment.run_one`` (the controller's U1..U4 straight into the
-  plant with the paper fault model, through the quad-X allocation to the rotors with the rotor model).
+  plant with the paper fault model, through the quad-X allocation to the rotors with the rotor model);
+  as the companion does, once the estimator has raised an alarm its collective effectiveness becomes
+  the FTC's rho_hat1 (``estimate_hook``; before issue #10's 23rd session only the rates path did).
 * ``rates`` path: what a stock PX4 flies. The companion's rates cascade (``companion/control/rates.py``)
   at the telemetry rate (250 Hz) gives thrust + body rates to the PX4-like core (rate controller,
   mixer) at 1 kHz, as the companion service does over MAVLink: rate limits from MC_*RATE_MAX, and once
@@ -25,6 +27,7 @@ from typing import Any
 
 from companion.control.common import measure
 from companion.control.factory import make_controller
+from companion.control.ftc import BacksteppingNtsmController
 from companion.control.gains import Gains, load_gains
 from companion.control.rates import RatesCascade, rates_stage_for
 from companion.estimation.rotor_fault import RotorEstimatorBase, make_estimator
@@ -164,9 +167,9 @@ def fly(g: Gains, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleModel, scen:
 
             res = fast_run_one(ctrl, plant_vehicle, scen, limits, tap=est)
         else:
-            hook = est.on_step if est is not None else None
             # the controller in CPython: the scalar engine is the fast engine's reference
-            res = run_one(ctrl, plant_vehicle, scen, task.fault_model, limits=limits, on_step=hook, compiled=False)
+            res = run_one(ctrl, plant_vehicle, scen, task.fault_model, limits=limits,
+                          on_step=estimate_hook(est, ctrl), compiled=False)
     return record(res, est)
 
 
@@ -180,6 +183,25 @@ def heading_fields(rmse_deg: float, max_deg: float) -> dict[str, float | None]:
     """A record's heading error figures [deg] (None without a sample)."""
     return {"heading_rmse_deg": round(rmse_deg, 3) if math.isfinite(rmse_deg) else None,
             "heading_max_deg": round(max_deg, 3) if math.isfinite(max_deg) else None}
+
+
+def estimate_hook(est: EstimatorTap | None, ctrl: Any) -> Any:
+    """``run_one``'s ``on_step`` on the torque path: feed the estimator, and after an alarm hand its
+    collective effectiveness to the FTC (and NTSM) as rho_hat1 before the next step, as the companion
+    does on both paths (``companion/control_step.py``) and ``fly_rates`` does here; the PID takes none.
+    The fast engine's kernel does the same (``torque_run.ftc_take_estimate_torque``). ``ctrl`` must step
+    as the object (``run_one(..., compiled=False)``): a compiled stepper keeps its own estimates."""
+    if est is None:
+        return None
+    if not isinstance(ctrl, BacksteppingNtsmController):
+        return est.on_step
+
+    def hook(k: int, state: Any, new_state: Any, signals: list[float] | None) -> None:
+        est.on_step(k, state, new_state, signals)
+        if est.estimator.alarms:
+            ctrl.rho_hat[0] = est.estimator.collective_effectiveness()
+
+    return hook
 
 
 def record(res: RunResult, est: EstimatorTap | None) -> dict[str, Any]:

@@ -23,7 +23,6 @@ from companion import jit
 from companion.control.ftc_laws import ftc_position_stage
 from companion.control.pid import pid_position_stage
 from companion.control.rates import N_ATT, RatesStageGains, rates_attitude_command, thrust_norm_for
-from companion.estimation.rotor_box_ls import RAISED, RHO
 from companion.rotation import euler_rates_from_body, quat_to_euler
 from companion.trajectory import helix_reference
 from companion.vehicle import VehicleModel
@@ -32,6 +31,7 @@ from sitl.autopilot.control import land_detector_update, rate_derivative_filter
 from sitl.autopilot.core import AutopilotCore, auto_disarm_due
 from sitl.fast.torque_run import (
     HEADING,
+    collective_effectiveness,
     controller_arrays,
     estimator_feed,
     estimator_start,
@@ -93,21 +93,6 @@ def pid_note_thrust(S: Any, thrust_n: float) -> None:
 @jit.law
 def pid_take_estimate(S: Any, rho1: float) -> None:
     """The PID takes no estimate (fly_rates: ``use_estimate`` is off for it)."""
-
-
-@jit.law
-def collective_effectiveness(E: Any) -> float:
-    """``RotorEstimatorBase.collective_effectiveness``: flagged rotors at their estimate (floored at
-    0.5), the others at 1, averaged; NaN before any alarm."""
-    total = 0.0
-    raised = False
-    for i in range(4):
-        if E[RAISED + i] != 0.0:
-            raised = True
-            total += max(0.5, E[RHO + i])
-        else:
-            total += 1.0
-    return total / 4.0 if raised else math.nan
 
 
 @jit.law

@@ -123,18 +123,49 @@ def estimator_feed(EP: Any, E: Any, tap: Any, t0: float, t1: float, v0: Any, s: 
 
 
 @jit.law
-def run_torque(deriv: Any, terms_at: Any, ctrl_step: Any, K: Any, col: Any, B: Any, tmax: float, attitude_first: bool,
-               k_thr: float, H: Any,
-               yaw_ref: float, prm: Any, faults: Any, wind_on: bool, wind_f: Any, wind_terms: Any, s: Any, S: Any,
-               Z: Any, n: int, dt: float, t_from: float, lim: Any, EP: Any, E: Any, tap: Any, metrics: Any) -> None:
+def collective_effectiveness(E: Any) -> float:
+    """``RotorEstimatorBase.collective_effectiveness``: flagged rotors at their estimate (floored at
+    0.5), the others at 1, averaged; NaN before any alarm."""
+    total = 0.0
+    raised = False
+    for i in range(4):
+        if E[RAISED + i] != 0.0:
+            raised = True
+            total += max(0.5, E[RHO + i])
+        else:
+            total += 1.0
+    return total / 4.0 if raised else math.nan
+
+
+@jit.law
+def ftc_take_estimate_torque(S: Any, E: Any) -> None:
+    """After an alarm the estimator's collective effectiveness is the FTC's (and NTSM's) rho_hat1,
+    each step, as the companion does on the torque path (``companion/control_step.py``)."""
+    rho1 = collective_effectiveness(E)
+    if rho1 == rho1:
+        S[0][0] = rho1
+
+
+@jit.law
+def pid_take_estimate_torque(S: Any, E: Any) -> None:
+    """The PID takes no estimate (the companion's rule: ``use_estimate`` is off for it)."""
+    return
+
+
+@jit.law
+def run_torque(deriv: Any, terms_at: Any, ctrl_step: Any, take_estimate: Any, K: Any, col: Any, B: Any,
+               tmax: float, attitude_first: bool, k_thr: float, H: Any, yaw_ref: float, prm: Any, faults: Any,
+               wind_on: bool, wind_f: Any, wind_terms: Any, s: Any, S: Any, Z: Any, n: int, dt: float,
+               t_from: float, lim: Any, EP: Any, E: Any, tap: Any, metrics: Any) -> None:
     """``n`` steps of ``run_one`` (rotor fault model) from the plant work array ``s`` (compiled.py's
     layout) and the controller state ``S``/``Z`` (controllers.py). ``faults``: the rotor faults as
     ``sitl.plant.faults.rotor_effects`` rows; ``H``: the helix (r, w, climb, origin 3, t0, ramp); ``lim``:
     (error [m], cos of the tilt limit, floor z [m]). ``EP``/``E``: the per-rotor estimator's constants and
     state (``rotor_box_ls``), fed as ``EstimatorTap.on_step`` feeds it when ``tap`` (on, g, t_rho [s],
-    rotor index) is on. ``metrics`` (zeros in): ``tracking_add``'s accumulator (8), steps, diverged at
-    [s] (-1: no), the ``tracking_lost`` code, ``estimator_tap``'s (alarm times 4, rho after onset), then
-    ``heading_add``'s (2)."""
+    rotor index) is on; then, after each step, ``take_estimate(S, E)`` hands the controller the
+    estimate for the next (the FTC's rho_hat1 after an alarm; nothing for the PID). ``metrics`` (zeros in):
+    ``tracking_add``'s accumulator (8), steps, diverged at [s] (-1: no), the ``tracking_lost`` code,
+    ``estimator_tap``'s (alarm times 4, rho after onset), then ``heading_add``'s (2)."""
     po = np.zeros(N_OUT)
     ctrl_out = np.zeros(6)
     applied = (math.nan, 0.0, 0.0, 0.0)
@@ -171,6 +202,8 @@ def run_torque(deriv: Any, terms_at: Any, ctrl_step: Any, K: Any, col: Any, B: A
         heading_add(t, t_from, yaw, yaw_ref, metrics, HEADING)  # yaw: the step's start, as p0
         if tap[0] and k % 4 == 3:
             estimator_feed(EP, E, tap, tp, t_new, v_prev, s, sig, metrics)
+        if tap[0]:  # as the campaign's estimate_hook, after each step's estimator feed
+            take_estimate(S, E)
         tp = t_new
         # Tracking.check on the new state at t + dt
         code = tracking_lost(s[0], s[1], s[2], s[6], s[7], s[8], s[9], e0, e1, e2, lim[0], lim[1], lim[2])
@@ -182,19 +215,19 @@ def run_torque(deriv: Any, terms_at: Any, ctrl_step: Any, K: Any, col: Any, B: A
 
 
 def run_ftc_coupled(*args: Any) -> None:
-    run_torque(derivative_planar, coupled_terms, ftc_kstep, *args)
+    run_torque(derivative_planar, coupled_terms, ftc_kstep, ftc_take_estimate_torque, *args)
 
 
 def run_ftc_lumped(*args: Any) -> None:
-    run_torque(derivative_planar_lumped, lumped_terms, ftc_kstep, *args)
+    run_torque(derivative_planar_lumped, lumped_terms, ftc_kstep, ftc_take_estimate_torque, *args)
 
 
 def run_pid_coupled(*args: Any) -> None:
-    run_torque(derivative_planar, coupled_terms, pid_kstep, *args)
+    run_torque(derivative_planar, coupled_terms, pid_kstep, pid_take_estimate_torque, *args)
 
 
 def run_pid_lumped(*args: Any) -> None:
-    run_torque(derivative_planar_lumped, lumped_terms, pid_kstep, *args)
+    run_torque(derivative_planar_lumped, lumped_terms, pid_kstep, pid_take_estimate_torque, *args)
 
 
 _KERNELS: dict[tuple[str, str], Any] = {}
