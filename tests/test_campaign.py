@@ -237,7 +237,7 @@ def test_summary_statistics_on_a_hand_made_runs_jsonl(tmp_path: Path) -> None:
     from sitl.campaign.report import summary_table
 
     table = summary_table({**s, "path": "torque", "transport": "inprocess"})
-    assert "3/4 0.7500 [0.301, 0.954]" in table and "4/4 1.0000 [0.510, 1.000]" in table
+    assert "3/4 0.7500 [0.3006, 0.9544]" in table and "4/4 1.0000 [0.5101, 1.0000]" in table
     assert "win rate x/y/z 1.000/0.667/1.000 (95 %: 0.44-1.00, 0.21-0.94, 0.44-1.00)" in table
     e = s["estimator"]["a"]
     assert e["faulted_runs"] == 3

@@ -21,12 +21,13 @@ def _rate(x: float | None) -> str:
 
 
 def _survival(c: dict[str, Any]) -> str:
-    """'survived/flown rate [95 % interval]': the count first, so that 197/199 never reads as 0.990."""
+    """'survived/flown rate [95 % interval]': the count first, so that 197/199 never reads as 0.990 (the
+    interval to 4 places: 7372/7372 is [0.9995, 1.0000], not [1.000, 1.000])."""
     if c.get("survival_rate") is None:
         return "-"
     text = f"{c['survived']}/{c['flown']} {c['survival_rate']:.4f}"
     ci = c.get("survival_ci95")
-    return text if not ci else f"{text} [{ci[0]:.3f}, {ci[1]:.3f}]"
+    return text if not ci else f"{text} [{ci[0]:.4f}, {ci[1]:.4f}]"
 
 
 def _heading(c: dict[str, Any]) -> str:
@@ -41,10 +42,10 @@ def summary_table(s: dict[str, Any]) -> str:
              f"are left out), {s['errors']} errors",
              "RMSE and max |e| (the tables' MAE: maximum absolute error) over the feasible runs survived, x/y/z mm:",
              "survival: runs survived / feasible runs flown, the rate and its 95 % Wilson interval",
-             f"{'controller':<{w}} {'survival':<30} {'RMSE p50':<17} {'RMSE p90':<17} {'RMSE p99':<17} "
+             f"{'controller':<{w}} {'survival':<34} {'RMSE p50':<17} {'RMSE p90':<17} {'RMSE p99':<17} "
              f"{'max|e| p90':<17} {'heading RMSE p50/p90, max p90 [deg]'}"]
     for name, c in s["controllers"].items():
-        lines.append(f"{name:<{w}} {_survival(c):<30} {_mm(c['rmse_m_p50']):<17} {_mm(c['rmse_m_p90']):<17} "
+        lines.append(f"{name:<{w}} {_survival(c):<34} {_mm(c['rmse_m_p50']):<17} {_mm(c['rmse_m_p90']):<17} "
                      f"{_mm(c['rmse_m_p99']):<17} {_mm(c['mae_m_p90']):<17} {_heading(c)}")
     for key, p in s["paired"].items():
         win = "/".join(_rate(x) for x in p["win_rate"])
