@@ -19,6 +19,14 @@ from companion.trajectory import Reference
 from companion.vehicle import VehicleModel
 
 
+def take_collective_estimate(ctrl: Any, estimator: Any) -> None:
+    """Once ``estimator`` has raised an alarm, its collective effectiveness is the FTC's (or NTSM's)
+    thrust-channel rho_hat1: the rule of ``ControlStep.closed_loop``, which the in-process campaigns
+    (``sitl/campaign/run.py``) and the fast kernels (``sitl/fast/torque_run.py``) follow too."""
+    if estimator.alarms:
+        ctrl.rho_hat[0] = estimator.collective_effectiveness()
+
+
 class ControlStep:
     """The controllers of one run and how their output goes out."""
 
@@ -56,8 +64,8 @@ class ControlStep:
             # 2-3x on z (dividing the thrust by it on top of the ESO compensated twice). Only rotors
             # with an alarm contribute their estimate; the others count as healthy (their estimates
             # scatter 0.85-1 and biased the mean low).
-            ctl = self.cascade.ctrl if self.torque_ctrl is None else self.torque_ctrl
-            ctl.rho_hat[0] = self.estimator.collective_effectiveness()
+            take_collective_estimate(self.cascade.ctrl if self.torque_ctrl is None else self.torque_ctrl,
+                                     self.estimator)
         if self.torque_ctrl is not None:
             return self._send_torque(link, t, meas, ref, dt)
         out = self.cascade.step(meas, ref, dt)

@@ -30,6 +30,7 @@ from companion.control.factory import make_controller
 from companion.control.ftc import BacksteppingNtsmController
 from companion.control.gains import Gains, load_gains
 from companion.control.rates import RatesCascade, rates_stage_for
+from companion.control_step import take_collective_estimate
 from companion.estimation.rotor_fault import RotorEstimatorBase, make_estimator
 from companion.link.motor_outputs import rpm_from_signal, signals_from_rpm
 from companion.rotation import world_to_body
@@ -189,7 +190,7 @@ def estimate_hook(est: EstimatorTap | None, ctrl: Any) -> Any:
     """``run_one``'s ``on_step`` on the torque path: feed the estimator, and after an alarm hand its
     collective effectiveness to the FTC (and NTSM) as rho_hat1 before the next step, as the companion
     does on both paths (``companion/control_step.py``) and ``fly_rates`` does here; the PID takes none.
-    The fast engine's kernel does the same (``torque_run.ftc_take_estimate_torque``). ``ctrl`` must step
+    The fast engine's kernel does the same (``torque_run.ftc_take_estimate``). ``ctrl`` must step
     as the object (``run_one(..., compiled=False)``): a compiled stepper keeps its own estimates."""
     if est is None:
         return None
@@ -198,8 +199,7 @@ def estimate_hook(est: EstimatorTap | None, ctrl: Any) -> Any:
 
     def hook(k: int, state: Any, new_state: Any, signals: list[float] | None) -> None:
         est.on_step(k, state, new_state, signals)
-        if est.estimator.alarms:
-            ctrl.rho_hat[0] = est.estimator.collective_effectiveness()
+        take_collective_estimate(ctrl, est.estimator)
 
     return hook
 
@@ -301,8 +301,8 @@ def fly_rates(g: Gains, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleModel,
     while k < n and track.diverged_at is None:
         t = k * dt
         meas = measure(t, state.position_m, state.velocity_m_s, state.attitude_q, state.body_rates_rad_s)
-        if use_estimate and est is not None and est.estimator.alarms:
-            cascade.ctrl.rho_hat[0] = est.estimator.collective_effectiveness()
+        if use_estimate and est is not None:
+            take_collective_estimate(cascade.ctrl, est.estimator)
         out = cascade.step(meas, traj(t), frame_dt)
         if out is None:
             track.stop(t, "non-finite")

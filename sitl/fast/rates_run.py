@@ -36,8 +36,10 @@ from sitl.fast.torque_run import (
     estimator_feed,
     estimator_start,
     flight_set_up,
+    ftc_take_estimate,
     kernel_result,
     limits_tuple,
+    pid_take_estimate,
     plant_inputs_at,
     tap_arrays,
     tap_results,
@@ -69,12 +71,6 @@ def ftc_note_thrust(S: Any, thrust_n: float) -> None:
 
 
 @jit.law
-def ftc_take_estimate(S: Any, rho1: float) -> None:
-    """The estimator's collective effectiveness as the FTC's rho_hat1 (fly_rates, after an alarm)."""
-    S[0][0] = rho1
-
-
-@jit.law
 def pid_position_kstep(K: Any, S: Any, Z: Any, pos: Any, vel: Any, eta: Any, er: Any, bz: Any, rp: Any, rv: Any,
                        ra: Any, yaw_ref: float, dt: float, rate_load: float) -> tuple[float, float, float, Any, Any]:
     """``PidController.position_stage`` on torque_run.py's PID state layout."""
@@ -88,11 +84,6 @@ def pid_position_kstep(K: Any, S: Any, Z: Any, pos: Any, vel: Any, eta: Any, er:
 @jit.law
 def pid_note_thrust(S: Any, thrust_n: float) -> None:
     """The PID has no model-based estimator to feed."""
-
-
-@jit.law
-def pid_take_estimate(S: Any, rho1: float) -> None:
-    """The PID takes no estimate (fly_rates: ``use_estimate`` is off for it)."""
 
 
 @jit.law

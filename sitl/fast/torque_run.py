@@ -138,18 +138,16 @@ def collective_effectiveness(E: Any) -> float:
 
 
 @jit.law
-def ftc_take_estimate_torque(S: Any, E: Any) -> None:
-    """After an alarm the estimator's collective effectiveness is the FTC's (and NTSM's) rho_hat1,
-    each step, as the companion does on the torque path (``companion/control_step.py``)."""
-    rho1 = collective_effectiveness(E)
-    if rho1 == rho1:
-        S[0][0] = rho1
+def ftc_take_estimate(S: Any, rho1: float) -> None:
+    """The estimator's collective effectiveness as the FTC's (and NTSM's) rho_hat1 after an alarm,
+    on both paths, as the companion does (``companion/control_step.py``); the FTC's state layout
+    (controllers.py) is the same on both."""
+    S[0][0] = rho1
 
 
 @jit.law
-def pid_take_estimate_torque(S: Any, E: Any) -> None:
+def pid_take_estimate(S: Any, rho1: float) -> None:
     """The PID takes no estimate (the companion's rule: ``use_estimate`` is off for it)."""
-    return
 
 
 @jit.law
@@ -162,7 +160,7 @@ def run_torque(deriv: Any, terms_at: Any, ctrl_step: Any, take_estimate: Any, K:
     ``sitl.plant.faults.rotor_effects`` rows; ``H``: the helix (r, w, climb, origin 3, t0, ramp); ``lim``:
     (error [m], cos of the tilt limit, floor z [m]). ``EP``/``E``: the per-rotor estimator's constants and
     state (``rotor_box_ls``), fed as ``EstimatorTap.on_step`` feeds it when ``tap`` (on, g, t_rho [s],
-    rotor index) is on; then, after each step, ``take_estimate(S, E)`` hands the controller the
+    rotor index) is on; then, after each step, ``take_estimate(S, rho1)`` hands the controller the
     estimate for the next (the FTC's rho_hat1 after an alarm; nothing for the PID). ``metrics`` (zeros in):
     ``tracking_add``'s accumulator (8), steps, diverged at [s] (-1: no), the ``tracking_lost`` code,
     ``estimator_tap``'s (alarm times 4, rho after onset), then ``heading_add``'s (2)."""
@@ -203,7 +201,9 @@ def run_torque(deriv: Any, terms_at: Any, ctrl_step: Any, take_estimate: Any, K:
         if tap[0] and k % 4 == 3:
             estimator_feed(EP, E, tap, tp, t_new, v_prev, s, sig, metrics)
         if tap[0]:  # as the campaign's estimate_hook, after each step's estimator feed
-            take_estimate(S, E)
+            rho1 = collective_effectiveness(E)
+            if rho1 == rho1:
+                take_estimate(S, rho1)
         tp = t_new
         # Tracking.check on the new state at t + dt
         code = tracking_lost(s[0], s[1], s[2], s[6], s[7], s[8], s[9], e0, e1, e2, lim[0], lim[1], lim[2])
@@ -215,19 +215,19 @@ def run_torque(deriv: Any, terms_at: Any, ctrl_step: Any, take_estimate: Any, K:
 
 
 def run_ftc_coupled(*args: Any) -> None:
-    run_torque(derivative_planar, coupled_terms, ftc_kstep, ftc_take_estimate_torque, *args)
+    run_torque(derivative_planar, coupled_terms, ftc_kstep, ftc_take_estimate, *args)
 
 
 def run_ftc_lumped(*args: Any) -> None:
-    run_torque(derivative_planar_lumped, lumped_terms, ftc_kstep, ftc_take_estimate_torque, *args)
+    run_torque(derivative_planar_lumped, lumped_terms, ftc_kstep, ftc_take_estimate, *args)
 
 
 def run_pid_coupled(*args: Any) -> None:
-    run_torque(derivative_planar, coupled_terms, pid_kstep, pid_take_estimate_torque, *args)
+    run_torque(derivative_planar, coupled_terms, pid_kstep, pid_take_estimate, *args)
 
 
 def run_pid_lumped(*args: Any) -> None:
-    run_torque(derivative_planar_lumped, lumped_terms, pid_kstep, pid_take_estimate_torque, *args)
+    run_torque(derivative_planar_lumped, lumped_terms, pid_kstep, pid_take_estimate, *args)
 
 
 _KERNELS: dict[tuple[str, str], Any] = {}
