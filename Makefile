@@ -70,14 +70,25 @@ YAW_TUNE := $(BIN)/sitl campaign tune firmware_params/campaigns/vehicles.toml --
   --path rates $(FTC_SCHED) --set limits.extraction_yaw=measured --grid rates.c1_yaw=0.5,0.7,1,1.4,2,2.8
 TYAW_TUNE := $(BIN)/sitl campaign tune firmware_params/campaigns/vehicles.toml --seed 41 --runs 200 --quiet \
   --path torque $(TSET)
+# the shipping rule of a yaw search's winner (sitl/campaign/gate.py): paired against the point it was
+# searched from (the search's incumbent.toml, the same settings set), 2,000 runs each of rotor_faults
+# and nofault at seed 41, the 95 % interval of the survival difference above -0.005; DIR/ship.toml
+# is the file that ships
+GATE := $(BIN)/sitl campaign gate firmware_params/campaigns/rotor_faults.toml firmware_params/campaigns/nofault.toml \
+  --seed 41 --runs 2000 --quiet
+TGATE := $(GATE) --path torque
+RGATE := $(GATE) --path rates
 tune: tune-rates tune-torque
 tune-rates: $(STAMP)
 	$(TUNE) --path rates --gains $(C)/pid_c8.toml --out $(T)/pid_c8 \
 	  --grid rates.c1_fraction=0.2,0.28,0.34,0.4 --grid position.omega_n_rad_s=5,6.3245553,8,10
 	$(YAW_TUNE) --gains $(T)/pid_c8/best.toml --out $(T)/pid_c8_yaw
+	$(RGATE) --candidate $(T)/pid_c8_yaw/best.toml --incumbent $(T)/pid_c8_yaw/incumbent.toml --out $(T)/pid_c8_gate
 	$(TUNE) --path rates --gains $(C)/ftc_rates_ta.toml --out $(T)/ftc_rates_ta \
 	  --grid rates.c1_fraction=0.2,0.28,0.34,0.4 --grid position.b1=10,20,30,45
 	$(YAW_TUNE) --gains $(T)/ftc_rates_ta/best.toml --out $(T)/ftc_rates_ta_yaw
+	$(RGATE) --candidate $(T)/ftc_rates_ta_yaw/best.toml --incumbent $(T)/ftc_rates_ta_yaw/incumbent.toml \
+	  --out $(T)/ftc_rates_ta_gate
 tune-torque: $(STAMP)
 	$(TUNE) --path torque $(TSET) --gains $(C)/pid_rotor.toml --out $(T)/pid_rotor \
 	  --grid "attitude.omega_n_rad_s=[9;9;11],[13.1186542;13.1186542;15.8113883],[18;18;22],[24;24;29]" \
@@ -99,15 +110,19 @@ tune-torque: $(STAMP)
 	$(TUNE) --path torque $(TSET) --gains $(C)/ntsm.toml --out $(T)/ntsm $(NTSM_ATT)
 	$(TUNE) --path torque $(TSET) --gains $(T)/ntsm/best.toml --out $(T)/ntsm_pos $(NTSM_POS)
 	# a third search, the yaw axis alone (KEY[2]), 3 x 4 points each, on vehicles at seed 41; a winner
-	# ships only if it loses no survival on rotor_faults and nofault at seed 41 (README): the FTC's did
+	# ships only if the gate passes it (README): the two FTCs' do, the PID's does not, NTSM's is its own point
 	$(TYAW_TUNE) --gains $(T)/pid_rotor_pos/best.toml --out $(T)/pid_rotor_yaw \
 	  --grid "attitude.omega_n_rad_s[2]=5,11,22" --grid "attitude.zeta[2]=1.5,2.5,3.3,5"
+	$(TGATE) --candidate $(T)/pid_rotor_yaw/best.toml --incumbent $(T)/pid_rotor_yaw/incumbent.toml --out $(T)/pid_rotor_gate
 	$(TYAW_TUNE) $(FTC_SCHED) --gains $(T)/ftc_rotor_jc_pos/best.toml --out $(T)/ftc_rotor_jc_yaw \
 	  --grid "attitude.b1[2]=30,60,300" --grid "attitude.gamma[2]=1,2,4,8"
+	$(TGATE) --candidate $(T)/ftc_rotor_jc_yaw/best.toml --incumbent $(T)/ftc_rotor_jc_yaw/incumbent.toml --out $(T)/ftc_rotor_jc_gate
 	$(TYAW_TUNE) $(FTC_SCHED) $(FTC_TA) --gains $(T)/ftc_rotor_tuned_pos/best.toml --out $(T)/ftc_rotor_tuned_yaw \
 	  --grid "attitude.b1[2]=30,60,300" --grid "attitude.gamma[2]=1,2,4,8"
+	$(TGATE) --candidate $(T)/ftc_rotor_tuned_yaw/best.toml --incumbent $(T)/ftc_rotor_tuned_yaw/incumbent.toml --out $(T)/ftc_rotor_tuned_gate
 	$(TYAW_TUNE) --gains $(T)/ntsm_pos/best.toml --out $(T)/ntsm_yaw \
 	  --grid "attitude.b1[2]=30,60,100" --grid "attitude.gamma[2]=1,2,4,25"
+	$(TGATE) --candidate $(T)/ntsm_yaw/best.toml --incumbent $(T)/ntsm_yaw/incumbent.toml --out $(T)/ntsm_gate
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache *.egg-info

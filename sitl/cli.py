@@ -208,6 +208,29 @@ def cmd_campaign_tune(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_campaign_gate(args: argparse.Namespace) -> int:
+    from sitl.campaign.execute import CampaignError, CampaignOptions
+    from sitl.campaign.gate import DEFAULT_MARGIN, GateError, gate, gate_table
+    from sitl.campaign.spec import load_spec
+
+    specs = [load_spec(s) for s in args.specs]
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    opts = CampaignOptions(runs=args.runs, seed=args.seed, path=args.path, workers=workers, quiet=args.quiet,
+                           engine=args.engine)
+    try:
+        result = gate(specs, args.candidate, args.incumbent, args.out, opts,
+                      DEFAULT_MARGIN if args.margin is None else args.margin)
+    except (GateError, CampaignError) as exc:
+        print(f"sitl campaign gate: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("sitl campaign gate: interrupted; the same command resumes", file=sys.stderr)
+        return 130
+    print(gate_table(result))
+    print(f"results: {args.out / 'gate.json'}, shipped file: {args.out / 'ship.toml'}", file=sys.stderr)
+    return 0
+
+
 def cmd_campaign_report(args: argparse.Namespace) -> int:
     from sitl.campaign.execute import SPEED_KEYS, read_records, write_summary
     from sitl.campaign.report import summary_table, write_plots
@@ -418,6 +441,22 @@ def build_parser() -> argparse.ArgumentParser:
     _engine_arg(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_campaign_tune)
+    p = csub.add_parser("gate", help="the shipping rule: does a tuned file lose survival against the one it was "
+                                     "searched from? (paired, 95 %% interval, a margin)")
+    p.add_argument("specs", type=Path, nargs="+", help="gate campaign specs (e.g. rotor_faults.toml nofault.toml)")
+    p.add_argument("--candidate", type=Path, required=True, help="the search's winner")
+    p.add_argument("--incumbent", type=Path, required=True, help="the point it was searched from")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="one campaign per spec, gate.json, ship.toml")
+    p.add_argument("--runs", type=int, default=2000, help="sampled conditions per campaign (default 2000)")
+    p.add_argument("--seed", type=int, default=41, help="campaign seed (default 41, not a shipped figure's)")
+    p.add_argument("--path", choices=("torque", "rates"), required=True)
+    p.add_argument("--margin", type=float, default=None,
+                   help="survival the candidate may lose at the 95 %% interval's lower end (default 0.005: "
+                        "half the loss a 0.99 target allows)")
+    p.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
+    _engine_arg(p)
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_campaign_gate)
     p = csub.add_parser("report", help="the table (and figures) of a campaign directory")
     p.add_argument("dir", type=Path)
     p.add_argument("--plot", action="store_true", help="write figures into DIR/figures (needs the plot extra)")

@@ -436,15 +436,16 @@ def test_the_thrust_axis_eso_tracks_the_sampled_vehicles_closer_than_the_world_f
 def test_the_authority_schedule_keeps_the_heavy_arm_no_fault_flights_the_ftc_lost_without_it(
         tmp_path: Path) -> None:
     """The first 140 nofault runs (torque path): ftc_rotor_jc survives all 140; the same file with the
-    schedule off (exponent 0) loses runs 5, 54, 106 and 135, heavy long links (x1.7-2.3, x1.3-1.4)
-    swinging about 1 rad at 1.4 Hz (measured). Asserted: >= 139 against <= 137."""
+    schedule off (exponent 0) loses runs 5, 48, 54, 106 and 135, heavy long links (x1.7-2.3, x1.3-1.4)
+    swinging about 1 rad at 1.4 Hz (measured; run 48 since the gated yaw point of the 24th session).
+    Asserted: >= 139 against <= 137."""
     spec, off = _with_schedule_off(tmp_path, "ftc_rotor_jc", "nofault", "torque")
     s = run_campaign(spec, tmp_path / "nf", CampaignOptions(140, 3, "torque", quiet=True))
     assert s["feasible_runs"] == 140
     assert s["controllers"]["ftc_rotor_jc"]["survived"] >= 139 and s["controllers"][off]["survived"] <= 137
     lost = sorted(r["run"] for r in read_records(tmp_path / "nf" / "runs.jsonl")
                   if r["controller"] == off and not r["survived"])
-    assert set(lost) <= {5, 54, 106, 135}
+    assert set(lost) <= {5, 48, 54, 106, 135}
 
 
 def test_a_subset_of_controllers_flies_alone_and_the_rest_joins_the_same_directory(tmp_path: Path) -> None:

@@ -82,16 +82,17 @@ def test_torque_path_with_a_rotor_fault_ftc_beats_pid(tmp_path) -> None:
         assert r["exit_code"] == 0 and r["phase"] == "done" and r["fault"]["confirmed"]
         assert r["output"] == "torque" and r["tracking_samples"] > 1500
     # measured: FTC (ftc_rotor_tuned, the torque default since issue #10: ftc_rotor_jc with the
-    # thrust-axis position ESO, through the same searches) 10.9/3.3/11.3 mm; ftc_rotor_jc (its tuned
-    # position loop, output limit with the yaw clipped to what the rotors have left, its yaw-axis
-    # search, and authority schedule) 11.9/5.4/13.3 mm (11.7/6.9/15.2 before the yaw-axis search; before the yaw clip
+    # thrust-axis position ESO, through the same searches) 10.8/3.3/11.4 mm (10.9/3.3/11.3 before its
+    # gated yaw point); ftc_rotor_jc (its tuned position loop, output limit with the yaw clipped to
+    # what the rotors have left, its gated yaw-axis search, and authority schedule) 11.6/6.1/13.9 mm
+    # (11.9/5.4/13.3 with its earlier yaw point; 11.7/6.9/15.2 before the yaw-axis search; before the yaw clip
     # 27.8/24.5/38.8: the SITL's PX4 mixer cut the collective for the yaw; before
     # the schedule 26.1/20.7/44.6; before the output limit and its re-tune 30.6/23.2/43.2;
     # before the position tuning 22.6/22.4/55.0; ftc_rotor: 19.3/18.9/47.7) against PID
     # 301/461/2433 mm: the paper-gain PID's torque
     # loops are faster than the 30 ms motors (CONTROL_SPEC 5.2 item 8) and it only just stays
     # airborne (pid_rotor.toml, re-tuned for the motors: 30.1/28.2/83.2 mm)
-    assert max(ftc["rmse_m"]) < 0.0136, ftc["rmse_m"]  # 11.3 mm measured, +20 %
+    assert max(ftc["rmse_m"]) < 0.0137, ftc["rmse_m"]  # 11.4 mm measured, +20 %
     assert all(f < 0.5 * p for f, p in zip(ftc["rmse_m"], pid["rmse_m"], strict=True))
     assert ftc["alarms"] and ftc["alarms"][0]["rotor"] == 1
 

@@ -9,7 +9,10 @@ candidates fly the campaign together as its controllers, so every candidate meet
 conditions (paired) and the campaign's resume, executors and records are reused as they are
 (``DIR/campaign``). Ranking: survival over the feasible runs first, then the median over runs of the
 RMSE norm sqrt(x^2 + y^2 + z^2) [m] (a candidate that survives less never wins on accuracy).
-``DIR/tune.json`` holds every point with its score; ``DIR/best.toml`` is the winner's file.
+``DIR/tune.json`` holds every point with its score; ``DIR/best.toml`` is the winner's file. When the
+base file's own values are one of the grid's points, that candidate is the search's incumbent
+(``DIR/incumbent.toml``, ``"incumbent"`` in tune.json): the point the winner must beat under the
+shipping rule (``sitl campaign gate``), flown with the same ``--set`` settings as every candidate.
 
 ``--set KEY=VALUE`` fixes a setting in every candidate without searching it (a key the base file may
 not state yet, e.g. ``limits.output_saturation=roll_pitch_first``); the fixed settings are part of
@@ -174,6 +177,36 @@ def write_candidates(base: Path, grid: dict[str, list[Any]], out: Path, vehicle:
     return points
 
 
+def _get(doc: dict[str, Any], key: str) -> Any:
+    """A dotted key's value in a gain file (``KEY[i]``: one axis; a scalar there is every axis's)."""
+    *tables, leaf = key.split(".")
+    t: Any = doc
+    for name in tables:
+        t = t.get(name, {}) if isinstance(t, dict) else {}
+    element = _ELEMENT.match(leaf)
+    if element is None:
+        return t.get(leaf) if isinstance(t, dict) else None
+    v = t.get(element["name"]) if isinstance(t, dict) else None
+    return v[int(element["index"])] if isinstance(v, list) else v
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, int | float) and isinstance(b, int | float):
+        return math.isclose(float(a), float(b), rel_tol=1e-9, abs_tol=1e-12)
+    return bool(a == b)
+
+
+def incumbent_point(base: Path, points: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The grid point that repeats the base file's own values of every grid key (None if none does)."""
+    doc = tomllib.loads(base.read_text())
+    for p in points:
+        if all(_same(_get(doc, k), v) for k, v in p["values"].items()):
+            return p
+    return None
+
+
 def score(records: list[dict[str, Any]], name: str) -> dict[str, Any]:
     """Survival over feasible runs and the median RMSE norm over the runs survived."""
     recs = [r for r in records if r["controller"] == name and r.get("feasible", True)]
@@ -207,12 +240,16 @@ def tune(spec: CampaignSpec, base: Path, grid: dict[str, list[Any]], out: Path,
 
     ranked = sorted((p for p in points if "refused" not in p), key=rank)
     best = ranked[0]
+    start = incumbent_point(base, ranked)
     result = {"spec": spec.source, "base": str(base), "path": opts.path, "runs": opts.runs, "seed": opts.seed,
               "grid": grid, "set": fixed or {}, "best": best["name"],
+              "incumbent": start["name"] if start else None,
               "points": ranked + [p for p in points if "refused" in p]}
     (out / "tune.json").write_text(json.dumps(result, indent=1) + "\n")
     text = Path(best["file"]).read_text()
     (out / "best.toml").write_text(text)
+    if start is not None:
+        (out / "incumbent.toml").write_text(Path(start["file"]).read_text())
     return result
 
 
@@ -227,5 +264,6 @@ def tune_table(result: dict[str, Any]) -> str:
             continue
         r = p["rmse_norm_p50_m"]
         lines.append(f"{p['name']:24s} {vals}  {p['survival']:8.3f}  {'-' if r is None else f'{r * 1000:.1f}'}")
-    lines.append(f"best: {result['best']}")
+    lines.append(f"best: {result['best']}" + (f" (incumbent, the base file's point: {result['incumbent']})"
+                                              if result.get("incumbent") else ""))
     return "\n".join(lines)
