@@ -9,8 +9,9 @@ import argparse
 import json
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from companion.config import ConfigError
 from companion.estimation.rotor_fault import ESTIMATORS
@@ -186,6 +187,19 @@ def cmd_campaign_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _resumable(command: str, errors: tuple[type[Exception], ...], work: Callable[[], Any]) -> tuple[int, Any]:
+    """Run a campaign command's work: (0, its result), or (2, None) on one of ``errors`` and (130,
+    None) on an interrupt, each said on stderr (the campaign directories resume)."""
+    try:
+        return 0, work()
+    except errors as exc:
+        print(f"sitl campaign {command}: {exc}", file=sys.stderr)
+        return 2, None
+    except KeyboardInterrupt:
+        print(f"sitl campaign {command}: interrupted; the same command resumes", file=sys.stderr)
+        return 130, None
+
+
 def cmd_campaign_tune(args: argparse.Namespace) -> int:
     from sitl.campaign.execute import CampaignError, CampaignOptions
     from sitl.campaign.spec import load_spec
@@ -195,14 +209,11 @@ def cmd_campaign_tune(args: argparse.Namespace) -> int:
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     opts = CampaignOptions(runs=args.runs or spec.runs, seed=spec.seed if args.seed is None else args.seed,
                            path=args.path or spec.path, workers=workers, quiet=args.quiet, engine=args.engine)
-    try:
-        result = tune(spec, args.gains, parse_grid(args.grid), args.out, opts, parse_set(args.set or []))
-    except (TuneError, CampaignError) as exc:
-        print(f"sitl campaign tune: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("sitl campaign tune: interrupted; the same command resumes", file=sys.stderr)
-        return 130
+    rc, result = _resumable("tune", (TuneError, CampaignError),
+                            lambda: tune(spec, args.gains, parse_grid(args.grid), args.out, opts,
+                                         parse_set(args.set or [])))
+    if rc:
+        return rc
     print(tune_table(result))
     print(f"results: {args.out / 'tune.json'}, best: {args.out / 'best.toml'}", file=sys.stderr)
     return 0
@@ -217,15 +228,11 @@ def cmd_campaign_gate(args: argparse.Namespace) -> int:
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     opts = CampaignOptions(runs=args.runs, seed=args.seed, path=args.path, workers=workers, quiet=args.quiet,
                            engine=args.engine)
-    try:
-        result = gate(specs, args.candidate, args.incumbent, args.out, opts,
-                      DEFAULT_MARGIN if args.margin is None else args.margin)
-    except (GateError, CampaignError) as exc:
-        print(f"sitl campaign gate: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("sitl campaign gate: interrupted; the same command resumes", file=sys.stderr)
-        return 130
+    margin = DEFAULT_MARGIN if args.margin is None else args.margin
+    rc, result = _resumable("gate", (GateError, CampaignError),
+                            lambda: gate(specs, args.candidate, args.incumbent, args.out, opts, margin))
+    if rc:
+        return rc
     print(gate_table(result))
     print(f"results: {args.out / 'gate.json'}, shipped file: {args.out / 'ship.toml'}", file=sys.stderr)
     return 0
