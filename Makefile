@@ -66,8 +66,11 @@ FTC_TA := --set position.eso.form=thrust_axis
 # in PX4's yaw desaturation (up to 15 % of the range), which only the heavy-arm, low-T/W corner shows.
 # The grid stops at 0.5 1/s (a 2 s heading time constant): an arm needs its heading, and survival
 # alone would push the gain to zero (README).
+# Both rates files also carry rates.yaw_yield_from = 0.9 (the yaw rate setpoint yields to the measured
+# one near the collective's top, so PX4's mixYaw does not cut the lift; chosen on vehicles seed 100, README)
 YAW_TUNE := $(BIN)/sitl campaign tune firmware_params/campaigns/vehicles.toml --seed 41 --runs 200 --quiet \
-  --path rates $(FTC_SCHED) --set limits.extraction_yaw=measured --grid rates.c1_yaw=0.5,0.7,1,1.4,2,2.8
+  --path rates $(FTC_SCHED) --set limits.extraction_yaw=measured --set rates.yaw_yield_from=0.9 \
+  --grid rates.c1_yaw=0.5,0.7,1,1.4,2,2.8
 TYAW_TUNE := $(BIN)/sitl campaign tune firmware_params/campaigns/vehicles.toml --seed 41 --runs 200 --quiet \
   --path torque $(TSET)
 # the shipping rule of a yaw search's winner (sitl/campaign/gate.py): paired against the point it was

@@ -354,3 +354,33 @@ def test_gain_validation_names_file_key_and_rule(tmp_path: Path, pattern: str, r
 def test_every_shipped_gain_file_loads() -> None:
     for p in sorted(CONTROLLERS_DIR.glob("*.toml")):
         assert load_gains(p).name
+
+
+def test_yaw_yield_moves_the_yaw_rate_setpoint_to_the_measured_rate_as_the_collective_tops_out() -> None:
+    """rates.yaw_yield: below ``yield_from`` the setpoint is untouched, at the top it is the measured
+    yaw rate, linear between; roll and pitch never change; the result stays inside the yaw rate limit;
+    1.0 turns it off."""
+    from companion.control.rates import yaw_yield
+
+    omega = (0.3, -0.2, 1.0)
+    assert yaw_yield(omega, 0.85, -0.5, 3.0, 0.9) == omega
+    assert yaw_yield(omega, 1.0, -0.5, 3.0, 0.9) == (0.3, -0.2, -0.5)
+    assert yaw_yield(omega, 1.3, -0.5, 3.0, 0.9) == (0.3, -0.2, -0.5)  # demand above the top: measured
+    half = yaw_yield(omega, 0.95, -0.5, 3.0, 0.9)
+    assert half[:2] == omega[:2] and half[2] == pytest.approx(0.25)
+    assert yaw_yield(omega, 1.0, -5.0, 3.0, 0.9)[2] == -3.0
+    assert yaw_yield(omega, 1.0, -0.5, 3.0, 1.0) == omega
+
+
+def test_yaw_yield_from_is_read_checked_and_reaches_the_rates_stage(tmp_path: Path, vehicle: VehicleModel) -> None:
+    from companion.control.rates import rates_stage_for
+
+    text = (CONTROLLERS_DIR / "ftc_rates_tuned.toml").read_text()
+    assert "yaw_yield_from" in text
+    g = load_gains(CONTROLLERS_DIR / "ftc_rates_tuned.toml")
+    assert rates_stage_for(g, vehicle).yaw_yield_from == g.rates.yaw_yield_from < 1.0
+    p = tmp_path / "g.toml"
+    p.write_text(re.sub(r"yaw_yield_from = [0-9.]+", "yaw_yield_from = 0.3", text))
+    with pytest.raises(ConfigError, match=r"rates.yaw_yield_from"):
+        load_gains(p)
+    assert rates_stage_for(load_gains(CONTROLLERS_DIR / "pid_c8.toml"), vehicle).yaw_yield_from == 1.0

@@ -190,4 +190,7 @@ def derived_rows(g: Gains, vehicle: VehicleModel, loop: RateLoop | None = None) 
         how = "absolute (as written)" if src_r is None or src_r.c1_fraction is None else \
             f"{src_r.c1_fraction:g} x w_L (roll, pitch); yaw as written"
         rows.append(("rates.c1", v3(d.rates.c1) + " 1/s", how))
+        if d.rates.yaw_yield_from < 1.0:
+            rows.append(("rates.yaw_yield_from", f"{d.rates.yaw_yield_from:g} of the full collective",
+                         "as written (the yaw rate setpoint yields to the measured one above it)"))
     return rows

@@ -32,11 +32,13 @@ class RatesStage:
     """The rates cascade's kinematic attitude stage (companion/control/rates.py): eta_dot_cmd =
     eta_d_dot - c1 e1 - k1 sig^lambda(e1); c1 [1/s] per roll/pitch/yaw, bounded by the rate loop.
     ``c1_fraction``: roll/pitch c1 = c1_fraction * w_L (the rate loop's crossover, derive.py); c1[2]
-    (yaw) stays absolute."""
+    (yaw) stays absolute. ``yaw_yield_from``: the share of the full collective above which the yaw
+    rate setpoint yields to the measured yaw rate (rates.yaw_yield; 1: never)."""
 
     c1: V3
     k1: V3
     c1_fraction: float | None = None
+    yaw_yield_from: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -248,16 +250,19 @@ def _rates(root: Table) -> RatesStage | None:
     if not root.has("rates"):
         return None
     rt = root.table("rates")
-    rt.unknown_keys(["c1", "k1", "c1_fraction", "c1_yaw"])
+    rt.unknown_keys(["c1", "k1", "c1_fraction", "c1_yaw", "yaw_yield_from"])
     k1 = _v3(rt, "k1", 0.0, nonnegative=True)
+    # above this share of the full collective the yaw rate setpoint yields to the measured yaw rate
+    # (rates.yaw_yield): 1 never; below 0.5 it would give up the heading in ordinary flight
+    yy = rt.number("yaw_yield_from", 1.0, lo=0.5, hi=1.0)
     if rt.has("c1_fraction"):
         if rt.has("c1"):
             raise rt.error("c1_fraction", "either c1 [1/s] or c1_fraction (of the rate loop's crossover), not both")
         # the rule of CONTROL_SPEC 2.6: c1 <= 0.4 w_L on roll/pitch
         f = rt.number("c1_fraction", lo=0.0, hi=0.4, lo_open=True)
-        return RatesStage((0.0, 0.0, rt.number("c1_yaw", 2.8, positive=True, hi=40.0)), k1, f)
-    rt.unknown_keys(["c1", "k1"])
-    return RatesStage(_v3(rt, "c1", positive=True, hi=40.0), k1)
+        return RatesStage((0.0, 0.0, rt.number("c1_yaw", 2.8, positive=True, hi=40.0)), k1, f, yy)
+    rt.unknown_keys(["c1", "k1", "yaw_yield_from"])
+    return RatesStage(_v3(rt, "c1", positive=True, hi=40.0), k1, None, yy)
 
 
 def _pid_loop(t: Table, extra: tuple[str, ...] = ()) -> tuple[V3, V3, V3, LoopShape | None]:

@@ -40,6 +40,7 @@ class RatesStageGains:
     k1: tuple[float, float, float] = (0.5, 0.5, 0.2)  # terminal attractor gain
     lam: float = 0.7  # 0 < lambda < 1
     rate_max_rad_s: tuple[float, float, float] = (math.radians(220.0), math.radians(220.0), math.radians(200.0))
+    yaw_yield_from: float = 1.0  # share of the full collective where the yaw setpoint starts to yield (1: never)
 
 
 # c1 = 16 1/s on roll/pitch for both cascades. Tried c1 = 10 (over MAVLink, 30 % loss on rotor 1):
@@ -64,7 +65,8 @@ def rates_stage_for(gains: Any, vehicle: VehicleModel | None = None, loop: Any =
     r = getattr(gains, "rates", None)
     if r is None:
         return base
-    return dataclasses.replace(base, c1=r.c1, k1=(0.0, 0.0, 0.0) if gains.kind == "pid" else r.k1)
+    return dataclasses.replace(base, c1=r.c1, k1=(0.0, 0.0, 0.0) if gains.kind == "pid" else r.k1,
+                               yaw_yield_from=r.yaw_yield_from)
 
 
 class RatesSetpoint(NamedTuple):
@@ -108,6 +110,8 @@ class RatesCascade:
         g = self.gains
         omega = rates_attitude_command(g.c1, g.k1, g.lam, g.rate_max_rad_s, meas.euler_rad, x1d, x1d_dot, self.att)
         thrust_norm = thrust_norm_for(U1, self.max_total_thrust_n)
+        omega = yaw_yield(omega, U1 / self.max_total_thrust_n, meas.body_rates_rad_s[2], g.rate_max_rad_s[2],
+                          g.yaw_yield_from)
         self.note_thrust(thrust_norm * self.max_total_thrust_n)
         return RatesSetpoint(thrust_norm, omega, U1, (phi_d, theta_d, ref.yaw_rad))
 
@@ -119,6 +123,28 @@ N_ATT = 1  # rates_attitude_command's state: the rate load
 def thrust_norm_for(U1: float, max_total_thrust_n: float) -> float:
     """PX4's normalized collective thrust for U1 [N] (PX4 inverts THR_MDL_FAC in its output driver)."""
     return min(1.0, max(0.0, U1 / max_total_thrust_n))
+
+
+@law
+def yaw_yield(omega: Any, collective: float, w_meas_z: float, rate_max_z: float, yield_from: float) -> Any:
+    """The body-rate setpoint with its yaw rate [rad/s] moved toward the measured yaw rate ``w_meas_z``
+    as the collective demand (U1 over the full thrust, ``collective``) rises from ``yield_from`` to 1:
+    wholly the measured rate at and above the top, unchanged below ``yield_from`` (1: never).
+
+    Why: PX4's mixer lets yaw reach 15 % above the top and then cuts the collective to fit
+    (``mixYaw``, PX4_CORE 4.4), and PX4's yaw rate loop turns every yaw rate error into yaw torque.
+    After a rotor fault the rotors' yaw moments no longer cancel, so holding the yaw rate takes
+    collective just when a weak rotor and a heavy arm leave none: z falls behind. The torque path's
+    output limit gives yaw what is left (``limit_yaw_last``); on the rates path the companion can
+    only ask PX4's yaw rate loop for less, by asking for the yaw rate the vehicle already has. The
+    heading then drifts while the collective is at its top and is taken back below it."""
+    if yield_from >= 1.0 or collective <= yield_from:
+        return omega
+    s = (collective - yield_from) / (1.0 - yield_from)
+    s = 1.0 if s > 1.0 else s
+    wz = omega[2] + s * (w_meas_z - omega[2])
+    wz = -rate_max_z if wz < -rate_max_z else (rate_max_z if wz > rate_max_z else wz)
+    return (omega[0], omega[1], wz)
 
 
 @law

@@ -22,7 +22,7 @@ import numpy as np
 from companion import jit
 from companion.control.ftc_laws import ftc_position_stage
 from companion.control.pid import pid_position_stage
-from companion.control.rates import N_ATT, RatesStageGains, rates_attitude_command, thrust_norm_for
+from companion.control.rates import N_ATT, RatesStageGains, rates_attitude_command, thrust_norm_for, yaw_yield
 from companion.rotation import euler_rates_from_body, quat_to_euler
 from companion.trajectory import helix_reference
 from companion.vehicle import VehicleModel
@@ -113,7 +113,7 @@ def cascade_frame(pos_step: Any, note_thrust: Any, take_estimate: Any, K: Any, S
                   use_est: bool, E: Any, s: Any, t: float, frame_dt: float, H: Any, yaw_ref: float) -> Any:
     """``RatesCascade.step`` at t [s] on the plant state ``s`` (after the estimator's collective
     effectiveness became rho_hat1, as fly_rates hands it): (ok, thrust_norm, body rates 3). ``st``:
-    the stage's c1 (3), k1 (3), lambda, rate limits (3), total thrust [N]."""
+    the stage's c1 (3), k1 (3), lambda, rate limits (3), total thrust [N], yaw_yield_from."""
     if use_est:
         rho1 = collective_effectiveness(E)
         if rho1 == rho1:
@@ -133,6 +133,7 @@ def cascade_frame(pos_step: Any, note_thrust: Any, take_estimate: Any, K: Any, S
     omega = rates_attitude_command((st[0], st[1], st[2]), (st[3], st[4], st[5]), st[6], (st[7], st[8], st[9]),
                                    eta, x1d, x1d_dot, A)
     tn = thrust_norm_for(U1, st[10])
+    omega = yaw_yield(omega, U1 / st[10], s[12], st[9], st[11])
     note_thrust(S, tn * st[10])
     return True, tn, omega
 
@@ -245,7 +246,7 @@ def core_arrays(core: AutopilotCore, frame_dt: float) -> tuple[Any, Any, Any, An
 def stage_array(stage: RatesStageGains, vehicle: VehicleModel) -> tuple[float, ...]:
     """The cascade's attitude stage as ``cascade_frame`` takes it."""
     return (*stage.c1, *stage.k1, stage.lam, *stage.rate_max_rad_s,
-            len(vehicle.rotors.rotors) * vehicle.rotors.max_thrust_n)
+            len(vehicle.rotors.rotors) * vehicle.rotors.max_thrust_n, stage.yaw_yield_from)
 
 
 def fast_fly_rates(g: Any, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleModel, scen: Scenario, limits: Limits,
