@@ -373,15 +373,16 @@ def _survived(s: dict[str, Any], name: str) -> int:
 def test_on_the_rates_path_the_authority_schedule_keeps_vehicles_both_controllers_lost_without_it(
         tmp_path: Path) -> None:
     """The shipped vehicles campaign (200 runs, 199 feasible) on the rates path, each rates file with
-    its schedule (loaded by the share of the rate demand MC_*RATE_MAX clips) and without it. Measured:
-    ftc_rates_tuned 197 against 196 (run 9), pid_rates_tuned 195 against 189. Asserted: the FTC
-    with it >= 197 and not below itself without it; the PID >= 194 against <= 190."""
+    its schedule (loaded by the share of the rate demand MC_*RATE_MAX clips) and without it. Measured
+    with the yaw yield (rates.yaw_yield_from 0.9): ftc_rates_tuned 198 against 198, pid_rates_tuned 197
+    against 191 (before the yield: 197 against 196, 195 against 189). Asserted: the FTC with it >= 197
+    and not below itself without it; the PID >= 196 against <= 192."""
     spec = _with_variants(tmp_path, RATES_PAIR, "vehicles", "rates", (("exponent = 2.0", "exponent = 0.0"),), "off")
     s = run_campaign(spec, tmp_path / "v", CampaignOptions(200, 4, "rates", quiet=True))
     assert s["feasible_runs"] == 199
     ftc = _survived(s, "ftc_rates_tuned")
     assert ftc >= 197 and ftc >= _survived(s, "ftc_rates_tuned_off")
-    assert _survived(s, "pid_rates_tuned") >= 194 and _survived(s, "pid_rates_tuned_off") <= 190
+    assert _survived(s, "pid_rates_tuned") >= 196 and _survived(s, "pid_rates_tuned_off") <= 192
 
 
 def test_on_the_rates_path_the_soft_heading_loop_about_the_measured_yaw_keeps_vehicles_the_stiff_one_lost(
@@ -389,13 +390,45 @@ def test_on_the_rates_path_the_soft_heading_loop_about_the_measured_yaw_keeps_ve
     """The shipped vehicles campaign on the rates path: each rates file against a copy with the
     heading loop as it was before its search (c1_yaw 2.8 1/s, roll/pitch extracted about the
     reference yaw). The stiff loop's yaw demand takes collective in PX4's yaw desaturation (up to 15 %
-    of the range) when a heavy arm and a weak rotor leave none. Measured: ftc_rates_tuned 197 against
-    194, pid_rates_tuned 195 against 184. Asserted: >= 196 against <= 195, >= 194 against <= 186."""
+    of the range) when a heavy arm and a weak rotor leave none. Measured (with the yaw yield, which
+    both copies keep): ftc_rates_tuned 198 against 195, pid_rates_tuned 197 against 186 (before the
+    yield: 197 against 194, 195 against 184). Asserted: >= 197 against <= 196, >= 196 against <= 188."""
     edits = (("c1_yaw = 0.5", "c1_yaw = 2.8"), ('extraction_yaw = "measured"', 'extraction_yaw = "reference"'))
     spec = _with_variants(tmp_path, RATES_PAIR, "vehicles", "rates", edits, "stiff")
     s = run_campaign(spec, tmp_path / "v", CampaignOptions(200, 4, "rates", quiet=True))
-    assert _survived(s, "ftc_rates_tuned") >= 196 and _survived(s, "ftc_rates_tuned_stiff") <= 195
-    assert _survived(s, "pid_rates_tuned") >= 194 and _survived(s, "pid_rates_tuned_stiff") <= 186
+    assert _survived(s, "ftc_rates_tuned") >= 197 and _survived(s, "ftc_rates_tuned_stiff") <= 196
+    assert _survived(s, "pid_rates_tuned") >= 196 and _survived(s, "pid_rates_tuned_stiff") <= 188
+
+
+def test_the_yaw_yield_keeps_low_thrust_heavy_arm_vehicles_runs_that_px4s_yaw_step_lost(tmp_path: Path) -> None:
+    """rates.yaw_yield_from 0.9 against the same files with it off (1.0) on four held-out vehicles
+    runs (seed 100: runs 130, 248, 744, 952; T/W 1.23-1.26 after the fault, links x2.4-2.5 in mass):
+    without the yield PX4's mixYaw cuts the collective to hold the heading against the fault's yaw
+    moment and z falls behind. Measured: ftc_rates_tuned keeps 4 of 4 with it, 0 without;
+    pid_rates_tuned keeps runs 130, 248 and 744 with it, none of them without."""
+    from sitl.campaign.execute import tasks_to_fly
+
+    files = []
+    for name in RATES_PAIR:
+        text = (FP / "controllers" / f"{name}.toml").read_text()
+        assert "yaw_yield_from = 0.9" in text
+        off = tmp_path / f"{name}_noyield.toml"
+        off.write_text(text.replace("yaw_yield_from = 0.9", "yaw_yield_from = 1.0")
+                       .replace(f'name = "{name}"', f'name = "{name}_noyield"'))
+        files += [str(FP / "controllers" / f"{name}.toml"), str(off)]
+    spec = load_spec(FP / "campaigns" / "vehicles.toml")
+    runs = (130, 248, 744, 952)
+    tasks = [t for t in tasks_to_fly(spec, CampaignOptions(953, 100, "rates", controllers=RATES_PAIR), set())
+             if t.run in runs]
+    kept: dict[str, set[int]] = {}
+    for t in tasks:
+        assert t.conditions["vehicle.link_mass_scale"] > 2.3
+        for r in run_task(dataclasses.replace(t, controllers=tuple(files))):
+            assert r["feasible"] and "error" not in r
+            kept.setdefault(r["controller"], set()).update({t.run} if r["survived"] else set())
+    assert kept["ftc_rates_tuned"] == set(runs) and not kept.get("ftc_rates_tuned_noyield")
+    pid_runs = {130, 248, 744}
+    assert pid_runs <= kept["pid_rates_tuned"] and not kept.get("pid_rates_tuned_noyield", set()) & pid_runs
 
 
 def test_the_torque_ftc_survives_the_feasible_rotor_faults_and_more_vehicles_than_ftc_rotor(
