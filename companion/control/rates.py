@@ -15,6 +15,9 @@ Design (ours, after spec 2.6):
   compensating it diverged in flight at every bandwidth tried (spec 2.6; issue #10 removed it).
 * **PID in rates mode**: the same stage with k1 = 0 and no ESO (a proportional attitude loop, as
   PX4's own MC_*_P), so that the comparison isolates the fault-tolerant parts.
+* **Yaw last, near the collective's top** (ours, ``yaw_yield``): above ``yaw_yield_from`` of the full
+  collective the yaw rate setpoint moves to the measured yaw rate, so PX4's yaw rate loop does not
+  take the lift through its mixer's yaw step after a rotor fault (both cascades).
 
 Every output is finite and within its limits; a non-finite measurement gives no output (None).
 """
