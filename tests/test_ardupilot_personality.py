@@ -22,6 +22,9 @@ from sitl.plant.jsbsim_engine import make_plant
 
 AP = FIRMWARE_PARAMS / "ardupilot"
 AP_FILES = [AP / "companion_guided.parm", AP / "sitl_no_rc.parm"]
+# the watchdog at 400 ms: bridge and service share this process (one GIL), and under the full
+# suite a 100 ms pause of either thread fires the real default (as tests/test_end_to_end.py)
+STALE_S = 0.4
 
 
 def _ack(c, command: int):
@@ -128,7 +131,8 @@ def test_companion_flies_the_helix_on_the_ardupilot_personality_and_lands() -> N
     from companion.mission import load_mission
     from companion.service import CompanionService, ServiceConfig
     with RunningBridge(autopilot="ardupilot", params=AP_FILES, lockstep_timeout_s=0.5) as rb:
-        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}", timeout_s=60.0, arm=True)
+        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}",
+                            stale_s=STALE_S, timeout_s=60.0, arm=True)
         res = CompanionService(cfg, load_vehicle(), FIRMWARE_PARAMS / "controllers" / "ftc_rates_ta.toml",
                                load_mission(FIRMWARE_PARAMS / "missions" / "helix.toml")).run()
         summary = rb.stop()
@@ -146,7 +150,8 @@ def test_companion_on_arducopter_45_names_the_version_and_reads_raw_imu() -> Non
     from companion.service import CompanionService, ServiceConfig
 
     with RunningBridge(autopilot="ardupilot", ardupilot_version="4.5", params=AP_FILES, lockstep=False) as rb:
-        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}", timeout_s=4.0, arm=False)
+        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}",
+                            stale_s=STALE_S, timeout_s=4.0, arm=False)
         res = CompanionService(cfg, load_vehicle(), FIRMWARE_PARAMS / "controllers" / "ftc_rates_ta.toml",
                                load_mission(FIRMWARE_PARAMS / "missions" / "helix.toml")).run()
     events = " ".join(e["event"] for e in res.summary["events"])
@@ -208,7 +213,8 @@ def test_esc_telemetry_1_to_4_carries_the_rotor_speeds_and_the_companion_reads_i
     vfile = tmp_path / "vehicle_rpm.toml"
     vfile.write_text(text)
     with RunningBridge(autopilot="ardupilot", lockstep=False, params=AP_FILES, vehicle=vfile) as rb:
-        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}", timeout_s=4.0, arm=False)
+        cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}",
+                            stale_s=STALE_S, timeout_s=4.0, arm=False)
         res = CompanionService(cfg, load_vehicle(vfile), FIRMWARE_PARAMS / "controllers" / "ftc_rates_ta.toml",
                                load_mission(FIRMWARE_PARAMS / "missions" / "helix.toml")).run()
         msg = rb.bridge.build("ESC_TELEMETRY_1_TO_4")  # (the test client's common dialect cannot decode it)
