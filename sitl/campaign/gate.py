@@ -15,8 +15,8 @@ rule is a paired non-inferiority test, fixed before the figures it decides were 
   passes every gate campaign. McNemar's exact two-sided p (``binomtest(b, d)``) is reported beside it.
 
 The earlier rule ("no survival loss at seed 41", one 300-run sample) decided on differences of one
-run; on 2,000 runs an equal candidate has an interval about +-0.004 wide, so the rule can both pass
-an equal file and refuse one that loses half a percent.
+run. On 2,000 runs an equal candidate with 5 runs lost by each alone has the interval +-0.0026, so the
+rule passes an equal file and refuses one that loses half a percent more.
 """
 
 from __future__ import annotations
