@@ -17,15 +17,15 @@ from companion.vehicle import DEFAULT_VEHICLE, load_vehicle
 
 # ftc: the thrust-axis FTC (CONTROL_SPEC 2.6.1) as `make tune-rates` found it (its position gain and
 # attitude stage, the authority schedule, the soft heading loop), the default since it survives every
-# shipped campaign best (README, issue #10); ftc_rates_ta (its untuned twin, which tracks a nominal
-# vehicle closer and survives less) and ftc_rates.toml (the world-frame ESO) stay for --gains;
+# shipped campaign best (README, issue #10); ftc_rates_thrust_axis_eso (its untuned twin, which tracks a nominal
+# vehicle closer and survives less) and rates/ftc_world_eso.toml (the world-frame ESO) stay for --gains;
 # pid: the paper-gain PID at c1 = 16
-CONTROLLERS = {"ftc": CONTROLLERS_DIR / "ftc_rates_tuned.toml", "pid": CONTROLLERS_DIR / "pid.toml"}
-# the torque path is the full paper scheme on real rotors: ftc_rates.toml is a rates-cascade gain
-# set, and ftc_tuned.toml's 4x ESO diverges with a 30 ms motor (see ftc_rotor.toml's header);
-# ftc_rotor_tuned (ftc_rotor_jc, the arm's inertia in the attitude law, with the thrust-axis ESO, as
-# `make tune-torque` found it) since issue #10's campaigns (README); ftc_rotor_jc stays for --gains
-CONTROLLERS_TORQUE = {"ftc": CONTROLLERS_DIR / "ftc_rotor_tuned.toml", "pid": CONTROLLERS_DIR / "pid.toml"}
+CONTROLLERS = {"ftc": CONTROLLERS_DIR / "rates/ftc_tuned.toml", "pid": CONTROLLERS_DIR / "paper/pid.toml"}
+# the torque path is the full paper scheme on real rotors: rates/ftc_world_eso.toml is a rates-cascade gain
+# set, and paper/ftc_tuned.toml's 4x ESO diverges with a 30 ms motor (see torque/ftc_real_rotors.toml's header);
+# ftc_torque_tuned (ftc_torque_composite_inertia, the arm's inertia in the attitude law, with the thrust-axis ESO, as
+# `make tune-torque` found it) since issue #10's campaigns (README); ftc_torque_composite_inertia stays for --gains
+CONTROLLERS_TORQUE = {"ftc": CONTROLLERS_DIR / "torque/ftc_tuned.toml", "pid": CONTROLLERS_DIR / "paper/pid.toml"}
 
 
 def cmd_run(args: argparse.Namespace) -> int:

@@ -201,21 +201,68 @@ def _resumable(command: str, errors: tuple[type[Exception], ...], work: Callable
 
 
 def cmd_campaign_tune(args: argparse.Namespace) -> int:
-    from sitl.campaign.execute import CampaignError, CampaignOptions
-    from sitl.campaign.spec import load_spec
-    from sitl.campaign.tune import TuneError, parse_grid, parse_set, tune, tune_table
+    from sitl.campaign.execute import CampaignError
+    from sitl.campaign.plan import PlanError
+    from sitl.campaign.tune import TuneError, parse_grid, parse_set, tune_table
 
-    spec = load_spec(args.spec)
-    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
-    opts = CampaignOptions(runs=args.runs or spec.runs, seed=spec.seed if args.seed is None else args.seed,
-                           path=args.path or spec.path, workers=workers, quiet=args.quiet, engine=args.engine)
-    rc, result = _resumable("tune", (TuneError, CampaignError),
-                            lambda: tune(spec, args.gains, parse_grid(args.grid), args.out, opts,
-                                         parse_set(args.set or [])))
+    if args.plan is not None:
+        return _campaign_plan(args)
+    if args.spec is None or args.gains is None or not args.grid:
+        print("sitl campaign tune: give a campaign spec, --gains and --grid (or --plan FILE)", file=sys.stderr)
+        return 2
+    rc, result = _resumable("tune", (TuneError, CampaignError, PlanError),
+                            lambda: _tune_once(args.spec, args.gains, parse_grid(args.grid), parse_set(args.set or []),
+                                               args.out, args.runs, args.seed, args.path, args))
     if rc:
         return rc
     print(tune_table(result))
     print(f"results: {args.out / 'tune.json'}, best: {args.out / 'best.toml'}", file=sys.stderr)
+    return 0
+
+
+def _options(args: argparse.Namespace, runs: int | None, seed: int | None, path: str | None, spec: Any) -> Any:
+    from sitl.campaign.execute import CampaignOptions
+
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    return CampaignOptions(runs=runs or spec.runs, seed=spec.seed if seed is None else seed,
+                           path=path or spec.path, workers=workers, quiet=args.quiet, engine=args.engine)
+
+
+def _tune_once(spec_path: Path, gains: Path, grid: dict[str, list[Any]], fixed: dict[str, Any], out: Path,
+               runs: int | None, seed: int | None, path: str | None, args: argparse.Namespace) -> Any:
+    from sitl.campaign.spec import load_spec
+    from sitl.campaign.tune import tune
+
+    spec = load_spec(spec_path)
+    return tune(spec, gains, grid, out, _options(args, runs, seed, path, spec), fixed)
+
+
+def _campaign_plan(args: argparse.Namespace) -> int:
+    """``sitl campaign tune --plan FILE``: every step of a tuning plan (sitl/campaign/plan.py), in order."""
+    from sitl.campaign.execute import CampaignError
+    from sitl.campaign.gate import DEFAULT_MARGIN, GateError, gate, gate_table
+    from sitl.campaign.plan import GateStep, PlanError, TuneStep, load_plan, run_plan
+    from sitl.campaign.spec import load_spec
+    from sitl.campaign.tune import TuneError, tune_table
+
+    def run_tune(step: TuneStep, gains: Path, out: Path) -> None:
+        print(f"plan step {step.name}: search {gains} on {step.spec}", file=sys.stderr, flush=True)
+        result = _tune_once(step.spec, gains, step.grid, step.fixed, out, step.runs, step.seed, step.path, args)
+        print(tune_table(result))
+
+    def run_gate(step: GateStep, candidate: Path, incumbent: Path, out: Path) -> None:
+        print(f"plan step {step.name}: gate {candidate} against {incumbent}", file=sys.stderr, flush=True)
+        specs = [load_spec(s) for s in step.specs]
+        opts = _options(args, step.runs, step.seed, step.path, specs[0])
+        margin = DEFAULT_MARGIN if step.margin is None else step.margin
+        print(gate_table(gate(specs, candidate, incumbent, out, opts, margin)))
+
+    rc, done = _resumable("tune", (TuneError, CampaignError, PlanError, GateError),
+                          lambda: run_plan(load_plan(args.plan), args.out, run_tune, run_gate, args.only))
+    if rc:
+        return rc
+    print(f"plan {args.plan}: {len(done)} steps into {args.out} ({', '.join(done) or 'none matched --only'})",
+          file=sys.stderr)
     return 0
 
 
@@ -320,12 +367,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--case", type=int, choices=(0, 1, 2, 3), default=1,
                    help="0 no fault, 1 loss of effectiveness, 2 bias, 3 staggered (default 1)")
     _vehicle_arg(p)
-    p.add_argument("--gains", type=Path, default=None, help="directory with pid/ntsm/ftc.toml")
-    p.add_argument("--ftc-gains", type=Path, default=None, help="gain file for the FTC (e.g. ftc_tuned.toml)")
+    p.add_argument("--gains", type=Path, default=None, help="directory with pid/ntsm/paper/ftc.toml")
+    p.add_argument("--ftc-gains", type=Path, default=None, help="gain file for the FTC (e.g. paper/ftc_tuned.toml)")
     p.add_argument("--baseline", default="pid", metavar="NAME",
-                   help="the row the reductions are computed against (default pid; e.g. pid_rotor with --add)")
+                   help="the row the reductions are computed against (default pid; e.g. pid_torque_slow_motors "
+                        "with --add)")
     p.add_argument("--add", type=Path, action="append", metavar="GAINS",
-                   help="an extra controller (any gain file, e.g. pid_rotor.toml), named by its "
+                   help="an extra controller (any gain file, e.g. torque/pid_slow_motors.toml), named by its "
                         "[controller] name; repeatable")
     p.add_argument("--compare-paper-ftc", action="store_true",
                    help="with --ftc-gains: run the paper-gain FTC too, as a fourth controller")
@@ -433,10 +481,16 @@ def build_parser() -> argparse.ArgumentParser:
                         "be added later into the same directory")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no table")
     p.set_defaults(func=cmd_campaign_run)
-    p = csub.add_parser("tune", help="grid-search a gain file's keys on a campaign (same search for every controller)")
-    p.add_argument("spec", type=Path, help="campaign spec TOML (e.g. firmware_params/campaigns/nofault.toml)")
-    p.add_argument("--gains", type=Path, required=True, help="the gain file to tune")
-    p.add_argument("--grid", action="append", required=True, metavar="KEY=v1,v2,...",
+    p = csub.add_parser("tune", help="grid-search a gain file's keys on a campaign (same search for every controller), "
+                                     "or carry out a tuning plan (--plan)")
+    p.add_argument("spec", type=Path, nargs="?", default=None,
+                   help="campaign spec TOML (e.g. firmware_params/campaigns/nofault.toml); not with --plan")
+    p.add_argument("--plan", type=Path, default=None, metavar="FILE",
+                   help="a tuning plan (firmware_params/tuning/*.toml): its searches and gates in order, "
+                        "each into OUT/<step>")
+    p.add_argument("--only", default=None, metavar="TEXT", help="with --plan: only the steps whose name contains TEXT")
+    p.add_argument("--gains", type=Path, default=None, help="the gain file to tune")
+    p.add_argument("--grid", action="append", metavar="KEY=v1,v2,...",
                    help="a dotted key of the gain file and its values (repeat for a product grid); lists as [a;b;c]")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="a setting fixed in every candidate, not searched (the key may be new; repeatable)")

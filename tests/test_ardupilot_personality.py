@@ -133,7 +133,7 @@ def test_companion_flies_the_helix_on_the_ardupilot_personality_and_lands() -> N
     with RunningBridge(autopilot="ardupilot", params=AP_FILES, lockstep_timeout_s=0.5) as rb:
         cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}",
                             stale_s=STALE_S, timeout_s=60.0, arm=True)
-        res = CompanionService(cfg, load_vehicle(), FIRMWARE_PARAMS / "controllers" / "ftc_rates_ta.toml",
+        res = CompanionService(cfg, load_vehicle(), FIRMWARE_PARAMS / "controllers" / "rates/ftc_thrust_axis_eso.toml",
                                load_mission(FIRMWARE_PARAMS / "missions" / "helix.toml")).run()
         summary = rb.stop()
     assert res.exit_code == 0 and res.summary["profile"] == "ardupilot"
@@ -152,7 +152,7 @@ def test_companion_on_arducopter_45_names_the_version_and_reads_raw_imu() -> Non
     with RunningBridge(autopilot="ardupilot", ardupilot_version="4.5", params=AP_FILES, lockstep=False) as rb:
         cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}",
                             stale_s=STALE_S, timeout_s=4.0, arm=False)
-        res = CompanionService(cfg, load_vehicle(), FIRMWARE_PARAMS / "controllers" / "ftc_rates_ta.toml",
+        res = CompanionService(cfg, load_vehicle(), FIRMWARE_PARAMS / "controllers" / "rates/ftc_thrust_axis_eso.toml",
                                load_mission(FIRMWARE_PARAMS / "missions" / "helix.toml")).run()
     events = " ".join(e["event"] for e in res.summary["events"])
     assert res.summary["autopilot_version"] == "4.5.7"
@@ -215,7 +215,8 @@ def test_esc_telemetry_1_to_4_carries_the_rotor_speeds_and_the_companion_reads_i
     with RunningBridge(autopilot="ardupilot", lockstep=False, params=AP_FILES, vehicle=vfile) as rb:
         cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}",
                             stale_s=STALE_S, timeout_s=4.0, arm=False)
-        res = CompanionService(cfg, load_vehicle(vfile), FIRMWARE_PARAMS / "controllers" / "ftc_rates_ta.toml",
+        res = CompanionService(cfg, load_vehicle(vfile),
+                               FIRMWARE_PARAMS / "controllers" / "rates/ftc_thrust_axis_eso.toml",
                                load_mission(FIRMWARE_PARAMS / "missions" / "helix.toml")).run()
         msg = rb.bridge.build("ESC_TELEMETRY_1_TO_4")  # (the test client's common dialect cannot decode it)
     assert list(msg.rpm) == [0, 0, 0, 0]  # disarmed
@@ -247,14 +248,14 @@ def test_demo_flight_on_the_ardupilot_personality_meets_issue_13s_targets(tmp_pa
     """`make demo-ardupilot`'s flights (lockstep, subprocesses, a 30 % loss on rotor 1 from 1 s into the
     helix): the FTC within 1.3x of the PX4 personality's RMSE on every axis (measured there 8.1 / 7.4 /
     15.4 mm, test_end_to_end.py), beating the PID on z, and the estimator naming rotor 1 from
-    SERVO_OUTPUT_RAW. Measured here: FTC 9.6 / 6.6 / 13.4 mm, pid_c8 12.9 / 12.8 / 27.6 mm, rotor 1 at
+    SERVO_OUTPUT_RAW. Measured here: FTC 9.6 / 6.6 / 13.4 mm, pid_rates_paper_c1_8 12.9 / 12.8 / 27.6 mm, rotor 1 at
     0.96 s with rho_hat 0.698."""
     from sitl.harness.demo import fly
 
-    ftc = fly("ftc", workdir=tmp_path, gains=FIRMWARE_PARAMS / "controllers" / "ftc_rates_ta.toml",
+    ftc = fly("ftc", workdir=tmp_path, gains=FIRMWARE_PARAMS / "controllers" / "rates/ftc_thrust_axis_eso.toml",
               autopilot="ardupilot")
     (tmp_path / "pid").mkdir()
-    pid = fly("pid", workdir=tmp_path / "pid", gains=FIRMWARE_PARAMS / "controllers" / "pid_c8.toml",
+    pid = fly("pid", workdir=tmp_path / "pid", gains=FIRMWARE_PARAMS / "controllers" / "rates/pid_paper_c1_8.toml",
               autopilot="ardupilot")
     for r in (ftc, pid):
         assert r["exit_code"] == 0 and r["phase"] == "done" and r["fault"]["confirmed"]

@@ -17,7 +17,7 @@ from companion.vehicle import VehicleModel
 
 
 def _setup(vehicle: VehicleModel) -> tuple[AutopilotSetup, ControlStep, list[str]]:
-    g = load_gains(CONTROLLERS_DIR / "ftc_rates_ta.toml")
+    g = load_gains(CONTROLLERS_DIR / "rates/ftc_thrust_axis_eso.toml")
     ctl = ControlStep(for_vehicle(g, vehicle), vehicle, "rates", make_estimator("box_ls_track", vehicle))
     logs: list[str] = []
     return AutopilotSetup("auto", g, vehicle, ctl.cascade, MotorOutputReader(vehicle.rotors), "auto",

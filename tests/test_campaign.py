@@ -34,7 +34,7 @@ TIMING_KEYS = {"wall_s"}
 
 
 def write_spec(tmp: Path, body: str = "", campaign: str = "", name: str = "spec.toml",
-               controllers: str = '["ftc_rotor.toml", "pid_rotor.toml"]') -> Path:
+               controllers: str = '["torque/ftc_real_rotors.toml", "torque/pid_slow_motors.toml"]') -> Path:
     ctrl = ", ".join(f'"{FP / "controllers" / c.strip().strip(chr(34))}"' for c in controllers.strip("[]").split(","))
     text = f"""[campaign]
 name = "test"
@@ -45,7 +45,8 @@ duration_s = 2.0
 scenario = "{FP / 'scenarios' / 'nofault.toml'}"
 vehicle = "{FP / 'vehicles' / 'aerial_manipulator.toml'}"
 controllers = [{ctrl}]
-controllers_rates = ["{FP / 'controllers' / 'ftc_rates_ta.toml'}", "{FP / 'controllers' / 'pid_c8.toml'}"]
+controllers_rates = ["{FP / 'controllers' / 'rates/ftc_thrust_axis_eso.toml'}",
+                     "{FP / 'controllers' / 'rates/pid_paper_c1_8.toml'}"]
 {campaign}
 {body}
 """
@@ -166,8 +167,8 @@ def _task(path: str, controllers: tuple[str, ...], duration_s: float = 4.0, **co
 
 
 def test_torque_path_record_the_paper_gain_pid_is_lost_on_rotors() -> None:
-    ftc, pid = run_task(_task("torque", ("ftc_rotor.toml", "pid.toml"), **{"fault.kind": "none"}))
-    # measured: ftc_rotor 7.4/3.0/9.1 mm; the paper-gain PID (faster than the 30 ms motors) tilts past
+    ftc, pid = run_task(_task("torque", ("torque/ftc_real_rotors.toml", "paper/pid.toml"), **{"fault.kind": "none"}))
+    # measured: ftc_torque_real_rotors 7.4/3.0/9.1 mm; the paper-gain PID (faster than the 30 ms motors) tilts past
     # 60 deg at 2.255 s
     assert ftc["survived"] and ftc["feasible"] and max(ftc["rmse_m"]) < 0.0101
     assert not pid["survived"] and pid["diverged_reason"] == "tilt" and pid["t_diverged_s"] == pytest.approx(2.255)
@@ -175,7 +176,7 @@ def test_torque_path_record_the_paper_gain_pid_is_lost_on_rotors() -> None:
 
 
 def test_rates_path_finds_the_rotor() -> None:
-    ftc, = run_task(_task("rates", ("ftc_rates.toml",), 7.0, **{"fault.kind": "loe", "fault.rotor": 2,
+    ftc, = run_task(_task("rates", ("rates/ftc_world_eso.toml",), 7.0, **{"fault.kind": "loe", "fault.rotor": 2,
                                                                 "fault.effectiveness": 0.7, "fault.onset_s": 3.5}))
     # measured (box_ls_track, the default): alarm on rotor 2 about 1 s after the onset, rotor 2 at
     # 0.673 three seconds after it (truth 0.7; box_ls: 0.685)
@@ -190,7 +191,7 @@ def test_a_fault_inside_the_calibration_window_is_partly_absorbed_by_box_ls_only
     alarm at 3.02 s, right after the warm-up); the rotor is still named. box_ls_track, which tracks
     the common mode on a healthy rotor, reads 0.709 and alarms about 1 s after the onset."""
     cond = {"fault.kind": "loe", "fault.rotor": 2, "fault.effectiveness": 0.7, "fault.onset_s": 1.0}
-    task = _task("rates", ("ftc_rates.toml",), 7.0, **cond)
+    task = _task("rates", ("rates/ftc_world_eso.toml",), 7.0, **cond)
     window, = run_task(dataclasses.replace(task, estimator="box_ls"))
     track, = run_task(dataclasses.replace(task, estimator="box_ls_track"))
     assert window["alarms"][0]["rotor"] == 2 and track["alarms"][0]["rotor"] == 2
@@ -287,7 +288,7 @@ def test_the_fast_engine_writes_the_scalar_engines_records_on_every_executor(tmp
     fault kind, wind, the arm and the estimator) on the scalar engine and on sitl/fast's kernels, in
     process, in a pool and on Dask. Records are rounded to 1e-6 (m) and 1e-4 (estimates): measured
     equal in all 200 records of a 40-run torque campaign and all 80 of a 16-run rates one, so
-    equality is asserted (the torque path flies six controllers since ntsm_tuned joined)."""
+    equality is asserted (the torque path flies six controllers since ntsm_torque_tuned joined)."""
     spec = load_spec(FP / "campaigns" / "rotor_faults.toml")
     out = {}
     for name, opts in {"scalar": CampaignOptions(4, 1, path, quiet=True, engine="scalar"),
@@ -338,19 +339,26 @@ def test_the_tuned_rates_ftc_survives_the_feasible_rotor_faults_and_no_stuck_rot
     assert all(r["least_thrust_to_weight"] > 1.0 for r in stuck if r["thrust_to_weight"] >= 1.2)
 
 
+def _shipped_file(name: str) -> Path:
+    """The shipped gain file whose [controller] name is ``name``."""
+    found = [p for p in sorted((FP / "controllers").glob("*/*.toml")) if f'name = "{name}"' in p.read_text()]
+    assert len(found) == 1, (name, found)
+    return found[0]
+
+
 def _with_variants(tmp_path: Path, gains: Sequence[str], campaign: str, path: str, edits: Sequence[tuple[str, str]],
                    suffix: str) -> Any:
     """The campaign flying each shipped ``gains`` file and a copy of it with the text ``edits``
     (old, new) applied, named ``<gains>_<suffix>``, on ``path``."""
     files: list[Path] = []
     for name in gains:
-        text = (FP / "controllers" / f"{name}.toml").read_text()
+        text = _shipped_file(name).read_text()
         for old, new in (*edits, (f'name = "{name}"', f'name = "{name}_{suffix}"')):
             assert old in text, (name, old)
             text = text.replace(old, new)
         copy = tmp_path / f"{name}_{suffix}.toml"
         copy.write_text(text)
-        files += [FP / "controllers" / f"{name}.toml", copy]
+        files += [_shipped_file(name), copy]
     spec = load_spec(FP / "campaigns" / f"{campaign}.toml")
     return dataclasses.replace(spec, controllers_rates=tuple(files)) if path == "rates" else \
         dataclasses.replace(spec, controllers=tuple(files))
@@ -410,12 +418,12 @@ def test_the_yaw_yield_keeps_low_thrust_heavy_arm_vehicles_runs_that_px4s_yaw_st
 
     files = []
     for name in RATES_PAIR:
-        text = (FP / "controllers" / f"{name}.toml").read_text()
+        text = _shipped_file(name).read_text()
         assert "yaw_yield_from = 0.9" in text
         off = tmp_path / f"{name}_noyield.toml"
         off.write_text(text.replace("yaw_yield_from = 0.9", "yaw_yield_from = 1.0")
                        .replace(f'name = "{name}"', f'name = "{name}_noyield"'))
-        files += [str(FP / "controllers" / f"{name}.toml"), str(off)]
+        files += [str(_shipped_file(name)), str(off)]
     spec = load_spec(FP / "campaigns" / "vehicles.toml")
     runs = (130, 248, 744, 952)
     tasks = [t for t in tasks_to_fly(spec, CampaignOptions(953, 100, "rates", controllers=RATES_PAIR), set())
@@ -434,33 +442,37 @@ def test_the_yaw_yield_keeps_low_thrust_heavy_arm_vehicles_runs_that_px4s_yaw_st
 def test_the_torque_ftc_survives_the_feasible_rotor_faults_and_more_vehicles_than_ftc_rotor(
         tmp_path: Path) -> None:
     """Issue #10's survival target on the torque path (the shipped specs fly the PX4-order allocation,
-    aerial_manipulator_px4mix.toml): ftc_rotor_tuned, the torque default, on the first 100 runs of
+    aerial_manipulator_px4mix.toml): ftc_torque_tuned, the torque default, on the first 100 runs of
     rotor_faults (measured: 82 feasible, 82 survived; asserted: at most one lost), and on the first 60
-    of vehicles against ftc_rotor (body J, the position stage as before the tuning, no output limit;
+    of vehicles against ftc_torque_real_rotors (body J, the position stage as before the tuning, no output limit;
     measured 60 and 42 of 60 survived since the PX4-order mixer has PX4's yaw step (30 before); 53 for
-    ftc_rotor_jc before its output limit, 59 before its authority schedule; asserted: >= 59 and <= 44)."""
+    ftc_torque_composite_inertia before its output limit, 59 before its authority schedule; asserted: >= 59
+    and <= 44)."""
     s = run_campaign(load_spec(FP / "campaigns" / "rotor_faults.toml"), tmp_path / "rf",
-                     CampaignOptions(100, 1, "torque", quiet=True, controllers=("ftc_rotor_tuned",)))
-    assert s["feasible_runs"] == 82 and s["controllers"]["ftc_rotor_tuned"]["survived"] >= 81
+                     CampaignOptions(100, 1, "torque", quiet=True, controllers=("ftc_torque_tuned",)))
+    assert s["feasible_runs"] == 82 and s["controllers"]["ftc_torque_tuned"]["survived"] >= 81
     s = run_campaign(load_spec(FP / "campaigns" / "vehicles.toml"), tmp_path / "v",
-                     CampaignOptions(60, 4, "torque", quiet=True, controllers=("ftc_rotor_tuned", "ftc_rotor")))
+                     CampaignOptions(60, 4, "torque", quiet=True,
+                                     controllers=("ftc_torque_tuned", "ftc_torque_real_rotors")))
     assert s["feasible_runs"] == 60
-    assert s["controllers"]["ftc_rotor_tuned"]["survived"] >= 59 and s["controllers"]["ftc_rotor"]["survived"] <= 44
+    assert s["controllers"]["ftc_torque_tuned"]["survived"] >= 59
+    assert s["controllers"]["ftc_torque_real_rotors"]["survived"] <= 44
 
 
 def test_the_thrust_axis_eso_tracks_the_sampled_vehicles_closer_than_the_world_frame_one(
         tmp_path: Path) -> None:
-    """ftc_rotor_tuned (the thrust-axis position ESO, CONTROL_SPEC 2.6.1) against ftc_rotor_jc (the
+    """ftc_torque_tuned (the thrust-axis position ESO, CONTROL_SPEC 2.6.1) against ftc_torque_composite_inertia (the
     world-frame ESO, the same attitude law and output limit) on the first 60 vehicles runs (torque
     path): the world-frame z channel lags the heavy arm's vertical reaction and its compensation
     pushes z further off. Measured: both survive 60 of 60; the thrust-axis FTC has the smaller RMSE
     norm in 58 of 60 paired runs and the smaller z RMSE in 43. Asserted: >= 54 and >= 36."""
     s = run_campaign(load_spec(FP / "campaigns" / "vehicles.toml"), tmp_path / "v",
-                     CampaignOptions(60, 4, "torque", quiet=True, controllers=("ftc_rotor_tuned", "ftc_rotor_jc")))
+                     CampaignOptions(60, 4, "torque", quiet=True,
+                                     controllers=("ftc_torque_tuned", "ftc_torque_composite_inertia")))
     recs = read_records(tmp_path / "v" / "runs.jsonl")
     by = {(r["controller"], r["run"]): r for r in recs}
-    pairs = [(by["ftc_rotor_tuned", k]["rmse_m"], by["ftc_rotor_jc", k]["rmse_m"]) for k in range(60)
-             if by["ftc_rotor_tuned", k]["survived"] and by["ftc_rotor_jc", k]["survived"]]
+    pairs = [(by["ftc_torque_tuned", k]["rmse_m"], by["ftc_torque_composite_inertia", k]["rmse_m"]) for k in range(60)
+             if by["ftc_torque_tuned", k]["survived"] and by["ftc_torque_composite_inertia", k]["survived"]]
     assert s["feasible_runs"] == 60 and len(pairs) >= 59
     assert sum(1 for a, b in pairs if sum(x * x for x in a) < sum(x * x for x in b)) >= 54
     assert sum(1 for a, b in pairs if a[2] < b[2]) >= 36
@@ -468,14 +480,15 @@ def test_the_thrust_axis_eso_tracks_the_sampled_vehicles_closer_than_the_world_f
 
 def test_the_authority_schedule_keeps_the_heavy_arm_no_fault_flights_the_ftc_lost_without_it(
         tmp_path: Path) -> None:
-    """The first 140 nofault runs (torque path): ftc_rotor_jc survives all 140; the same file with the
+    """The first 140 nofault runs (torque path): ftc_torque_composite_inertia survives all 140; the same file with the
     schedule off (exponent 0) loses runs 5, 48, 54, 106 and 135, heavy long links (x1.7-2.3, x1.3-1.4)
     swinging about 1 rad at 1.4 Hz (measured; run 48 since the gated yaw point of the 24th session).
     Asserted: >= 139 against <= 137."""
-    spec, off = _with_schedule_off(tmp_path, "ftc_rotor_jc", "nofault", "torque")
+    spec, off = _with_schedule_off(tmp_path, "ftc_torque_composite_inertia", "nofault", "torque")
     s = run_campaign(spec, tmp_path / "nf", CampaignOptions(140, 3, "torque", quiet=True))
     assert s["feasible_runs"] == 140
-    assert s["controllers"]["ftc_rotor_jc"]["survived"] >= 139 and s["controllers"][off]["survived"] <= 137
+    assert s["controllers"]["ftc_torque_composite_inertia"]["survived"] >= 139
+    assert s["controllers"][off]["survived"] <= 137
     lost = sorted(r["run"] for r in read_records(tmp_path / "nf" / "runs.jsonl")
                   if r["controller"] == off and not r["survived"])
     assert set(lost) <= {5, 48, 54, 106, 135}
@@ -483,10 +496,12 @@ def test_the_authority_schedule_keeps_the_heavy_arm_no_fault_flights_the_ftc_los
 
 def test_a_subset_of_controllers_flies_alone_and_the_rest_joins_the_same_directory(tmp_path: Path) -> None:
     spec = load_spec(write_spec(tmp_path, FAULTS))
-    with pytest.raises(CampaignError, match=r"--controllers: pid not in .*torque-path controllers .ftc_rotor, pid_"):
+    with pytest.raises(CampaignError,
+                       match=r"--controllers: pid not in .*torque-path controllers .ftc_torque_real_rotors, pid_"):
         run_campaign(spec, tmp_path / "x", CampaignOptions(2, 7, "torque", quiet=True, controllers=("pid",)))
-    run_campaign(spec, tmp_path / "d", CampaignOptions(2, 7, "torque", quiet=True, controllers=("pid_rotor",)))
-    assert {r["controller"] for r in read_records(tmp_path / "d" / "runs.jsonl")} == {"pid_rotor"}
+    run_campaign(spec, tmp_path / "d",
+                 CampaignOptions(2, 7, "torque", quiet=True, controllers=("pid_torque_slow_motors",)))
+    assert {r["controller"] for r in read_records(tmp_path / "d" / "runs.jsonl")} == {"pid_torque_slow_motors"}
     summary = run_campaign(spec, tmp_path / "d", CampaignOptions(2, 7, "torque", quiet=True))
     assert summary["runs_flown"] == 2 and len(read_records(tmp_path / "d" / "runs.jsonl")) == 4
     assert not (tmp_path / "x").exists()
@@ -499,7 +514,7 @@ def test_a_flight_that_raises_is_recorded_and_the_campaign_goes_on(tmp_path: Pat
     real = run_mod.fly
 
     def flaky(g, *args):  # type: ignore[no-untyped-def]
-        if g.name == "pid_rotor":
+        if g.name == "pid_torque_slow_motors":
             raise FloatingPointError("plant blew up")
         return real(g, *args)
 
@@ -508,9 +523,10 @@ def test_a_flight_that_raises_is_recorded_and_the_campaign_goes_on(tmp_path: Pat
     summary = run_campaign(spec, tmp_path / "d", CampaignOptions(2, 7, "torque", quiet=True))
     recs = {(r["run"], r["controller"]): r for r in read_records(tmp_path / "d" / "runs.jsonl")}
     assert len(recs) == 4 and summary["errors"] == 2
-    assert recs[(0, "pid_rotor")]["error"] == "FloatingPointError: plant blew up"
-    assert recs[(0, "ftc_rotor")]["survived"] and "error" not in recs[(1, "ftc_rotor")]
-    assert summary["controllers"]["pid_rotor"]["errors"] == 2 and summary["controllers"]["pid_rotor"]["flown"] == 0
+    assert recs[(0, "pid_torque_slow_motors")]["error"] == "FloatingPointError: plant blew up"
+    assert recs[(0, "ftc_torque_real_rotors")]["survived"] and "error" not in recs[(1, "ftc_torque_real_rotors")]
+    slow = summary["controllers"]["pid_torque_slow_motors"]
+    assert slow["errors"] == 2 and slow["flown"] == 0
 
 
 def test_paths_and_transports_that_cannot_fly_are_refused_before_anything_flies(tmp_path: Path) -> None:
@@ -569,7 +585,8 @@ def test_report_prints_the_table_and_json_and_writes_four_figures(tmp_path: Path
     env = {**os.environ}
     res = subprocess.run([sys.executable, "-m", "sitl.cli", "campaign", "report", str(tmp_path / "d")],
                          capture_output=True, text=True, timeout=60, env=env, check=True)
-    assert "paired ftc_rotor_vs_pid_rotor: win rate" in res.stdout and "survival" in res.stdout
+    assert "paired ftc_torque_real_rotors_vs_pid_torque_slow_motors: win rate" in res.stdout
+    assert "survival" in res.stdout
     res = subprocess.run([sys.executable, "-m", "sitl.cli", "campaign", "report", str(tmp_path / "d"), "--json"],
                          capture_output=True, text=True, timeout=60, env=env, check=True)
     assert json.loads(res.stdout)["runs"] == 4
@@ -609,7 +626,8 @@ def test_tune_flies_every_grid_point_on_the_same_runs_and_ranks_them(tmp_path: P
 
     spec = load_spec(FP / "campaigns" / "nofault.toml")
     grid = parse_grid(["rates.c1_fraction=0.2,0.35,0.6", "position.omega_n_rad_s=7"])
-    res = tune(spec, CONTROLLERS_DIR / "pid_c8.toml", grid, tmp_path, CampaignOptions(runs=3, seed=5, path="rates"))
+    res = tune(spec, CONTROLLERS_DIR / "rates/pid_paper_c1_8.toml", grid, tmp_path,
+               CampaignOptions(runs=3, seed=5, path="rates"))
     flown = [p for p in res["points"] if "refused" not in p]
     refused = [p for p in res["points"] if "refused" in p]
     # c1_fraction 0.6 breaks CONTROL_SPEC 2.6's c1 <= 0.4 w_L: refused with the rule, never flown
@@ -633,27 +651,28 @@ def test_tune_set_fixes_a_new_key_in_every_candidate_and_names_them_apart(tmp_pa
     fixed = parse_set(["limits.output_saturation=roll_pitch_first"])
     assert fixed == {"limits.output_saturation": "roll_pitch_first"}
     veh = FP / "vehicles" / "aerial_manipulator_px4mix.toml"
-    plain = write_candidates(CONTROLLERS_DIR / "ntsm.toml", grid, tmp_path / "a", veh)
-    fixed_pts = write_candidates(CONTROLLERS_DIR / "ntsm.toml", grid, tmp_path / "b", veh, fixed)
+    plain = write_candidates(CONTROLLERS_DIR / "paper/ntsm.toml", grid, tmp_path / "a", veh)
+    fixed_pts = write_candidates(CONTROLLERS_DIR / "paper/ntsm.toml", grid, tmp_path / "b", veh, fixed)
     assert all("refused" not in p for p in plain + fixed_pts)
     assert {p["name"] for p in plain}.isdisjoint(p["name"] for p in fixed_pts)
     assert [load_gains(p["file"]).output_saturation for p in plain] == ["mixer", "mixer"]
     assert [load_gains(p["file"]).output_saturation for p in fixed_pts] == ["roll_pitch_first"] * 2
     with pytest.raises(TuneError, match=r"no key attitude\.nope"):
-        write_candidates(CONTROLLERS_DIR / "ntsm.toml", parse_grid(["attitude.nope=1"]), tmp_path / "c", veh)
+        write_candidates(CONTROLLERS_DIR / "paper/ntsm.toml", parse_grid(["attitude.nope=1"]), tmp_path / "c", veh)
 
 
 def test_tune_grid_key_with_an_index_varies_one_axis_of_a_per_axis_gain(tmp_path: Path) -> None:
-    """``attitude.b1[2]``: the yaw axis alone. A scalar there (ntsm.toml's b1 300) becomes a 3-vector
+    """``attitude.b1[2]``: the yaw axis alone. A scalar there (paper/ntsm.toml's b1 300) becomes a 3-vector
     with the other axes kept; a key that is not a number or a 3-vector is refused with its name."""
     from companion.control.gains import CONTROLLERS_DIR, load_gains
     from sitl.campaign.tune import TuneError, parse_grid, write_candidates
 
     veh = FP / "vehicles" / "aerial_manipulator_px4mix.toml"
-    pts = write_candidates(CONTROLLERS_DIR / "ntsm.toml", parse_grid(["attitude.b1[2]=30,60"]), tmp_path / "a", veh)
+    pts = write_candidates(CONTROLLERS_DIR / "paper/ntsm.toml", parse_grid(["attitude.b1[2]=30,60"]),
+                           tmp_path / "a", veh)
     assert [load_gains(p["file"]).attitude.b1 for p in pts] == [(300.0, 300.0, 30.0), (300.0, 300.0, 60.0)]
     with pytest.raises(TuneError, match=r"controller\.name\[0\] needs controller\.name to be a number or a 3-vector"):
-        write_candidates(CONTROLLERS_DIR / "ntsm.toml", parse_grid(["controller.name[0]=1"]), tmp_path / "b", veh)
+        write_candidates(CONTROLLERS_DIR / "paper/ntsm.toml", parse_grid(["controller.name[0]=1"]), tmp_path / "b", veh)
 
 
 def test_paper_cases_tuned_ftc_meets_the_papers_targets_and_the_report_prints_them(tmp_path: Path) -> None:

@@ -60,8 +60,8 @@ def test_paired_losses_count_only_runs_both_flew_and_both_could_survive() -> Non
 
 
 def test_gate_ships_a_candidate_that_flies_like_its_incumbent_and_writes_its_file(tmp_path: Path) -> None:
-    incumbent = FP / "controllers" / "pid_rotor_tuned.toml"
-    text = incumbent.read_text().replace('name = "pid_rotor_tuned"', 'name = "pid_rotor_copy"')
+    incumbent = FP / "controllers" / "torque/pid_tuned.toml"
+    text = incumbent.read_text().replace('name = "pid_torque_tuned"', 'name = "pid_rotor_copy"')
     candidate = tmp_path / "pid_rotor_copy.toml"
     candidate.write_text(text)
     spec = load_spec(FP / "campaigns" / "nofault.toml")
@@ -75,17 +75,17 @@ def test_gate_ships_a_candidate_that_flies_like_its_incumbent_and_writes_its_fil
 
 def test_gate_command_refuses_two_different_files_with_one_controller_name(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    f = FP / "controllers" / "pid_rotor_tuned.toml"
+    f = FP / "controllers" / "torque/pid_tuned.toml"
     other = tmp_path / "other.toml"
     other.write_text(f.read_text().replace("[position]", "[position]\n# a changed file", 1))
     rc = main(["campaign", "gate", str(FP / "campaigns" / "nofault.toml"), "--candidate", str(other),
                "--incumbent", str(f), "--path", "torque", "--runs", "2", "--out", str(tmp_path / "g")])
     assert rc == 2
-    assert "both name their controller 'pid_rotor_tuned'" in capsys.readouterr().err
+    assert "both name their controller 'pid_torque_tuned'" in capsys.readouterr().err
 
 
 def test_gate_ships_a_winner_that_is_its_own_starting_point_without_flying(tmp_path: Path) -> None:
-    f = FP / "controllers" / "ntsm_tuned.toml"
+    f = FP / "controllers" / "torque/ntsm_tuned.toml"
     rc = main(["campaign", "gate", str(FP / "campaigns" / "nofault.toml"), "--candidate", str(f),
                "--incumbent", str(f), "--path", "torque", "--runs", "2", "--out", str(tmp_path / "g")])
     assert rc == 0
@@ -98,7 +98,7 @@ def test_tune_names_the_grid_point_that_repeats_the_base_file_as_its_incumbent(t
     from companion.control.gains import CONTROLLERS_DIR
     from sitl.campaign.tune import incumbent_point, parse_grid, write_candidates
 
-    base = CONTROLLERS_DIR / "ntsm_tuned.toml"  # attitude b1 100 (a scalar: every axis), yaw gamma 25
+    base = CONTROLLERS_DIR / "torque/ntsm_tuned.toml"  # attitude b1 100 (a scalar: every axis), yaw gamma 25
     veh = FP / "vehicles" / "aerial_manipulator_px4mix.toml"
     pts = write_candidates(base, parse_grid(["attitude.b1[2]=30,100", "attitude.gamma[2]=4,25"]), tmp_path, veh)
     start = incumbent_point(base, pts)

@@ -231,7 +231,8 @@ def test_compiled_core_inner_loop_equals_cpython_to_the_bit(vehicle: VehicleMode
 
 
 @needs_numba
-@pytest.mark.parametrize("gains", ["ftc.toml", "ntsm.toml", "ftc_rotor.toml", "ftc_rates_ta.toml"])
+@pytest.mark.parametrize("gains", ["paper/ftc.toml", "paper/ntsm.toml", "torque/ftc_real_rotors.toml",
+                                   "rates/ftc_thrust_axis_eso.toml"])
 def test_compiled_ftc_step_equals_the_controller_to_the_bit(vehicle: VehicleModel, gains: str) -> None:
     """sitl/fast/controllers.py: the FTC/NTSM laws compiled give the controller's outputs and estimates
     to the bit, flying the paper's Case 1 plant in closed loop (adaptation, ESOs, command filter)."""
@@ -261,8 +262,8 @@ def test_compiled_ftc_step_equals_the_controller_to_the_bit(vehicle: VehicleMode
 
 
 @needs_numba
-@pytest.mark.parametrize("controller", ["ftc_rotor", "ntsm", "ftc_rotor_jc", "ftc_rotor_tuned", "pid_rotor",
-                                        "pid_rotor_tuned"])
+@pytest.mark.parametrize("controller", ["torque/ftc_real_rotors", "paper/ntsm", "torque/ftc_composite_inertia",
+                                        "torque/ftc_tuned", "torque/pid_slow_motors", "torque/pid_tuned"])
 def test_fast_torque_run_agrees_with_run_one_on_a_sampled_fault_with_wind(controller: str) -> None:
     """sitl/fast/torque_run.py: a whole torque-path run in one kernel, the per-rotor estimator riding
     along, against ``run_one`` with ``EstimatorTap`` on the same sampled conditions (30 % loss on rotor 1
@@ -347,7 +348,7 @@ def test_a_rates_flight_the_kernel_leaves_is_flown_on_the_scalar_engine(monkeypa
                    "rotor", "rates", 4.0, 1.0, "sampled", 1)
     pr = prepare(task)
     lim = Limits(0.5, 60.0, pr.scenario.initial_position_m[2] - 1.0)
-    g = load_gains(fp / "controllers" / "ftc_rates_ta.toml")
+    g = load_gains(fp / "controllers" / "rates/ftc_thrust_axis_eso.toml")
     taps = [EstimatorTap(make_estimator("box_ls_track", pr.ctrl_vehicle), 9.81, 1.0, 2) for _ in range(2)]
     a = fly_rates(g, pr.plant_vehicle, pr.ctrl_vehicle, pr.scenario, lim, taps[0])
     b = rr.fast_fly_rates(g, pr.plant_vehicle, pr.ctrl_vehicle, pr.scenario, lim, taps[1])
@@ -355,8 +356,9 @@ def test_a_rates_flight_the_kernel_leaves_is_flown_on_the_scalar_engine(monkeypa
 
 
 @needs_numba
-@pytest.mark.parametrize(("gains", "fault_model"), [("ftc.toml", "paper"), ("ftc_rotor.toml", "rotor"),
-                                                    ("ntsm.toml", "rotor")])
+@pytest.mark.parametrize(("gains", "fault_model"), [("paper/ftc.toml", "paper"),
+                                                    ("torque/ftc_real_rotors.toml", "rotor"),
+                                                    ("paper/ntsm.toml", "rotor")])
 def test_run_one_on_the_compiled_controller_flies_the_cpython_flight_to_the_bit(gains: str, fault_model: str,
                                                                                vehicle: VehicleModel) -> None:
     """``run_one(compiled=True)`` steps the FTC on sitl/fast/controllers.py's kernel: the same result,
@@ -384,7 +386,7 @@ def test_the_compiled_controller_takes_integer_inputs_as_floats(vehicle: Vehicle
     from companion.trajectory import Helix
     from sitl.fast.controllers import CompiledFtc
 
-    a, b = (make_controller(CONTROLLERS_DIR / "ftc.toml", vehicle) for _ in range(2))
+    a, b = (make_controller(CONTROLLERS_DIR / "paper/ftc.toml", vehicle) for _ in range(2))
     cb = CompiledFtc(b)
     ref = Helix()(0.0)
     oa = a.step(measure(0.0, (0.5, 0.0, 1.0), (0.0, 0.5, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)), ref, 1e-3)
@@ -409,7 +411,7 @@ def test_fast_torque_run_agrees_with_run_one_with_px4s_desaturation_order() -> N
                    "sampled", 1)
     pr = prepare(task)
     lim = Limits(0.5, 60.0, pr.scenario.initial_position_m[2] - 1.0)
-    g = load_gains(fp / "controllers" / "ftc_rotor_jc.toml")
+    g = load_gains(fp / "controllers" / "torque/ftc_composite_inertia.toml")
     a = run_one(make_controller(g, pr.ctrl_vehicle), pr.plant_vehicle, pr.scenario, "rotor", limits=lim,
                 compiled=False)
     b = fast_run_one(make_controller(g, pr.ctrl_vehicle), pr.plant_vehicle, pr.scenario, lim)

@@ -50,7 +50,7 @@ def test_fal_is_continuous_at_the_linear_zone_edge(zeta: float) -> None:
 
 def test_ntsm_is_nonsingular_at_zero_velocity_error(vehicle: VehicleModel) -> None:
     # e2 = 0 exactly: N = (mu/gamma)|e2|^(mu-1) = 0 and sig^(2-mu)(0) = 0; the control stays finite
-    ctrl = make_controller(CONTROLLERS_DIR / "ftc.toml", vehicle)
+    ctrl = make_controller(CONTROLLERS_DIR / "paper/ftc.toml", vehicle)
     m = measure(0.0, (0.1, -0.1, 0.0), (0.0, 0.0, 0.0), euler_to_quat(0.05, -0.02, 0.0), (0.0, 0.0, 0.0))
     out = ctrl.step(m, Hover((0.0, 0.0, 0.0))(0.0), 1e-3)
     assert all(math.isfinite(c) for c in out.u)
@@ -242,7 +242,7 @@ def test_yaw_last_limit_fits_the_rotors_so_px4s_mixer_keeps_the_collective(
 
 def test_a_gain_file_with_an_unknown_output_saturation_names_the_key(tmp_path: Path) -> None:
     p = tmp_path / "g.toml"
-    p.write_text((CONTROLLERS_DIR / "ftc_rotor_jc.toml").read_text()
+    p.write_text((CONTROLLERS_DIR / "torque/ftc_composite_inertia.toml").read_text()
                  .replace('output_saturation = "roll_pitch_first_yaw_last"', 'output_saturation = "clip"'))
     with pytest.raises(ConfigError, match=r"limits.output_saturation.*roll_pitch_first"):
         load_gains(p)
@@ -295,7 +295,7 @@ def test_the_pids_schedule_scales_its_position_feedback_by_the_rates_load_only(v
     """pid_rates_tuned's schedule (k 2): a rate load of 0.5 scales the horizontal force of a 0.1 m
     error by (1 - 0.5)^2 = 0.25, so the desired tilt by about that; without a load (the torque path's
     -1) the PID is as before."""
-    g = load_gains(CONTROLLERS_DIR / "pid_rates_tuned.toml")
+    g = load_gains(CONTROLLERS_DIR / "rates/pid_tuned.toml")
     tilts = []
     for load in (-1.0, 0.5):
         ctrl = make_controller(g, vehicle)
@@ -306,22 +306,22 @@ def test_the_pids_schedule_scales_its_position_feedback_by_the_rates_load_only(v
 
 def test_authority_schedule_keys_are_checked_and_the_ntsm_has_none(tmp_path: Path) -> None:
     p = tmp_path / "g.toml"
-    text = (CONTROLLERS_DIR / "ftc_rotor_jc.toml").read_text()
+    text = (CONTROLLERS_DIR / "torque/ftc_composite_inertia.toml").read_text()
     p.write_text(text.replace("min_scale = 0.2", "min_scale = 0.0"))
     with pytest.raises(ConfigError, match=r"position.authority_schedule.min_scale"):
         load_gains(p)
     p.write_text(text.replace("envelope_time_s = 1.0", "envelope_s = 1.0"))
     with pytest.raises(ConfigError, match=r"envelope_s"):
         load_gains(p)
-    g = load_gains(CONTROLLERS_DIR / "ftc_rotor_jc.toml")
+    g = load_gains(CONTROLLERS_DIR / "torque/ftc_composite_inertia.toml")
     assert (g.authority_schedule.exponent, g.authority_schedule.envelope_time_s) == (2.0, 1.0)
-    p.write_text((CONTROLLERS_DIR / "ntsm_tuned.toml").read_text()
+    p.write_text((CONTROLLERS_DIR / "torque/ntsm_tuned.toml").read_text()
                  + "\n[position.authority_schedule]\nexponent = 2.0\n")
     with pytest.raises(ConfigError, match=r"authority_schedule"):
         load_gains(p)
 
 
-BASE = (CONTROLLERS_DIR / "ftc.toml").read_text()
+BASE = (CONTROLLERS_DIR / "paper/ftc.toml").read_text()
 
 
 @pytest.mark.parametrize(
@@ -352,7 +352,7 @@ def test_gain_validation_names_file_key_and_rule(tmp_path: Path, pattern: str, r
 
 
 def test_every_shipped_gain_file_loads() -> None:
-    for p in sorted(CONTROLLERS_DIR.glob("*.toml")):
+    for p in sorted(CONTROLLERS_DIR.glob("*/*.toml")):
         assert load_gains(p).name
 
 
@@ -375,12 +375,12 @@ def test_yaw_yield_moves_the_yaw_rate_setpoint_to_the_measured_rate_as_the_colle
 def test_yaw_yield_from_is_read_checked_and_reaches_the_rates_stage(tmp_path: Path, vehicle: VehicleModel) -> None:
     from companion.control.rates import rates_stage_for
 
-    text = (CONTROLLERS_DIR / "ftc_rates_tuned.toml").read_text()
+    text = (CONTROLLERS_DIR / "rates/ftc_tuned.toml").read_text()
     assert "yaw_yield_from" in text
-    g = load_gains(CONTROLLERS_DIR / "ftc_rates_tuned.toml")
+    g = load_gains(CONTROLLERS_DIR / "rates/ftc_tuned.toml")
     assert rates_stage_for(g, vehicle).yaw_yield_from == g.rates.yaw_yield_from < 1.0
     p = tmp_path / "g.toml"
     p.write_text(re.sub(r"yaw_yield_from = [0-9.]+", "yaw_yield_from = 0.3", text))
     with pytest.raises(ConfigError, match=r"rates.yaw_yield_from"):
         load_gains(p)
-    assert rates_stage_for(load_gains(CONTROLLERS_DIR / "pid_c8.toml"), vehicle).yaw_yield_from == 1.0
+    assert rates_stage_for(load_gains(CONTROLLERS_DIR / "rates/pid_paper_c1_8.toml"), vehicle).yaw_yield_from == 1.0

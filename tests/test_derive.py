@@ -43,14 +43,14 @@ def test_rate_loop_crossover_is_the_specs_28_rad_s_on_the_default_vehicle(vehicl
 
 def test_shipped_airframe_free_files_reproduce_their_absolute_gains_on_the_default_vehicle(
         vehicle: VehicleModel) -> None:
-    pid = for_vehicle(load_gains(CONTROLLERS_DIR / "pid_rotor.toml"), vehicle)
+    pid = for_vehicle(load_gains(CONTROLLERS_DIR / "torque/pid_slow_motors.toml"), vehicle)
     assert isinstance(pid, PidGains) and pid.derived_for == vehicle.name
     assert pid.kp_position == pytest.approx((80.0,) * 3, abs=1e-3)
     assert pid.kd_position == pytest.approx((26.0,) * 3, abs=1e-3)
     assert pid.ki_position == pytest.approx((3.0,) * 3, abs=1e-6)
     assert pid.kp_attitude == pytest.approx((11.0, 11.0, 22.5), abs=1e-4)
     assert pid.kd_attitude == pytest.approx((6.0, 6.0, 13.4), abs=1e-4)
-    ftc = for_vehicle(load_gains(CONTROLLERS_DIR / "ftc_rates_ta.toml"), vehicle)
+    ftc = for_vehicle(load_gains(CONTROLLERS_DIR / "rates/ftc_thrust_axis_eso.toml"), vehicle)
     assert isinstance(ftc, FtcGains)
     assert ftc.position_adaptation.bias_max == pytest.approx(10.0, abs=1e-4)
     assert ftc.attitude_adaptation.bias_max == pytest.approx(1.0, abs=1e-5)
@@ -60,7 +60,7 @@ def test_shipped_airframe_free_files_reproduce_their_absolute_gains_on_the_defau
 def test_derived_gains_follow_the_vehicle(tmp_path: Path, vehicle: VehicleModel) -> None:
     heavy = load_vehicle(_heavy(tmp_path))
     assert heavy.total_mass_kg == pytest.approx(2.75)
-    g = load_gains(CONTROLLERS_DIR / "pid_c8.toml")
+    g = load_gains(CONTROLLERS_DIR / "rates/pid_paper_c1_8.toml")
     d = for_vehicle(g, heavy)
     assert isinstance(d, PidGains)
     assert d.kp_position[0] == pytest.approx(2.75 * 6.3245553**2, rel=1e-9)  # 110 N/m
@@ -80,7 +80,7 @@ def test_derived_gains_follow_the_vehicle(tmp_path: Path, vehicle: VehicleModel)
 ])
 def test_airframe_free_rules_name_file_key_and_rule(tmp_path: Path, vehicle: VehicleModel, table: str, body: str,
                                                     key: str, words: str) -> None:
-    text = (CONTROLLERS_DIR / "pid_c8.toml").read_text()
+    text = (CONTROLLERS_DIR / "rates/pid_paper_c1_8.toml").read_text()
     start = text.index(table)
     end = text.find("\n[", start + 1)
     f = tmp_path / "bad.toml"
@@ -92,7 +92,7 @@ def test_airframe_free_rules_name_file_key_and_rule(tmp_path: Path, vehicle: Veh
 
 
 def test_both_bias_max_and_its_fraction_are_refused(tmp_path: Path) -> None:
-    text = (CONTROLLERS_DIR / "ftc_rates_ta.toml").read_text()
+    text = (CONTROLLERS_DIR / "rates/ftc_thrust_axis_eso.toml").read_text()
     f = tmp_path / "bad.toml"
     f.write_text(text.replace("bias_max_fraction = 0.509684", "bias_max_fraction = 0.5\nbias_max = 10.0", 1))
     with pytest.raises(ConfigError, match=r"position\.adaptation\.bias_max_fraction.*not both"):
@@ -100,23 +100,23 @@ def test_both_bias_max_and_its_fraction_are_refused(tmp_path: Path) -> None:
 
 
 def test_no_controller_takes_gains_that_still_need_the_vehicle(vehicle: VehicleModel) -> None:
-    g = load_gains(CONTROLLERS_DIR / "pid_c8.toml")
+    g = load_gains(CONTROLLERS_DIR / "rates/pid_paper_c1_8.toml")
     assert isinstance(g, PidGains) and g.needs_vehicle and g.kp_position == (0.0, 0.0, 0.0)
     with pytest.raises(ValueError, match="not yet derived"):
         PidController(g, vehicle)
     with pytest.raises(ValueError, match="pass the vehicle"):
         rates_stage_for(g)
-    assert not load_gains(CONTROLLERS_DIR / "pid.toml").needs_vehicle  # the paper's absolute gains
+    assert not load_gains(CONTROLLERS_DIR / "paper/pid.toml").needs_vehicle  # the paper's absolute gains
 
 
 def test_gains_show_prints_the_derived_gains_and_the_rules(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     heavy = _heavy(tmp_path)
-    assert companion_main(["gains", "show", "--gains", str(CONTROLLERS_DIR / "pid_c8.toml"), "--vehicle",
+    assert companion_main(["gains", "show", "--gains", str(CONTROLLERS_DIR / "rates/pid_paper_c1_8.toml"), "--vehicle",
                            str(heavy), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     rows = {r["key"]: r for r in out["rows"]}
     assert rows["position.kp"]["value"] == "[110, 110, 110] N/m" and rows["position.kp"]["from"] == "m w^2"
     assert rows["rates.c1"]["value"].startswith("[8.7")
-    assert companion_main(["gains", "show", "--gains", str(CONTROLLERS_DIR / "pid.toml")]) == 0
+    assert companion_main(["gains", "show", "--gains", str(CONTROLLERS_DIR / "paper/pid.toml")]) == 0
     text = capsys.readouterr().out
     assert "absolute" in text and "[rates path]" in text and "above 0.4 w_L = 11.4" in text

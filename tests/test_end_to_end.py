@@ -39,7 +39,7 @@ def test_lockstep_flight_completes_and_ftc_beats_pid(tmp_path) -> None:
     assert again["rmse_m"] == ftc["rmse_m"] and again["rho_hat"] == ftc["rho_hat"]
     assert again["alarms"] == ftc["alarms"]
     # a 30 % loss on rotor 1: measured FTC (ftc_rates_tuned, the default since its heading search;
-    # ftc_rates_ta, the default before, 8.1/7.4/15.4) 10.1/6.5/14.0 mm, PID (pid.toml, c1 = 16, with
+    # ftc_rates_thrust_axis_eso, the default before, 8.1/7.4/15.4) 10.1/6.5/14.0 mm, PID (paper/pid.toml, c1 = 16, with
     # PX4's anti-windup since issue #11) 19.2/22.8/89.9 mm (PID sags): ratios 0.53/0.29/0.16
     assert all(f < 0.6 * p for f, p in zip(ftc["rmse_m"], pid["rmse_m"], strict=True))
     assert max(ftc["rmse_m"]) < 0.017  # 14.0 mm measured, +20 %
@@ -69,7 +69,7 @@ def test_lockstep_with_one_frame_of_lag_is_reproducible_too(tmp_path) -> None:
     assert a["exit_code"] == 0 and a["tracking_samples"] > 1500 and a["sitl_lockstep_timeouts"] <= 1
     assert a["rmse_m"] == b["rmse_m"] and a["alarms"] == b["alarms"]
     # the thrust-axis FTC hardly notices the extra 4 ms: measured 10.0/7.1/15.0 mm (lag 0: 10.1/6.5/14.0;
-    # ftc_rates_ta 8.0/7.4/15.5 against 8.1/7.4/15.4; ftc_rates.toml's world-frame ESO went from
+    # ftc_rates_thrust_axis_eso 8.0/7.4/15.5 against 8.1/7.4/15.4; rates/ftc_world_eso.toml's world-frame ESO went from
     # 16.2/13.3/20.5 to 23.1/21.1/41.5)
     assert max(a["rmse_m"]) < 0.018  # 15.0 mm measured, +20 %
 
@@ -81,17 +81,17 @@ def test_torque_path_with_a_rotor_fault_ftc_beats_pid(tmp_path) -> None:
     for r in (ftc, pid):
         assert r["exit_code"] == 0 and r["phase"] == "done" and r["fault"]["confirmed"]
         assert r["output"] == "torque" and r["tracking_samples"] > 1500
-    # measured: FTC (ftc_rotor_tuned, the torque default since issue #10: ftc_rotor_jc with the
+    # measured: FTC (ftc_torque_tuned, the torque default since issue #10: ftc_torque_composite_inertia with the
     # thrust-axis position ESO, through the same searches) 10.8/3.3/11.4 mm (10.9/3.3/11.3 before its
-    # gated yaw point); ftc_rotor_jc (its tuned position loop, output limit with the yaw clipped to
+    # gated yaw point); ftc_torque_composite_inertia (its tuned position loop, output limit with the yaw clipped to
     # what the rotors have left, its gated yaw-axis search, and authority schedule) 11.6/6.1/13.9 mm
     # (11.9/5.4/13.3 with its earlier yaw point; 11.7/6.9/15.2 before the yaw-axis search; before the yaw clip
     # 27.8/24.5/38.8: the SITL's PX4 mixer cut the collective for the yaw; before
     # the schedule 26.1/20.7/44.6; before the output limit and its re-tune 30.6/23.2/43.2;
-    # before the position tuning 22.6/22.4/55.0; ftc_rotor: 19.3/18.9/47.7) against PID
+    # before the position tuning 22.6/22.4/55.0; ftc_torque_real_rotors: 19.3/18.9/47.7) against PID
     # 301/461/2433 mm: the paper-gain PID's torque
     # loops are faster than the 30 ms motors (CONTROL_SPEC 5.2 item 8) and it only just stays
-    # airborne (pid_rotor.toml, re-tuned for the motors: 30.1/28.2/83.2 mm)
+    # airborne (torque/pid_slow_motors.toml, re-tuned for the motors: 30.1/28.2/83.2 mm)
     assert max(ftc["rmse_m"]) < 0.0137, ftc["rmse_m"]  # 11.4 mm measured, +20 %
     assert all(f < 0.5 * p for f, p in zip(ftc["rmse_m"], pid["rmse_m"], strict=True))
     assert ftc["alarms"] and ftc["alarms"][0]["rotor"] == 1
@@ -104,7 +104,7 @@ def _service(rb: RunningBridge, **kw) -> CompanionService:
     cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}", timeout_s=30.0, **kw)
     from companion.vehicle import load_vehicle
 
-    return CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates.toml",
+    return CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "rates/ftc_world_eso.toml",
                             load_mission(MISSIONS_DIR / "helix.toml"))
 
 
@@ -182,7 +182,8 @@ def test_takes_over_a_vehicle_already_in_the_air_and_flies_the_mission_from_ther
         def service(mission, arm: bool) -> CompanionService:
             cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}", timeout_s=60.0, arm=arm,
                                 stale_s=1.0)
-            return CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates.toml", load_mission(mission))
+            return CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "rates/ftc_world_eso.toml",
+                                    load_mission(mission))
 
         first = service(short, arm=True).run()
         assert first.exit_code == 0 and rb.bridge.core.armed and not rb.bridge.core.land.landed
@@ -246,7 +247,7 @@ def test_non_finite_telemetry_never_produces_a_setpoint(vehicle: VehicleModel) -
     assert decode_odometry(m) is None  # the autopilot says its estimate failed
     m.quality = 100
     assert decode_odometry(m) is not None
-    casc = RatesCascade(make_controller(CONTROLLERS_DIR / "ftc_rates.toml", vehicle), vehicle, FTC_RATES)
+    casc = RatesCascade(make_controller(CONTROLLERS_DIR / "rates/ftc_world_eso.toml", vehicle), vehicle, FTC_RATES)
     bad = measure(0.0, (0.0, 0.0, math.inf), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     assert casc.step(bad, Hover()(0.0), 4e-3) is None
     good = measure(0.0, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
@@ -303,15 +304,15 @@ def test_torque_output_path_flies_the_mission_through_the_sitls_torque_input() -
             assert gcs.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "SIM_TORQUE_EN") is not None
         cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}", timeout_s=60.0, arm=True,
                             output="torque", stale_s=1.0)
-        svc = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rotor.toml",
+        svc = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "torque/ftc_real_rotors.toml",
                                load_mission(MISSIONS_DIR / "helix.toml"))
         res = svc.run()
         summary = rb.stop()
     assert res.exit_code == 0 and svc.phase == "done"
     assert summary["setpoints"] > 3000 and summary["invalid_setpoints"] == 0
     assert any("PX4 >= 1.14 removed" in e["event"] for e in res.summary["events"])
-    # it flew the mission through torques: no fault, ftc_rotor.toml measured 11.3/7.7/15.6 mm;
-    # ftc_tuned.toml's 4x ESO gave 288/429/2383 mm with the 30 ms motors
+    # it flew the mission through torques: no fault, torque/ftc_real_rotors.toml measured 11.3/7.7/15.6 mm;
+    # paper/ftc_tuned.toml's 4x ESO gave 288/429/2383 mm with the 30 ms motors
     assert res.summary["tracking_samples"] > 1500
     assert max(res.summary["rmse_m"]) < 0.019, res.summary["rmse_m"]  # 15.6 mm measured, +22 %
     assert any("AUTO_LAND" in e["text"] for e in summary["mode_changes"])  # handed over to land
@@ -375,7 +376,7 @@ def test_the_same_flight_runs_in_real_time() -> None:
     try:
         cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{ob_remote}", timeout_s=40.0, arm=True, stale_s=0.4)
         t0 = time.monotonic()
-        res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates.toml",
+        res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "rates/ftc_world_eso.toml",
                                load_mission(MISSIONS_DIR / "helix.toml")).run()
         wall = time.monotonic() - t0
     finally:
@@ -399,7 +400,7 @@ def test_the_helix_flies_at_a_100_hz_control_rate() -> None:
                        params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
         cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}", timeout_s=60.0, arm=True,
                             stale_s=1.0, control_hz=100.0)
-        res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates.toml",
+        res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "rates/ftc_world_eso.toml",
                                load_mission(MISSIONS_DIR / "helix.toml")).run()
         rb.stop()
     assert res.exit_code == 0 and res.summary["phase"] == "done"
@@ -410,7 +411,7 @@ def test_the_helix_flies_at_a_100_hz_control_rate() -> None:
 def test_the_torque_path_refuses_a_slow_control_rate(vehicle: VehicleModel) -> None:
     # measured: 200 Hz flies 98/74/407 mm and 100 Hz falls, so below 250 Hz it says so and stops
     cfg = ServiceConfig(connect="udpout:127.0.0.1:9", output="torque", control_hz=100.0, timeout_s=2.0)
-    res = CompanionService(cfg, vehicle, CONTROLLERS_DIR / "ftc_rotor.toml",
+    res = CompanionService(cfg, vehicle, CONTROLLERS_DIR / "torque/ftc_real_rotors.toml",
                            load_mission(MISSIONS_DIR / "helix.toml")).run()
     assert res.exit_code == 2
     assert any("--output torque needs --rate 250" in e["event"] for e in res.summary["events"])
@@ -425,7 +426,7 @@ def test_a_waypoint_mission_flies_end_to_end() -> None:
                        params=[FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]) as rb:
         cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}", timeout_s=60.0, arm=True,
                             stale_s=1.0)
-        res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates.toml",
+        res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "rates/ftc_world_eso.toml",
                                load_mission(MISSIONS_DIR / "square.toml")).run()
         rb.stop()
     assert res.exit_code == 0 and res.summary["mission"] == "square"
@@ -486,7 +487,7 @@ def _fly_against_ardupilot(guid_options: float, arm: bool, timeout_s: float, pro
         rb.bridge.handle = record  # type: ignore[method-assign]
         cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{rb.cfg.offboard_remote_port}", timeout_s=timeout_s, arm=arm,
                             profile=profile)
-        res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates.toml",
+        res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "rates/ftc_world_eso.toml",
                                load_mission(MISSIONS_DIR / "helix.toml")).run()
     return res, seen
 
@@ -539,7 +540,7 @@ def test_an_unknown_autopilot_is_refused_unless_the_profile_is_given() -> None:
         th.start()
         try:
             cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{p_comp}", timeout_s=4.0, arm=False, profile=profile)
-            res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates.toml",
+            res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "rates/ftc_world_eso.toml",
                                    load_mission(MISSIONS_DIR / "helix.toml")).run()
         finally:
             stop.set()

@@ -17,7 +17,8 @@ FP = FIRMWARE_PARAMS
 
 def _fly(duration_s: float, **cond: object) -> dict:  # type: ignore[type-arg]
     task = RunTask(0, dict(cond), str(FP / "scenarios" / "nofault.toml"),
-                   str(FP / "vehicles" / "aerial_manipulator.toml"), (str(FP / "controllers" / "ftc_rates.toml"),),
+                   str(FP / "vehicles" / "aerial_manipulator.toml"),
+                   (str(FP / "controllers" / "rates/ftc_world_eso.toml"),),
                    "rotor", "rates", duration_s, 1.0, "sampled", 1,
                    estimator="box_ls")
     rec, = run_task(task)
@@ -62,7 +63,8 @@ def test_bad_samples_change_nothing_and_restart_keeps_the_estimates(vehicle: Veh
 
 def _fly_ta(estimator: str, controller_vehicle: str = "sampled", duration_s: float = 7.0, **cond: object) -> dict:  # type: ignore[type-arg]
     task = RunTask(0, dict(cond), str(FP / "scenarios" / "nofault.toml"),
-                   str(FP / "vehicles" / "aerial_manipulator.toml"), (str(FP / "controllers" / "ftc_rates_ta.toml"),),
+                   str(FP / "vehicles" / "aerial_manipulator.toml"),
+                   (str(FP / "controllers" / "rates/ftc_thrust_axis_eso.toml"),),
                    "rotor", "rates", duration_s, 1.0, controller_vehicle, 1, estimator=estimator)
     rec, = run_task(task)
     return rec

@@ -22,7 +22,7 @@ def paper_results(vehicle: VehicleModel):
 
 @pytest.fixture(scope="module")
 def tuned_results(vehicle: VehicleModel):
-    gains = load_controller_set(None, CONTROLLERS_DIR / "ftc_tuned.toml")
+    gains = load_controller_set(None, CONTROLLERS_DIR / "paper/ftc_tuned.toml")
     return {case: compare(vehicle, load_scenario(paper_case_path(case)), gains, record=(case == 0))
             for case in range(4)}
 
@@ -126,16 +126,16 @@ def test_experiment_cli_writes_csv(tmp_path) -> None:
 
 @pytest.mark.parametrize("case", [0, 1, 2, 3])
 def test_ftc_rotor_gains_fly_real_rotors_and_beat_both_baselines(vehicle: VehicleModel, case: int) -> None:
-    """ftc_rotor.toml on the rotor fault model (10 N rotors, 30 ms lag, coupled arm) against NTSM
-    (paper gains) and pid_rotor.toml (PID with attitude gains re-tuned for the motors; the
+    """torque/ftc_real_rotors.toml on the rotor fault model (10 N rotors, 30 ms lag, coupled arm) against NTSM
+    (paper gains) and torque/pid_slow_motors.toml (PID with attitude gains re-tuned for the motors; the
     paper-gain PID diverges there, as CONTROL_SPEC 1.11 predicts). Measured RMSE x/y/z mm, FTC |
-    NTSM | pid_rotor: Case 0 7.6/3.1/9.5 | 14.4/10.6/7.4 | 8.3/7.4/6.8; Case 1 19.8/12.8/16.1 |
+    NTSM | pid_torque_slow_motors: Case 0 7.6/3.1/9.5 | 14.4/10.6/7.4 | 8.3/7.4/6.8; Case 1 19.8/12.8/16.1 |
     25.9/32.6/124.6 | 22.1/21.3/77.3; Case 2 9.4/5.7/10.5 | 21.8/19.1/49.5 | 13.0/12.3/32.4;
     Case 3 (rotor mapping in case3.toml) 15.5/10.2/12.4 | 23.5/33.1/110.7 | 17.8/21.1/65.7."""
     from companion.control.gains import load_gains
 
-    gains = load_controller_set(None, CONTROLLERS_DIR / "ftc_rotor.toml")
-    gains["pid"] = load_gains(CONTROLLERS_DIR / "pid_rotor.toml")
+    gains = load_controller_set(None, CONTROLLERS_DIR / "torque/ftc_real_rotors.toml")
+    gains["pid"] = load_gains(CONTROLLERS_DIR / "torque/pid_slow_motors.toml")
     res = compare(vehicle, load_scenario(paper_case_path(case)), gains, fault_model="rotor")
     assert not any(r.diverged for r in res.values()), {k: r.diverged_at_s for k, r in res.items()}
     ftc, ntsm, pid = res["ftc"].rmse_m, res["ntsm"].rmse_m, res["pid"].rmse_m
@@ -149,17 +149,17 @@ def test_ftc_rotor_gains_fly_real_rotors_and_beat_both_baselines(vehicle: Vehicl
 
 
 def test_reductions_against_another_baseline_when_the_paper_pid_diverges(vehicle: VehicleModel) -> None:
-    """`sitl experiment paper --baseline pid_rotor`: on real rotors the paper-gain PID diverges, so
+    """`sitl experiment paper --baseline pid_torque_slow_motors`: on real rotors the paper-gain PID diverges, so
     its reductions are null; against the re-tuned PID row they exist (and the FTC's are positive)."""
     from companion.control.gains import load_gains
     from sitl.harness.report import comparison_json
 
-    gains = load_controller_set(None, CONTROLLERS_DIR / "ftc_rotor.toml")
-    gains["pid_rotor"] = load_gains(CONTROLLERS_DIR / "pid_rotor.toml")
+    gains = load_controller_set(None, CONTROLLERS_DIR / "torque/ftc_real_rotors.toml")
+    gains["pid_torque_slow_motors"] = load_gains(CONTROLLERS_DIR / "torque/pid_slow_motors.toml")
     sc = load_scenario(paper_case_path(1))
     res = compare(vehicle, sc, gains, fault_model="rotor")
-    j = comparison_json(1, sc, "rotor", res, baseline="pid_rotor")
+    j = comparison_json(1, sc, "rotor", res, baseline="pid_torque_slow_motors")
     assert res["pid"].diverged and j["reduction_vs_pid_pct"]["ftc"]["rmse"] == [None, None, None]
-    assert j["baseline"] == "pid_rotor"
+    assert j["baseline"] == "pid_torque_slow_motors"
     assert all(x > 5.0 for x in j["reduction_vs_baseline_pct"]["ftc"]["rmse"])  # measured 10/40/79 %
-    assert "pid_rotor" not in j["reduction_vs_baseline_pct"]
+    assert "pid_torque_slow_motors" not in j["reduction_vs_baseline_pct"]

@@ -179,7 +179,7 @@ def test_service_reads_px4_pwm_and_dshot_outputs_as_commands(protocol: str) -> N
     th.start()
     try:
         cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{p_comp}", timeout_s=4.0, arm=False)
-        res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates_ta.toml",
+        res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "rates/ftc_thrust_axis_eso.toml",
                                load_mission(MISSIONS_DIR / "helix.toml")).run()
     finally:
         stop.set()

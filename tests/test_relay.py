@@ -51,7 +51,7 @@ def test_impairment_is_seeded_and_drops_only_a_commands_first_transmission() -> 
 
 
 def _fly_through_relay(stale_s: float, bridge: dict, **impair: object) -> tuple[Any, dict]:  # type: ignore[type-arg]
-    """The companion (ftc_rates_ta, helix, --arm) against an in-thread SITL through sitl relay; returns
+    """The companion (ftc_rates_thrust_axis_eso, helix, --arm) against an in-thread SITL through sitl relay; returns
     the service's result and the relay's counts. Every wait is bounded and everything is stopped."""
     p_comp, = free_udp_ports(1)
     counts: dict = {}  # type: ignore[type-arg]
@@ -63,7 +63,7 @@ def _fly_through_relay(stale_s: float, bridge: dict, **impair: object) -> tuple[
         th.start()
         try:
             cfg = ServiceConfig(connect=f"udpin:127.0.0.1:{p_comp}", timeout_s=80.0, arm=True, stale_s=stale_s)
-            res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "ftc_rates_ta.toml",
+            res = CompanionService(cfg, load_vehicle(), CONTROLLERS_DIR / "rates/ftc_thrust_axis_eso.toml",
                                    load_mission(MISSIONS_DIR / "helix.toml")).run()
         finally:
             rb.stop()

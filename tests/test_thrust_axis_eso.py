@@ -20,7 +20,7 @@ def test_estimates_a_thrust_loss_along_a_turning_tilted_body_axis(vehicle: Vehic
     """A point mass whose thrust axis is tilted 22 deg and turns at pi rad/s (the helix): the rotors
     give 3 N less than commanded. The scalar estimate must find -3 N; a world-frame ESO would see a
     0.5 m/s^2 sinusoid on each horizontal axis instead."""
-    g = for_vehicle(load_gains(CONTROLLERS_DIR / "ftc_rates_ta.toml"), vehicle)
+    g = for_vehicle(load_gains(CONTROLLERS_DIR / "rates/ftc_thrust_axis_eso.toml"), vehicle)
     assert isinstance(g, FtcGains)
     ctrl = BacksteppingNtsmController(g, vehicle)
     assert ctrl.thrust_axis
@@ -44,15 +44,15 @@ def test_estimates_a_thrust_loss_along_a_turning_tilted_body_axis(vehicle: Vehic
 
 
 def test_the_gain_files_rates_table_sets_the_attitude_stage(vehicle: VehicleModel) -> None:
-    ta = load_gains(CONTROLLERS_DIR / "ftc_rates_ta.toml")  # c1 as 0.280428 w_L: 8.0 on this vehicle
+    ta = load_gains(CONTROLLERS_DIR / "rates/ftc_thrust_axis_eso.toml")  # c1 as 0.280428 w_L: 8.0 on this vehicle
     assert rates_stage_for(ta, vehicle).c1 == pytest.approx((8.0, 8.0, 2.8), abs=1e-4)
     assert rates_stage_for(ta, vehicle).k1 == (0.5, 0.5, 0.2)
-    pid8 = load_gains(CONTROLLERS_DIR / "pid_c8.toml")
+    pid8 = load_gains(CONTROLLERS_DIR / "rates/pid_paper_c1_8.toml")
     assert rates_stage_for(pid8, vehicle).c1 == pytest.approx((8.0, 8.0, 2.8), abs=1e-4)
     assert rates_stage_for(pid8, vehicle).k1 == (0.0, 0.0, 0.0)
     # without the table: the shipped stages (c1 = 16)
-    assert rates_stage_for(load_gains(CONTROLLERS_DIR / "ftc_rates.toml")) == FTC_RATES
-    assert rates_stage_for(load_gains(CONTROLLERS_DIR / "pid.toml")) == PID_RATES
+    assert rates_stage_for(load_gains(CONTROLLERS_DIR / "rates/ftc_world_eso.toml")) == FTC_RATES
+    assert rates_stage_for(load_gains(CONTROLLERS_DIR / "paper/pid.toml")) == PID_RATES
 
 
 @pytest.mark.parametrize(("edit", "key"), [
@@ -63,7 +63,7 @@ def test_the_gain_files_rates_table_sets_the_attitude_stage(vehicle: VehicleMode
     (('k1 = [0.5, 0.5, 0.2]\n', 'k1 = [0.5, 0.5, 0.2]\nlambda = 0.7\n'), "rates.lambda"),
 ])
 def test_bad_rates_or_eso_form_names_the_key(tmp_path: Path, edit: tuple[str, str], key: str) -> None:
-    text = (CONTROLLERS_DIR / "ftc_rates_ta.toml").read_text()
+    text = (CONTROLLERS_DIR / "rates/ftc_thrust_axis_eso.toml").read_text()
     assert edit[0] in text
     p = tmp_path / "g.toml"
     p.write_text(text.replace(edit[0], edit[1]))
@@ -73,7 +73,7 @@ def test_bad_rates_or_eso_form_names_the_key(tmp_path: Path, edit: tuple[str, st
 
 
 def test_attitude_eso_has_no_form_key(tmp_path: Path) -> None:
-    text = (CONTROLLERS_DIR / "ftc_rates_ta.toml").read_text()
+    text = (CONTROLLERS_DIR / "rates/ftc_thrust_axis_eso.toml").read_text()
     p = tmp_path / "g.toml"
     p.write_text(text.replace("[attitude.eso]\n", '[attitude.eso]\nform = "thrust_axis"\n'))
     with pytest.raises(ConfigError, match="unknown key") as exc:

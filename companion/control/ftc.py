@@ -11,7 +11,7 @@ Back-stepping cascade, per control tick (spec 2.5, forward Euler at the tick dt)
 4. attitude ESO (Eqs. 30-31) with the previous applied torques; attitude NTSM (Eqs. 20, 32)
    u_a = (J v_a - u_ba_hat) / rho_a_hat; adaptive step (Eqs. 28-29) with projection.
 
-With ``adaptive`` and ``eso`` off (``ntsm.toml``) this is the NTSM baseline: rho_hat = 1,
+With ``adaptive`` and ``eso`` off (``paper/ntsm.toml``) this is the NTSM baseline: rho_hat = 1,
 u_b_hat = 0, z3 = 0. Errors are e = actual - desired (spec 5.2 item 10).
 
 Step 5, ours (``[limits] output_saturation = "roll_pitch_first"``, torque path): (U1, tau_x, tau_y)

@@ -23,6 +23,8 @@ from companion.config import ConfigError, Table
 from companion.vehicle import FIRMWARE_PARAMS
 
 CONTROLLERS_DIR = FIRMWARE_PARAMS / "controllers"
+# the paper's gain sets (pid, ntsm, ftc): what `sitl experiment paper` flies by default
+PAPER_GAINS_DIR = CONTROLLERS_DIR / "paper"
 
 V3 = tuple[float, float, float]
 
@@ -327,7 +329,7 @@ def load_gains(path: str | Path) -> Gains:
                     authority_schedule=_authority_schedule(pt) if kind == "ftc" else AuthoritySchedule())
 
 
-def default_gains_path(kind: str, gains_dir: Path = CONTROLLERS_DIR) -> Path:
+def default_gains_path(kind: str, gains_dir: Path = PAPER_GAINS_DIR) -> Path:
     p = gains_dir / f"{kind}.toml"
     if not p.exists():
         raise ConfigError(p, "<file>", f"a gain file for controller '{kind}'", "not found")

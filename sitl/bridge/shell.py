@@ -307,8 +307,8 @@ class Bridge:
 
     def _remade_plant(self, arm_motion_enabled: bool) -> Any:
         """SIM_ARM_EN: the plant again with the same faults and wind, the arm moving or not."""
-        kwargs = dict(self._plant_kwargs, faults=self.plant.faults, wind=self.plant.wind,
-                      arm_motion_enabled=arm_motion_enabled)
+        kwargs: dict[str, Any] = dict(self._plant_kwargs, faults=self.plant.faults, wind=self.plant.wind,
+                                      arm_motion_enabled=arm_motion_enabled)
         if hasattr(self.plant, "close"):
             self.plant.close()
         return make_plant(self.cfg.engine, self.vehicle, **kwargs)

@@ -106,7 +106,7 @@ def closed_loop_step_us(vehicle: VehicleModel, steps: int = 1000, blocks: int = 
 def rotor_closed_loop_step_us(vehicle: VehicleModel, steps: int = 1000, blocks: int = 7,
                               compiled: bool | None = None) -> float:
     """What ``run_one`` does per 1 kHz tick on the rotor fault model: measurement, helix, the FTC
-    (ftc_rotor), the quad-X allocation, the rotor signals and the plant's rotor step with the coupled
+    (ftc_torque_real_rotors), the quad-X allocation, the rotor signals and the plant's rotor step with the coupled
     arm (the FTC's and the plant's steps compiled when numba is there, as ``run_one`` picks them;
     ``compiled=False``: CPython): the scalar engine's counterpart of RotorPy's SE3 control +
     multirotor step."""
@@ -121,7 +121,7 @@ def rotor_closed_loop_step_us(vehicle: VehicleModel, steps: int = 1000, blocks: 
     from sitl.plant.jsbsim_engine import make_plant
 
     plant = make_plant("native", vehicle, compiled=compiled, ground_z_m=None)
-    obj = make_controller(load_gains(FIRMWARE_PARAMS / "controllers" / "ftc_rotor.toml"), vehicle)
+    obj = make_controller(load_gains(FIRMWARE_PARAMS / "controllers" / "torque/ftc_real_rotors.toml"), vehicle)
     if isinstance(obj, BacksteppingNtsmController):
         obj.set_actuator_model(vehicle.rotors.motor_time_constant_s)
     ctrl = compiled_stepper(obj, compiled, False) or obj  # as run_one steps it
@@ -310,10 +310,11 @@ def lockstep_benchmarks(sim_seconds: float = 6.0, setpoint_hz: float = 250.0,
 
 def campaign_benchmarks(runs: int = 3, vehicle_path: Path | None = None) -> dict[str, float]:
     """What a campaign costs per vehicle-step (one worker, in process): median over ``runs`` runs of
-    ``sitl.campaign.run.run_task`` flying ftc_rotor + pid_rotor on the torque path and ftc_rates_ta + pid_c8
-    on the rates path, 4 s of a 30 % loss on rotor 1 with the arm swinging, the estimator included, on
-    each engine that flies the path (``_scalar``, ``_fast``; the unsuffixed figure is the fastest
-    engine's). ``vehicle_path``: the vehicle flown (default the shipped one)."""
+    ``sitl.campaign.run.run_task`` flying ftc_torque_real_rotors + pid_torque_slow_motors on the torque path and
+    ftc_rates_thrust_axis_eso + pid_rates_paper_c1_8 on the rates path, 4 s of a 30 % loss on rotor 1 with
+    the arm swinging, the estimator included, on each engine that flies the path (``_scalar``,
+    ``_fast``; the unsuffixed figure is the fastest engine's). ``vehicle_path``: the vehicle flown
+    (default the shipped one)."""
     import dataclasses
     import time
 
@@ -325,7 +326,8 @@ def campaign_benchmarks(runs: int = 3, vehicle_path: Path | None = None) -> dict
     fp = FIRMWARE_PARAMS
     cond = {"fault.kind": "loe", "fault.rotor": 1, "fault.effectiveness": 0.7, "fault.onset_s": 1.0}
     out: dict[str, float] = {}
-    for path, ctrls in (("torque", ("ftc_rotor", "pid_rotor")), ("rates", ("ftc_rates_ta", "pid_c8"))):
+    for path, ctrls in (("torque", ("torque/ftc_real_rotors", "torque/pid_slow_motors")),
+                        ("rates", ("rates/ftc_thrust_axis_eso", "rates/pid_paper_c1_8"))):
         base = RunTask(0, cond, str(fp / "scenarios" / "nofault.toml"),
                        str(vehicle_path or fp / "vehicles" / "aerial_manipulator.toml"),
                        tuple(str(fp / "controllers" / f"{c}.toml") for c in ctrls), "rotor", path, 4.0, 1.0,

@@ -173,21 +173,22 @@ def run_demo(realtime_speed: float | None = None, motor: int = 1, effectiveness:
     print(f"make demo: sitl run {clock}{who} flying companion run over MAVLink (127.0.0.1), the paper's helix")
     print(f"with the arm swinging; {100 * (1 - effectiveness):.0f} % loss of effectiveness on rotor {motor} "
           "from 1 s into the helix.")
-    print("Rates path: FTC ftc_rates_tuned.toml (thrust-axis ESO, the companion's default); PID pid.toml (the")
-    print("paper's gains, c1 = 16) and pid_rates_tuned.toml (the same search as the FTC's, `make tune-rates`):\n")
+    print("Rates path: FTC rates/ftc_tuned.toml (thrust-axis ESO, the companion's default); PID paper/pid.toml (the")
+    print("paper's gains, c1 = 16) and rates/pid_tuned.toml (the same search as the FTC's, `make tune-rates`):\n")
     for output in ("rates", "torque") if autopilot == "px4" else ("rates",):
         if output == "torque":
             print("The same flight on the torque path (--output torque: U1 and body torques through PX4's mix,")
             print("SET_ACTUATOR_CONTROL_TARGET; the bundled SITL only, PX4 >= 1.14 dropped it). "
-                  "FTC: ftc_rotor_tuned.toml;")
+                  "FTC: torque/ftc_tuned.toml;")
             print("PID: the paper's gains (faster than the 30 ms motors: it does not fly the helix) and")
-            print("pid_rotor.toml (attitude gains re-tuned for the motors):")
+            print("torque/pid_slow_motors.toml (attitude gains re-tuned for the motors):")
         results = {}
         runs: list[tuple[str, str, Path | None]] = [("ftc", "ftc", None), ("pid", "pid", None)]
         if output == "rates":  # the PID as the FTC's search tuned it, beside the paper's gains
-            runs.append(("pid_rates_tuned", "pid", FIRMWARE_PARAMS / "controllers" / "pid_rates_tuned.toml"))
+            runs.append(("pid_rates_tuned", "pid", FIRMWARE_PARAMS / "controllers" / "rates/pid_tuned.toml"))
         if output == "torque":
-            runs.append(("pid_rotor", "pid", FIRMWARE_PARAMS / "controllers" / "pid_rotor.toml"))
+            runs.append(("pid_torque_slow_motors", "pid",
+                         FIRMWARE_PARAMS / "controllers" / "torque/pid_slow_motors.toml"))
         for key, ctrl, gains in runs:
             t0 = time.monotonic()
             res = fly(ctrl, motor=motor, effectiveness=effectiveness, output=output, gains=gains,
@@ -204,4 +205,4 @@ def run_demo(realtime_speed: float | None = None, motor: int = 1, effectiveness:
 
     print("In-process reproduction of the paper (no MAVLink), Case 1:")
     return sitl_main(["experiment", "paper", "--case", "1", "--ftc-gains",
-                      str(FIRMWARE_PARAMS / "controllers" / "ftc_tuned.toml"), "--compare-paper-ftc"])
+                      str(FIRMWARE_PARAMS / "controllers" / "paper/ftc_tuned.toml"), "--compare-paper-ftc"])

@@ -44,7 +44,7 @@ def run_trial(vehicle: VehicleModel, rotor: int, effectiveness: float = 0.7, ons
     traj = Helix(origin_m=(0.0, 0.0, 2.0), ramp_s=2.0)
     r0 = traj(0.0)
     s = plant.initial_state(position_m=r0.position_m, velocity_m_s=r0.velocity_m_s, t_s=arm_seed_phase)
-    cascade = RatesCascade(make_controller(CONTROLLERS_DIR / "pid.toml", vehicle), vehicle, PID_RATES)
+    cascade = RatesCascade(make_controller(CONTROLLERS_DIR / "paper/pid.toml", vehicle), vehicle, PID_RATES)
     est = RotorFaultEstimator(vehicle, cfg or EstimatorConfig())
     g = vehicle.gravity_m_s2
     t0 = s.t_s

@@ -369,7 +369,7 @@ def _reduction(ours: list[float], pid: list[float]) -> list[float]:
 
 def reductions(results: dict[str, RunResult], baseline: str = "pid") -> dict[str, dict[str, list[float]]]:
     """100 (1 - metric / metric_baseline) per axis for every controller but the baseline (PID,
-    or another row such as pid_rotor when the paper-gain PID diverges)."""
+    or another row such as pid_torque_slow_motors when the paper-gain PID diverges)."""
     pid = results[baseline]
     out = {}
     for name, r in results.items():
