@@ -28,7 +28,7 @@ demo: $(STAMP) ## the main job: the SITL flies the companion over MAVLink throug
 demo-ardupilot: $(STAMP) ## the same flights on the SITL's ArduCopter personality (GUIDED_NOGPS)
 	$(BIN)/sitl demo --autopilot ardupilot
 
-test: $(STAMP) lint docs ## lint, build the docs strictly and run the test suite
+test: $(STAMP) lint docs examples ## lint, build the docs strictly, run the examples and the test suite
 	$(BIN)/python -m pytest -q -m "not slow and not peer"
 
 test-peers: $(STAMP) ## real third-party peers (MAVProxy) against `sitl run`; not in the default run
@@ -36,7 +36,7 @@ test-peers: $(STAMP) ## real third-party peers (MAVProxy) against `sitl run`; no
 	$(BIN)/python -m pytest -q -m peer
 
 lint: $(STAMP) ## ruff and mypy
-	$(BIN)/ruff check companion sitl tests
+	$(BIN)/ruff check companion sitl tests examples
 	$(BIN)/mypy
 
 docs: $(STAMP) ## build the documentation site into site/ (fails on a dangling link)

@@ -1,6 +1,6 @@
 """Companion-computer side: the fault-tolerant controller, its estimators and the MAVLink service.
 
-Never imports :mod:`sitl` (ARCHITECTURE.md section 2).
+Never imports :mod:`sitl` (docs/design/architecture.md section 2).
 """
 
 __version__ = "0.1.0"

@@ -1,4 +1,4 @@
-"""What ``companion run`` learns from the autopilot before it flies (issue #11 item 3): the profile
+"""What ``companion run`` learns from the autopilot before it flies: the profile
 (PX4 or ArduPilot) from the first HEARTBEAT, and the parameters read at start (through the parameter
 client, with retries: companion/link/param_client.py) with what each means:
 
@@ -7,7 +7,7 @@ client, with retries: companion/link/param_client.py) with what each means:
 - the rate limits ``MC_*RATE_MAX`` (PX4) and ``ATC_RATE_*_MAX`` (ArduPilot, 0: none), kept by the
   rates stage;
 - the rate-loop gains ``MC_*RATE_P/K``: the rates stage's c1 as a fraction of the loop's crossover
-  (companion/control/derive.py, CONTROL_SPEC 2.6);
+  (companion/control/derive.py, docs/design/control.md 2.6);
 - the motor output map: PX4's ``PWM_MAIN_*`` / ``DSHOT_MIN`` (companion/link/motor_outputs.py),
   ArduPilot's ``SERVOn_FUNCTION`` / ``MOT_PWM_*`` / ``MOT_SPIN_*`` / ``MOT_THST_EXPO``
   (companion/link/servo_outputs.py).
@@ -21,8 +21,9 @@ import struct
 from collections.abc import Callable
 from typing import Any
 
+from companion.control.advice import warnings_for
 from companion.control.allocation import ardupilot_torque_scale_nm, normalized_torque_scale_nm
-from companion.control.derive import RateLoop, rate_loop_crossover_rad_s, warnings_for
+from companion.control.derive import RateLoop, rate_loop_crossover_rad_s
 from companion.control.gains import Gains
 from companion.control.rates import RatesCascade, rates_stage_for
 from companion.link.autopilot import decode_flight_sw_version

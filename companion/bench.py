@@ -26,7 +26,7 @@ from typing import Any
 
 from companion.control.common import measure
 from companion.control.factory import make_controller
-from companion.control.gains import load_gains
+from companion.control.gains import default_gains_file, load_gains
 from companion.control.rates import RatesCascade, rates_stage_for
 from companion.link.ports import free_udp_ports
 from companion.rotation import euler_to_quat
@@ -35,9 +35,7 @@ from companion.vehicle import FIRMWARE_PARAMS, VehicleModel
 
 
 def controller_step_us(vehicle: VehicleModel, steps: int = 1000, blocks: int = 15) -> float:
-    from companion.cli import CONTROLLERS
-
-    gains = load_gains(CONTROLLERS["ftc"])  # the companion's default FTC
+    gains = load_gains(default_gains_file("rates", "ftc"))  # the companion's default FTC
     casc = RatesCascade(make_controller(gains, vehicle), vehicle, rates_stage_for(gains, vehicle))
     traj = Helix()
     q = euler_to_quat(0.02, -0.01, 0.005)
@@ -84,7 +82,7 @@ def estimator_update_us(vehicle: VehicleModel, kind: str, samples: int = 2500, b
     motors and rates moving (every 5th sample of box_ls also runs its QP and CUSUM)."""
     import math
 
-    from companion.estimation.rotor_fault import make_estimator
+    from companion.estimation.factory import make_estimator
 
     hover = vehicle.rotors.signal_from_thrust(vehicle.hover_thrust_per_rotor_n)
     g = vehicle.gravity_m_s2

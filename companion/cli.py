@@ -10,22 +10,10 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from companion.config import ConfigError
-from companion.control.gains import CONTROLLERS_DIR
-from companion.estimation.rotor_fault import ESTIMATORS
+from companion.control.gains import DEFAULT_GAINS, default_gains_file
+from companion.estimation.factory import ESTIMATORS
 from companion.mission import MISSIONS_DIR, load_mission
 from companion.vehicle import DEFAULT_VEHICLE, load_vehicle
-
-# ftc: the thrust-axis FTC (CONTROL_SPEC 2.6.1) as `make tune-rates` found it (its position gain and
-# attitude stage, the authority schedule, the soft heading loop), the default since it survives every
-# shipped campaign best (README, issue #10); ftc_rates_thrust_axis_eso (its untuned twin, which tracks a nominal
-# vehicle closer and survives less) and rates/ftc_world_eso.toml (the world-frame ESO) stay for --gains;
-# pid: the paper-gain PID at c1 = 16
-CONTROLLERS = {"ftc": CONTROLLERS_DIR / "rates/ftc_tuned.toml", "pid": CONTROLLERS_DIR / "paper/pid.toml"}
-# the torque path is the full paper scheme on real rotors: rates/ftc_world_eso.toml is a rates-cascade gain
-# set, and paper/ftc_tuned.toml's 4x ESO diverges with a 30 ms motor (see torque/ftc_real_rotors.toml's header);
-# ftc_torque_tuned (ftc_torque_composite_inertia, the arm's inertia in the attitude law, with the thrust-axis ESO, as
-# `make tune-torque` found it) since issue #10's campaigns (README); ftc_torque_composite_inertia stays for --gains
-CONTROLLERS_TORQUE = {"ftc": CONTROLLERS_DIR / "torque/ftc_tuned.toml", "pid": CONTROLLERS_DIR / "paper/pid.toml"}
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -33,7 +21,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     vehicle = load_vehicle(args.vehicle)
     mission = load_mission(args.mission)
-    gains = args.gains or (CONTROLLERS_TORQUE if args.output == "torque" else CONTROLLERS)[args.controller]
+    gains = args.gains or default_gains_file(args.output, args.controller)
     cfg = ServiceConfig(connect=args.connect, sysid=args.sysid, control_hz=args.rate, arm=args.arm,
                         stale_s=args.stale_ms / 1000.0, resume_s=args.resume_s, timeout_s=args.timeout,
                         profile=args.profile,
@@ -99,7 +87,8 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 def cmd_gains_show(args: argparse.Namespace) -> int:
     """The gains a gain file gives on a vehicle: derived where the file states them airframe-free."""
-    from companion.control.derive import derived_rows, rate_loop_from_params, shipped_rate_loop, warnings_for
+    from companion.control.advice import warnings_for
+    from companion.control.derive import derived_rows, rate_loop_from_params, shipped_rate_loop
     from companion.control.gains import load_gains
     from companion.params import ParamFileError
 
@@ -131,7 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--connect", default="udpin:0.0.0.0:14540", help="pymavlink connection string")
     p.add_argument("--sysid", type=int, default=1, help="the vehicle's system id")
     p.add_argument("--baud", type=int, default=921600, help="serial baud rate (serial devices)")
-    p.add_argument("--controller", choices=sorted(CONTROLLERS), default="ftc")
+    p.add_argument("--controller", choices=sorted(DEFAULT_GAINS["rates"]), default="ftc")
     p.add_argument("--profile", choices=("auto", "px4", "ardupilot"), default="auto",
                    help="autopilot profile; auto: from its HEARTBEAT")
     p.add_argument("--output", choices=("rates", "torque"), default="rates",
@@ -141,9 +130,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vehicle", type=Path, default=DEFAULT_VEHICLE)
     p.add_argument("--rate", type=float, default=250.0, help="control and telemetry rate [Hz]")
     p.add_argument("--estimator", choices=ESTIMATORS, default="box_ls_track",
-                   help="per-rotor fault estimator: box_ls_track (default: CONTROL_SPEC 2.7's filtered box-constrained "
-                        "LS and CUSUM, with the common-mode scale tracked on a healthy rotor and an envelope gate), "
-                        "box_ls (2.7 as written: calibration window 1.5-3 s) or rls (issue #5's ESO + recursive least "
+                   help="per-rotor fault estimator: box_ls_track (default: docs/design/control.md 2.7's filtered "
+                        "box-constrained LS and CUSUM, with the common-mode scale tracked on a healthy rotor and an "
+                        "envelope gate), "
+                        "box_ls (2.7 as written: calibration window 1.5-3 s) or rls (the ESO + recursive least "
                         "squares)")
     p.add_argument("--motor-outputs", choices=("auto", "pwm", "dshot", "normalized"), default="auto",
                    help="units of ACTUATOR_OUTPUT_STATUS: auto (from PWM_MAIN_FUNCn/MINn/MAXn/TIMn and DSHOT_MIN, read "

@@ -1,5 +1,5 @@
-"""The control step of ``companion run`` (issue #11 item 3): one setpoint from one measurement, on
-the output path flown, and sent. The rates path (CONTROL_SPEC 2.6: position FTC + rates stage,
+"""The control step of ``companion run``: one setpoint from one measurement, on
+the output path flown, and sent. The rates path (docs/design/control.md 2.6: position FTC + rates stage,
 SET_ATTITUDE_TARGET type_mask 128) or the torque path (the full paper scheme, 2.1-2.5: U1 and body
 torques, normalized through PX4's mix, SET_ACTUATOR_CONTROL_TARGET). The per-rotor estimate enters
 as the FTC's thrust-channel rho_hat1 once the estimator has confirmed a fault.
@@ -91,7 +91,7 @@ class ControlStep:
         sc = self.torque_scale
         # no per-rotor re-mix from the estimate: tried (the wanted rotor thrusts divided by each
         # flagged rotor's estimate), it fed back into the estimator's own inputs and crashed the
-        # rotor-4 flight (issue #5 note); the collective estimate goes into rho_hat1 instead (above)
+        # rotor-4 flight; the collective estimate goes into rho_hat1 instead (above)
         tn = tuple(max(-1.0, min(1.0, out.torque_nm[i] / sc[i])) for i in range(3))
         thrust = max(0.0, min(1.0, out.thrust_n / self.max_total_thrust_n))
         ctrl.note_applied((thrust * self.max_total_thrust_n, tn[0] * sc[0], tn[1] * sc[1], tn[2] * sc[2]))

@@ -1,4 +1,4 @@
-"""The per-rotor fault estimator's inputs over MAVLink (CONTROL_SPEC 2.7; issue #11 item 3): each
+"""The per-rotor fault estimator's inputs over MAVLink (docs/design/control.md 2.7): each
 HIGHRES_IMU sample paired with the motor outputs of the same instant (PX4's ACTUATOR_OUTPUT_STATUS or
 ArduPilot's SERVO_OUTPUT_RAW, read through companion/link/motor_outputs.py, or ESC_STATUS rpm where
 the vehicle has ``max_rpm``), and

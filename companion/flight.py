@@ -1,4 +1,4 @@
-"""The companion's flight state machine (issue #11 item 3; MAVLINK_REFERENCE 10.3), pure.
+"""The companion's flight state machine (docs/design/mavlink.md 10.3), pure.
 
 Events in: a telemetry sample (autopilot time, position), a HEARTBEAT (offboard or not, armed or
 not), the landed state, the stream check's verdict, a link loss, a wall-clock tick, a stop request.

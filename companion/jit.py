@@ -1,4 +1,4 @@
-"""One source for each law, two ways to run it (issue #12).
+"""One source for each law, two ways to run it.
 
 A law (a plant derivative, a thrust curve, a controller's update) is a plain function of floats,
 tuples and indexable arrays. CPython runs it as it is: the companion and the scalar engine call it

@@ -13,55 +13,15 @@ import math
 import os
 import struct
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from companion.link.param_client import ParamClient
+from companion.param_files import ParamFileError, read_param_file
 
 os.environ.setdefault("MAVLINK20", "1")
 
 INT_TYPES = {1, 2, 3, 4, 5, 6}  # MAV_PARAM_TYPE_*INT8..INT32
-
-
-@dataclass(frozen=True)
-class ParamEntry:
-    name: str
-    value: float
-    ptype: int | None  # None: not given by the file (.parm)
-
-
-class ParamFileError(ValueError):
-    pass
-
-
-def read_param_file(path: str | Path) -> list[ParamEntry]:
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise ParamFileError(f"{p}: cannot read ({exc.strerror})") from None
-    out = []
-    for lineno, raw in enumerate(text.splitlines(), 1):
-        line = raw.strip()
-        if not line or line.startswith("#"):
-            continue
-        if "\t" in line and len(line.split("\t")) == 5:
-            _, _, name, value, ptype = line.split("\t")
-            try:
-                out.append(ParamEntry(name, float(value), int(ptype)))
-            except ValueError:
-                raise ParamFileError(f"{p}:{lineno}: {name}: value and type must be numbers") from None
-            continue
-        cols = line.replace(",", " ").split()
-        if len(cols) != 2:
-            raise ParamFileError(f"{p}:{lineno}: expected 'NAME VALUE' (.parm) or 5 TAB-separated columns (.params)")
-        try:
-            number = float(int(cols[1], 16)) if cols[1].lower().startswith("0x") else float(cols[1])
-        except ValueError:
-            raise ParamFileError(f"{p}:{lineno}: {cols[0]}: value must be a number") from None
-        out.append(ParamEntry(cols[0], number, None))
-    return out
 
 
 def _encode(value: float, ptype: int, bytewise: bool) -> float:
@@ -137,7 +97,7 @@ def push(path: str | Path, url: str, timeout: float = 3.0, baud: int = 921600,
          allow_failure_injection: bool = False) -> tuple[list[str], list[str]]:
     """Set every parameter of the file; returns (confirmed, problems). A file that enables failure
     injection (SYS_FAILURE_EN != 0) is refused for that parameter on anything but the bundled SITL,
-    unless ``allow_failure_injection`` (issue #13: with it on, anyone on the link can stop a motor)."""
+    unless ``allow_failure_injection`` (with it on, anyone on the link can stop a motor)."""
     entries = read_param_file(path)
     conn, bytewise = _connect(url, 10.0, baud)
     ok, bad = [], []

@@ -1,7 +1,7 @@
 """Attitude helpers in the project's internal frames (world z-up, body FLU).
 
 Quaternions are (w, x, y, z), body-to-world. Euler angles are ZYX (roll phi, pitch theta,
-yaw psi) with R = Rz(psi) Ry(theta) Rx(phi) (CONTROL_SPEC section 0). Conversions between
+yaw psi) with R = Rz(psi) Ry(theta) Rx(phi) (docs/design/control.md section 0). Conversions between
 NED/FRD and these frames live only in ``companion/link/frames.py``.
 """
 
@@ -62,7 +62,7 @@ def euler_to_quat(roll: float, pitch: float, yaw: float) -> Quat:
 def euler_rates_from_body(
     roll: float, pitch: float, p: float, q: float, r: float
 ) -> tuple[float, float, float]:
-    """eta_dot = W(eta) omega_b (CONTROL_SPEC section 0)."""
+    """eta_dot = W(eta) omega_b (docs/design/control.md section 0)."""
     sphi, cphi = math.sin(roll), math.cos(roll)
     cth = math.cos(pitch)
     tth = math.tan(pitch)

@@ -23,8 +23,8 @@ class ServiceConfig:
     tlog: Path | None = None
     output: str = "rates"  # "rates" (SET_ATTITUDE_TARGET) or "torque" (SET_ACTUATOR_CONTROL_TARGET)
     baud: int = 921600
-    # the per-rotor estimator: "box_ls_track" (CONTROL_SPEC 2.7 with the common mode tracked, the default
-    # since issue #10's campaigns), "box_ls" (2.7 as written) or "rls" (companion/estimation)
+    # the per-rotor estimator: "box_ls_track" (docs/design/control.md 2.7 with the common mode tracked, the default
+    # since the campaigns), "box_ls" (2.7 as written) or "rls" (companion/estimation)
     estimator: str = "box_ls_track"
     # how ACTUATOR_OUTPUT_STATUS is read: "auto" (from PWM_MAIN_FUNCn/MINn/MAXn/TIMn), "pwm", "dshot" or
     # "normalized" (0..1, the SITL with SIM_ACT_NORM = 1); companion/link/motor_outputs.py

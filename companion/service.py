@@ -35,11 +35,12 @@ from typing import Any
 
 from companion import flight as fl
 from companion.autopilot_setup import AutopilotSetup
-from companion.control.derive import for_vehicle, warnings_for
+from companion.control.advice import warnings_for
+from companion.control.derive import for_vehicle
 from companion.control.gains import load_gains
 from companion.control.rates import RatesCascade
 from companion.control_step import ControlStep
-from companion.estimation.rotor_fault import make_estimator
+from companion.estimation.factory import make_estimator
 from companion.estimator_feed import EstimatorFeed
 from companion.link.autopilot import PX4_MAIN_OFFBOARD, AutopilotLink, decode_odometry, decode_raw_imu
 from companion.link.motor_outputs import MotorOutputReader

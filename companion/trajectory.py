@@ -1,4 +1,4 @@
-"""References with analytic derivatives: the paper's helix (CONTROL_SPEC 4.1), hover, waypoints.
+"""References with analytic derivatives: the paper's helix (docs/design/control.md 4.1), hover, waypoints.
 
 A reference gives, at time t, the desired position p_d, velocity, acceleration (world, z up) and
 yaw psi_d. Pure functions of t.
@@ -23,7 +23,7 @@ class Reference(NamedTuple):
 
 @dataclass(frozen=True)
 class Helix:
-    """p_d(t) = [r sin(w t), r cos(w t) - r, c t] + origin (spec 4.1: r = 0.4 m, w = pi rad/s,
+    """p_d(t) = [r sin(w t), r cos(w t) - r, c t] + origin (docs/design/control.md 4.1: r = 0.4 m, w = pi rad/s,
     c = 0.25 m/s; "elliptical helix", circular in x-y)."""
 
     radius_m: float = 0.4

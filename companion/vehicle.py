@@ -4,8 +4,8 @@ Loaded once from ``firmware_params/vehicles/*.toml`` into immutable dataclasses.
 and the companion's controllers read the same file, so the controller believes in exactly the
 vehicle the simulator flies unless a user gives it another file on purpose (model mismatch runs).
 
-Frames (ARCHITECTURE.md section 3): body x forward, y left, z up (FLU); world z up.
-Parameters: CONTROL_SPEC.md section 4.4; rotor layout and spin: PX4_CORE.md section 4.1
+Frames (docs/design/architecture.md section 3): body x forward, y left, z up (FLU); world z up.
+Parameters: docs/design/control.md section 4.4; rotor layout and spin: docs/design/px4_core.md section 4.1
 (``10040_sihsim_quadx``: 1 front-right CCW, 2 rear-left CCW, 3 front-left CW, 4 rear-right CW).
 Thrust curve: PX4 ``THR_MDL_FAC`` (``src/lib/mixer_module/motor_params.c``):
 ``rel_thrust = fac * u**2 + (1 - fac) * u`` for the normalized motor signal ``u`` in [0, 1].
@@ -49,7 +49,7 @@ class RotorSet:
     # rotor speed [rpm] at full command, for ESC telemetry (ESC_STATUS); None: the ESCs report none
     max_rpm: float | None = None
     # how the in-process torque path's allocation desaturates (companion/control/allocation.py):
-    # "collective_first" (CONTROL_SPEC 1.11) or "attitude_first" (PX4's mixer order)
+    # "collective_first" (docs/design/control.md 1.11) or "attitude_first" (PX4's mixer order)
     desaturation: str = "collective_first"
 
     def thrust_from_signal(self, u: float) -> float:
@@ -72,7 +72,7 @@ class Link:
 @dataclass(frozen=True, slots=True)
 class JointMotion:
     """Arm joint motion. ``prescribed``: q_i(t) = offset + amplitude*sin(2*pi*f*t + phase)
-    (spec 4.1: pi/3*sin(2*pi*t) on both joints). ``torque``: spec Eq. (1) dynamics driven by
+    (docs/design/control.md 4.1: pi/3*sin(2*pi*t) on both joints). ``torque``: spec Eq. (1) dynamics driven by
     joint torques. ``hold``: joints fixed at ``offset``."""
 
     mode: str
@@ -88,7 +88,7 @@ class Arm:
     enabled: bool
     mount_point_m: Vec3  # joint 1 in the body frame (FLU), relative to the UAV body CoM
     links: tuple[Link, Link]
-    coupling: str  # "coupled" (exact Newton-Euler, base motion kept) or "lumped" (spec 1.2)
+    coupling: str  # "coupled" (exact Newton-Euler, base motion kept) or "lumped" (docs/design/control.md 1.2)
     motion: JointMotion
 
     @property

@@ -1,2 +1,2 @@
 """SITL side: the simulated aerial manipulator, a PX4-like autopilot core, the MAVLink bridge
-and the in-process experiments. May import :mod:`companion` (ARCHITECTURE.md section 2)."""
+and the in-process experiments. May import :mod:`companion` (docs/design/architecture.md section 2)."""

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from companion.config import ConfigError
-from companion.estimation.rotor_fault import ESTIMATORS
+from companion.estimation.factory import ESTIMATORS
 from companion.vehicle import DEFAULT_VEHICLE, load_vehicle
 
 
@@ -71,22 +71,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
-    from sitl.harness.experiment import compare, load_controller_set
+    from sitl.harness.experiment import compare, paper_gain_set
     from sitl.harness.report import comparison_json, comparison_table, write_csv, write_plots
     from sitl.scenario import load_scenario, paper_case_path
 
     vehicle = load_vehicle(args.vehicle)
     scenario = load_scenario(args.scenario if args.scenario else paper_case_path(args.case))
     case = None if args.scenario else args.case
-    gains = load_controller_set(args.gains, args.ftc_gains)
-    if args.ftc_gains is not None and args.compare_paper_ftc:
-        from companion.control.gains import default_gains_path, load_gains
-
-        gains = {"pid": gains["pid"], "ntsm": gains["ntsm"],
-                 "ftc": load_gains(default_gains_path("ftc", args.gains) if args.gains else default_gains_path("ftc")),
-                 "ftc_tuned": gains["ftc"]}
-    elif args.ftc_gains is not None:
-        gains["ftc"] = gains.pop("ftc")
+    gains = paper_gain_set(args.gains, args.ftc_gains, args.compare_paper_ftc)
     for extra in args.add or []:
         from companion.control.gains import load_gains
 
@@ -311,7 +303,7 @@ def cmd_campaign_report(args: argparse.Namespace) -> int:
 
 
 def cmd_linktable(args: argparse.Namespace) -> int:
-    """Issue #11's link table: the mission through sitl relay, clean and impaired (linktable.py)."""
+    """The link table: the mission through sitl relay, clean and impaired (linktable.py)."""
     from sitl.harness.linktable import run_linktable
 
     if args.seeds < 1:
@@ -438,7 +430,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=60.0, help="stop after this many seconds (wall)")
     p.set_defaults(func=cmd_relay)
 
-    p = sub.add_parser("linktable", help="the mission through sitl relay, clean and impaired, against issue #11's "
+    p = sub.add_parser("linktable", help="the mission through sitl relay, clean and impaired, against the "
                                          "targets (realtime flights, about 25 s each)")
     p.add_argument("--seeds", type=int, default=4, help="seeds of the random-loss rows")
     p.add_argument("--out", type=Path, default=None, help="directory for the flights' files and linktable.json")

@@ -25,7 +25,8 @@ class InjectError(Exception):
         self.code = code
 
 
-def _connect(url: str, timeout: float) -> Any:
+def connect_ground_station(url: str, timeout: float) -> Any:
+    """A pymavlink connection as a ground station (255/190) once a vehicle heartbeat arrives."""
     from pymavlink import mavutil
 
     conn = mavutil.mavlink_connection(url, source_system=255, source_component=190)
@@ -36,7 +37,8 @@ def _connect(url: str, timeout: float) -> Any:
     return conn
 
 
-def _set_param(conn: Any, name: str, value: float, timeout: float) -> float:
+def set_sim_param(conn: Any, name: str, value: float, timeout: float) -> float:
+    """PARAM_SET of a REAL32 SIM_* parameter, confirmed by its PARAM_VALUE echo (InjectError otherwise)."""
     conn.mav.param_set_send(conn.target_system, conn.target_component, name.encode(), value,
                             9)  # the SIM_* parameters are REAL32
     deadline = time.monotonic() + timeout
@@ -73,7 +75,7 @@ def run_inject(args: Any) -> int:
     try:
         if not 1 <= args.motor <= 4 and not (args.clear and args.motor == 0):
             raise InjectError(2, f"unknown motor {args.motor}: a quad-X has motors 1..4")
-        conn = _connect(args.connect, args.timeout)
+        conn = connect_ground_station(args.connect, args.timeout)
         try:
             if args.standard:
                 from pymavlink import mavutil
@@ -87,7 +89,7 @@ def run_inject(args: Any) -> int:
                 return 0
             motors = [args.motor] if args.motor else [1, 2, 3, 4]
             if args.at is not None:
-                _set_param(conn, "SIM_FAULT_T", args.at, args.timeout)
+                set_sim_param(conn, "SIM_FAULT_T", args.at, args.timeout)
             for mot in motors:
                 if args.clear:
                     eff, bias = 1.0, 0.0
@@ -100,8 +102,8 @@ def run_inject(args: Any) -> int:
                     bias = 0.0 if args.bias is None else args.bias
                     if not 0.0 <= eff <= 1.0:
                         raise InjectError(2, f"effectiveness must be in [0, 1], got {eff}")
-                _set_param(conn, f"SIM_MOT{mot}_BIAS", bias, args.timeout)
-                _set_param(conn, f"SIM_MOT{mot}_EFF", eff, args.timeout)
+                set_sim_param(conn, f"SIM_MOT{mot}_BIAS", bias, args.timeout)
+                set_sim_param(conn, f"SIM_MOT{mot}_EFF", eff, args.timeout)
                 print(f"motor {mot}: effectiveness {eff:g}, bias {bias:g} N"
                       + (f" from t = {args.at:g} s" if args.at is not None else "") + ": confirmed")
             return 0

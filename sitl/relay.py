@@ -1,4 +1,4 @@
-"""``sitl relay``: a UDP relay that impairs a MAVLink link on purpose (issue #11 item 5), for testing
+"""``sitl relay``: a UDP relay that impairs a MAVLink link on purpose, for testing
 a companion's link handling against ``sitl run`` or a real autopilot. A shell: sockets and clocks.
 
     sitl relay --listen PORT --forward HOST:PORT [--loss P] [--jitter-ms J] [--dup P]

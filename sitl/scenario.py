@@ -168,7 +168,7 @@ def start_state(plant: Any, veh: VehicleModel, scenario: Scenario, fault_model: 
     ref0 = scenario.trajectory(0.0)
     v0 = scenario.initial_velocity_m_s or ref0.velocity_m_s
     if fault_model == "paper":
-        # spec 4.2: level, at rest in rotation (the reproduction's initial condition)
+        # docs/design/control.md 4.2: level, at rest in rotation (the reproduction's initial condition)
         return plant.initial_state(position_m=scenario.initial_position_m, velocity_m_s=v0)
     # rotors cannot deliver the instant 80 N*m the level start asks for (the helix needs
     # 0.38 rad of roll at t = 0): start trimmed, attitude and rotor thrust on the reference

@@ -1,4 +1,4 @@
-"""The SITL's ArduPilot personality (issue #13): what it is toward a peer (HEARTBEAT, modes, streams,
+"""The SITL's ArduPilot personality: what it is toward a peer (HEARTBEAT, modes, streams,
 parameters, arming, GUID_TIMEOUT), and the companion's ArduPilot profile flying it over MAVLink."""
 
 from __future__ import annotations

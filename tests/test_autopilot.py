@@ -1,4 +1,4 @@
-"""The PX4-like autopilot core without sockets (issue #4)."""
+"""The PX4-like autopilot core without sockets."""
 
 from __future__ import annotations
 
@@ -145,7 +145,7 @@ def test_param_store_rules() -> None:
 
 def test_rate_controller_scales_p_i_d_by_k_once_as_px4() -> None:
     """MC_*RATE_K multiplies P, I and D once (MulticopterRateControl::parameters_updated); the
-    integrator already holds K * I, so it is not multiplied again (PX4_CORE 2.1)."""
+    integrator already holds K * I, so it is not multiplied again (docs/design/px4_core.md 2.1)."""
     from sitl.autopilot.control import RateControl
 
     store = ParamStore()

@@ -11,7 +11,7 @@ from companion.autopilot_setup import AutopilotSetup
 from companion.control.derive import for_vehicle
 from companion.control.gains import CONTROLLERS_DIR, load_gains
 from companion.control_step import ControlStep
-from companion.estimation.rotor_fault import make_estimator
+from companion.estimation.factory import make_estimator
 from companion.link.motor_outputs import MotorOutputReader
 from companion.vehicle import VehicleModel
 

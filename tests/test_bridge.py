@@ -1,4 +1,4 @@
-"""The SITL bridge over real UDP on 127.0.0.1 (issue #4). Every wait is bounded; every bridge stops."""
+"""The SITL bridge over real UDP on 127.0.0.1. Every wait is bounded; every bridge stops."""
 
 from __future__ import annotations
 
@@ -296,7 +296,7 @@ def test_tlog_parses_with_pymavlink(tmp_path) -> None:
 
 
 def test_lockstep_tlog_stamps_advance_with_sim_time(tmp_path) -> None:
-    """Issue #11 item 6: in lockstep the tlog's clock is the start's wall clock plus sim time, so the
+    """in lockstep the tlog's clock is the start's wall clock plus sim time, so the
     bridge's 1 Hz (sim time) HEARTBEATs are 1 s apart in the tlog however fast the run went."""
     from pymavlink import mavutil
 
@@ -362,7 +362,7 @@ def test_sitl_inject_confirms_denies_and_times_out(capsys) -> None:
 
 
 def test_real_vehicle_params_keep_failure_injection_off_and_the_sitl_file_turns_it_on() -> None:
-    """Issue #13: the PX4 file meant for real vehicles is safe as shipped; injection needs the SITL file."""
+    """the PX4 file meant for real vehicles is safe as shipped; injection needs the SITL file."""
     from companion.params import read_param_file
     from companion.vehicle import FIRMWARE_PARAMS
     from sitl.inject import run_inject
@@ -413,7 +413,7 @@ def test_commands_for_another_system_are_ignored() -> None:
 
 
 def test_repeated_commands_are_answered_as_the_first_idempotent_as_px4() -> None:
-    """A command client resends when an ACK is lost (issue #11): the repeat must not fail where the
+    """A command client resends when an ACK is lost: the repeat must not fail where the
     first succeeded (PX4's commander accepts arming an armed vehicle and the mode it is in)."""
     with RunningBridge(lockstep=False) as rb, rb.client() as c:
         for cmd, params in ((mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (mavlink.MAVLINK_MSG_ID_ODOMETRY, 4000)),):

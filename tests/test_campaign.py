@@ -1,4 +1,4 @@
-"""Campaigns (issue #9): spec validation, seeded sampling, feasibility, the run records, statistics,
+"""Campaigns: spec validation, seeded sampling, feasibility, the run records, statistics,
 resume after an interruption, executor equality, the rates path over MAVLink against in process."""
 
 from __future__ import annotations
@@ -125,7 +125,7 @@ def test_feasibility_from_allocation_and_fault_limits(vehicle) -> None:  # type:
     assert not ok(RotorFault(3, effectiveness=0.58, profile=Profile(start_s=1.0)))  # 23.2 N
     assert not ok(RotorFault(2, off=True, profile=Profile(start_s=1.0)))
     # a stuck rotor leaves the single zero-torque collective 4x: 24 N lifts 1.2 m g but cannot hold
-    # m g (19.62 N), 5.5 N lifts too little; every controller lost the first kind (issue #10)
+    # m g (19.62 N), 5.5 N lifts too little; every controller lost the first kind
     stuck = FaultSchedule([RotorFault(1, stuck_thrust_n=6.0, profile=Profile(start_s=1.0))])
     assert thrust_to_weight(vehicle, stuck, 5.0, "rotor") == pytest.approx(24.0 / 19.62)
     assert least_thrust_to_weight(vehicle, stuck, 5.0, "rotor") == pytest.approx(24.0 / 19.62)
@@ -186,7 +186,7 @@ def test_rates_path_finds_the_rotor() -> None:
 
 
 def test_a_fault_inside_the_calibration_window_is_partly_absorbed_by_box_ls_only() -> None:
-    """CONTROL_SPEC 2.7's stated limit: box_ls learns its common-mode scale 1.5-3 s into the flight, so
+    """docs/design/control.md 2.7's stated limit: box_ls learns its common-mode scale 1.5-3 s into the flight, so
     a loss already present then is partly taken for a scale error (measured: 0.797 for truth 0.70,
     alarm at 3.02 s, right after the warm-up); the rotor is still named. box_ls_track, which tracks
     the common mode on a healthy rotor, reads 0.709 and alarms about 1 s after the onset."""
@@ -284,7 +284,7 @@ def test_executors_and_worker_counts_agree_bit_for_bit(tmp_path: Path) -> None:
 @pytest.mark.skipif(not jit.available(), reason="numba not installed or AM_NO_JIT set")
 @pytest.mark.parametrize("path", ["torque", "rates"])
 def test_the_fast_engine_writes_the_scalar_engines_records_on_every_executor(tmp_path: Path, path: str) -> None:
-    """Issue #12's agreement test: the shipped rotor_faults campaign (every controller of the path, every
+    """The agreement test: the shipped rotor_faults campaign (every controller of the path, every
     fault kind, wind, the arm and the estimator) on the scalar engine and on sitl/fast's kernels, in
     process, in a pool and on Dask. Records are rounded to 1e-6 (m) and 1e-4 (estimates): measured
     equal in all 200 records of a 40-run torque campaign and all 80 of a 16-run rates one, so
@@ -324,7 +324,7 @@ def test_an_engine_that_cannot_fly_the_campaign_is_refused_with_the_reason(tmp_p
 
 def test_the_tuned_rates_ftc_survives_the_feasible_rotor_faults_and_no_stuck_rotor_counts_as_feasible(
         tmp_path: Path) -> None:
-    """Issue #10's survival target (>= 0.99) on a small campaign of the shipped kind: the first 100
+    """The survival target (>= 0.99) on a small campaign of the shipped kind: the first 100
     runs of rotor_faults on the rates path, ftc_rates_tuned. Measured: 82 feasible, 82 survived (on
     10,000 runs: 0.996); asserted: at most one lost. A stuck rotor is never feasible (it cannot hold
     the vehicle's weight with zero torque)."""
@@ -441,7 +441,7 @@ def test_the_yaw_yield_keeps_low_thrust_heavy_arm_vehicles_runs_that_px4s_yaw_st
 
 def test_the_torque_ftc_survives_the_feasible_rotor_faults_and_more_vehicles_than_ftc_rotor(
         tmp_path: Path) -> None:
-    """Issue #10's survival target on the torque path (the shipped specs fly the PX4-order allocation,
+    """The survival target on the torque path (the shipped specs fly the PX4-order allocation,
     aerial_manipulator_px4mix.toml): ftc_torque_tuned, the torque default, on the first 100 runs of
     rotor_faults (measured: 82 feasible, 82 survived; asserted: at most one lost), and on the first 60
     of vehicles against ftc_torque_real_rotors (body J, the position stage as before the tuning, no output limit;
@@ -461,11 +461,12 @@ def test_the_torque_ftc_survives_the_feasible_rotor_faults_and_more_vehicles_tha
 
 def test_the_thrust_axis_eso_tracks_the_sampled_vehicles_closer_than_the_world_frame_one(
         tmp_path: Path) -> None:
-    """ftc_torque_tuned (the thrust-axis position ESO, CONTROL_SPEC 2.6.1) against ftc_torque_composite_inertia (the
-    world-frame ESO, the same attitude law and output limit) on the first 60 vehicles runs (torque
-    path): the world-frame z channel lags the heavy arm's vertical reaction and its compensation
-    pushes z further off. Measured: both survive 60 of 60; the thrust-axis FTC has the smaller RMSE
-    norm in 58 of 60 paired runs and the smaller z RMSE in 43. Asserted: >= 54 and >= 36."""
+    """ftc_torque_tuned (the thrust-axis position ESO, docs/design/control.md 2.6.1) against
+    ftc_torque_composite_inertia (the world-frame ESO, the same attitude law and output limit) on the
+    first 60 vehicles runs (torque path): the world-frame z channel lags the heavy arm's vertical
+    reaction and its compensation pushes z further off. Measured: both survive 60 of 60; the
+    thrust-axis FTC has the smaller RMSE norm in 58 of 60 paired runs and the smaller z RMSE in 43.
+    Asserted: >= 54 and >= 36."""
     s = run_campaign(load_spec(FP / "campaigns" / "vehicles.toml"), tmp_path / "v",
                      CampaignOptions(60, 4, "torque", quiet=True,
                                      controllers=("ftc_torque_tuned", "ftc_torque_composite_inertia")))
@@ -482,7 +483,7 @@ def test_the_authority_schedule_keeps_the_heavy_arm_no_fault_flights_the_ftc_los
         tmp_path: Path) -> None:
     """The first 140 nofault runs (torque path): ftc_torque_composite_inertia survives all 140; the same file with the
     schedule off (exponent 0) loses runs 5, 48, 54, 106 and 135, heavy long links (x1.7-2.3, x1.3-1.4)
-    swinging about 1 rad at 1.4 Hz (measured; run 48 since the gated yaw point of the 24th session).
+    swinging about 1 rad at 1.4 Hz (measured; run 48 since the gated yaw point of on 2026-12-17).
     Asserted: >= 139 against <= 137."""
     spec, off = _with_schedule_off(tmp_path, "ftc_torque_composite_inertia", "nofault", "torque")
     s = run_campaign(spec, tmp_path / "nf", CampaignOptions(140, 3, "torque", quiet=True))
@@ -630,7 +631,7 @@ def test_tune_flies_every_grid_point_on_the_same_runs_and_ranks_them(tmp_path: P
                CampaignOptions(runs=3, seed=5, path="rates"))
     flown = [p for p in res["points"] if "refused" not in p]
     refused = [p for p in res["points"] if "refused" in p]
-    # c1_fraction 0.6 breaks CONTROL_SPEC 2.6's c1 <= 0.4 w_L: refused with the rule, never flown
+    # c1_fraction 0.6 breaks docs/design/control.md 2.6's c1 <= 0.4 w_L: refused with the rule, never flown
     assert len(flown) == 2 and len(refused) == 1 and "rates.c1_fraction" in refused[0]["refused"]
     recs = read_records(tmp_path / "campaign" / "runs.jsonl")
     assert sorted({(r["run"], r["controller"]) for r in recs}) == sorted(
@@ -676,7 +677,7 @@ def test_tune_grid_key_with_an_index_varies_one_axis_of_a_per_axis_gain(tmp_path
 
 
 def test_paper_cases_tuned_ftc_meets_the_papers_targets_and_the_report_prints_them(tmp_path: Path) -> None:
-    """Issue #10's paper_cases target (FTC best on every axis and the paper's RMSE and MAE reductions
+    """The paper_cases target (FTC best on every axis and the paper's RMSE and MAE reductions
     against the PID met, >= 95 % of runs) on the first 12 runs: ftc_tuned measured 12 of 12 (150 runs:
     150 of 150), asserted >= 11; the paper-gain FTC is best on every axis but misses the paper's Case
     1-2 reductions (measured 5 of 12, asserted <= 7). The summary table of a paper-model campaign

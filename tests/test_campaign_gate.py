@@ -26,8 +26,8 @@ def test_survival_difference_is_zero_without_discordant_runs_and_symmetric_when_
 
 
 def test_survival_difference_of_a_candidate_that_alone_loses_51_of_1451_excludes_zero() -> None:
-    """The tuned PID's yaw winner against its incumbent on rotor_faults at seed 41 (measured, 24th
-    session): Wilson of 51/51 is 0.930-1, so the interval is (51/1451)(1 - 2p) = -0.0351..-0.0302."""
+    """The tuned PID's yaw winner against its incumbent on rotor_faults at seed 41 (measured on
+    2026-12-17): Wilson of 51/51 is 0.930-1, so the interval is (51/1451)(1 - 2p) = -0.0351..-0.0302."""
     r = survival_difference(51, 0, 1451)
     assert r["difference"] == pytest.approx(-51 / 1451, abs=1e-5)
     assert r["ci95"] == pytest.approx([-0.03515, -0.03024], abs=2e-5)

@@ -1,4 +1,4 @@
-"""The command client (issue #11 item 1): resent until its ACK, matched by command id, one in
+"""The command client: resent until its ACK, matched by command id, one in
 flight per id, confirmation counting the transmissions, IN_PROGRESS, give-up after 3 retries."""
 
 from __future__ import annotations

@@ -268,12 +268,13 @@ def test_fast_torque_run_agrees_with_run_one_on_a_sampled_fault_with_wind(contro
     """sitl/fast/torque_run.py: a whole torque-path run in one kernel, the per-rotor estimator riding
     along, against ``run_one`` with ``EstimatorTap`` on the same sampled conditions (30 % loss on rotor 1
     at 1 s, 2 m/s wind with gusts, arm swinging, 5 s), the estimate handed to the FTC after its alarm on
-    both (``estimate_hook``): issue #12 asks <= 1e-6 m and <= 1e-6 in every estimate; measured ~1e-16
+    both (``estimate_hook``): the target is <= 1e-6 m and <= 1e-6 in every estimate; measured ~1e-16
     (not to the bit: one of the transcendental paths rounds differently compiled), asserted at 1e-9."""
     from companion.control.factory import make_controller
     from companion.control.gains import load_gains
-    from companion.estimation.rotor_fault import make_estimator
-    from sitl.campaign.run import EstimatorTap, RunTask, estimate_hook, prepare
+    from companion.estimation.factory import make_estimator
+    from sitl.campaign.flight import EstimatorTap
+    from sitl.campaign.run import RunTask, estimate_hook, prepare
     from sitl.fast.torque_run import fast_run_one
     from sitl.harness.experiment import Limits, run_one
 
@@ -332,8 +333,9 @@ def test_the_rates_kernels_core_step_stops_where_the_commander_would_auto_disarm
 def test_a_rates_flight_the_kernel_leaves_is_flown_on_the_scalar_engine(monkeypatch: pytest.MonkeyPatch) -> None:
     import sitl.fast.rates_run as rr
     from companion.control.gains import load_gains
-    from companion.estimation.rotor_fault import make_estimator
-    from sitl.campaign.run import EstimatorTap, RunTask, fly_rates, prepare
+    from companion.estimation.factory import make_estimator
+    from sitl.campaign.flight import EstimatorTap, fly_rates
+    from sitl.campaign.run import RunTask, prepare
     from sitl.harness.experiment import Limits
 
     def leaves(*args: object) -> object:

@@ -1,4 +1,4 @@
-"""Unit tests of the control math (issue #3)."""
+"""Unit tests of the control math."""
 
 from __future__ import annotations
 
@@ -85,7 +85,7 @@ def test_eso_recovers_a_constant_disturbance() -> None:
 def test_eso_recovers_a_sinusoidal_disturbance_as_its_linear_design_predicts(scale: float) -> None:
     # In the linear zone d -> z3 is a0 / (s^3 + a2 s^2 + a1 s + a0), a2 = k1, a1 = k2 / v^0.5,
     # a0 = k3 / v^0.75: at 0.5 Hz the paper's ESO (poles -9.2, -20.4 +- 11j) lags 33 deg, leaving an
-    # error of 0.55 of the amplitude (CONTROL_SPEC 4.8: "too slow for the arm"); 4x faster, 0.14.
+    # error of 0.55 of the amplitude (docs/design/control.md 4.8: "too slow for the arm"); 4x faster, 0.14.
     w = math.pi
     a2, a1, a0 = 50.0 * scale, 500.0 * scale**2 / 0.3**0.5, 2000.0 * scale**3 / 0.3**0.75
     s_ = 1j * w
@@ -205,7 +205,7 @@ def test_roll_pitch_first_limit_fits_the_rotors_never_raises_the_collective_and_
 
 
 def test_in_px4s_order_a_yaw_demand_at_the_top_takes_collective_up_to_the_yaw_margin() -> None:
-    """PX4's mixYaw (PX4_CORE 4.4): yaw desaturated against a top raised by 15 % of the range, then
+    """PX4's mixYaw (docs/design/px4_core.md 4.4): yaw desaturated against a top raised by 15 % of the range, then
     the collective cut to fit. At 38 N of 40 (every rotor at 0.95) with 2 N m of yaw, far more than
     is left, the yaw takes the two raised rotors to 1.15 and the cut brings all four down 0.15: the
     whole margin, 4 x 1.5 N, so 32 N are realized. The default order scales the yaw into what is

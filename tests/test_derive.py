@@ -1,4 +1,4 @@
-"""Gains from the vehicle file (issue #10 item 2): airframe-free gain files derived per vehicle, the
+"""Gains from the vehicle file: airframe-free gain files derived per vehicle, the
 rules checked on the derived values, and ``companion gains show``."""
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from companion.vehicle import DEFAULT_VEHICLE, VehicleModel, load_vehicle
 
 
 def _heavy(tmp_path: Path) -> Path:
-    """Issue #10's heavier vehicle: body 2.4 kg, first link 0.25 kg x 0.30 m, 14 N rotors."""
+    """The heavier vehicle: body 2.4 kg, first link 0.25 kg x 0.30 m, 14 N rotors."""
     s = DEFAULT_VEHICLE.read_text().replace("mass_kg = 1.8 ", "mass_kg = 2.4 ", 1)
     s = s.replace("max_thrust_n = 10.0", "max_thrust_n = 14.0", 1)
     i = s.index("[[arm.link]]")
@@ -35,7 +35,7 @@ def _heavy(tmp_path: Path) -> Path:
 
 def test_rate_loop_crossover_is_the_specs_28_rad_s_on_the_default_vehicle(vehicle: VehicleModel) -> None:
     w = rate_loop_crossover_rad_s(vehicle, shipped_rate_loop())
-    # CONTROL_SPEC 2.6: b = 93.9 rad/s^2, P = 0.4, tau_m = 30 ms -> w_L = 28 rad/s (roll, pitch)
+    # docs/design/control.md 2.6: b = 93.9 rad/s^2, P = 0.4, tau_m = 30 ms -> w_L = 28 rad/s (roll, pitch)
     assert w[0] == pytest.approx(28.53, abs=0.01) and w[1] == w[0]
     b, tau = 93.9, 0.03
     assert w[0] == pytest.approx(b * 0.4 / math.sqrt(1.0 + (tau * w[0]) ** 2), rel=2e-3)

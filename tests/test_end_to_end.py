@@ -1,4 +1,4 @@
-"""The companion flying the SITL over real UDP (issue #5). Bounded waits; processes always stopped."""
+"""The companion flying the SITL over real UDP. Bounded waits; processes always stopped."""
 
 from __future__ import annotations
 
@@ -40,7 +40,7 @@ def test_lockstep_flight_completes_and_ftc_beats_pid(tmp_path) -> None:
     assert again["alarms"] == ftc["alarms"]
     # a 30 % loss on rotor 1: measured FTC (ftc_rates_tuned, the default since its heading search;
     # ftc_rates_thrust_axis_eso, the default before, 8.1/7.4/15.4) 10.1/6.5/14.0 mm, PID (paper/pid.toml, c1 = 16, with
-    # PX4's anti-windup since issue #11) 19.2/22.8/89.9 mm (PID sags): ratios 0.53/0.29/0.16
+    # PX4's anti-windup ) 19.2/22.8/89.9 mm (PID sags): ratios 0.53/0.29/0.16
     assert all(f < 0.6 * p for f, p in zip(ftc["rmse_m"], pid["rmse_m"], strict=True))
     assert max(ftc["rmse_m"]) < 0.017  # 14.0 mm measured, +20 %
     # the per-rotor estimator (box_ls_track) finds the faulty rotor from telemetry alone: measured 0.96 s
@@ -81,7 +81,7 @@ def test_torque_path_with_a_rotor_fault_ftc_beats_pid(tmp_path) -> None:
     for r in (ftc, pid):
         assert r["exit_code"] == 0 and r["phase"] == "done" and r["fault"]["confirmed"]
         assert r["output"] == "torque" and r["tracking_samples"] > 1500
-    # measured: FTC (ftc_torque_tuned, the torque default since issue #10: ftc_torque_composite_inertia with the
+    # measured: FTC (ftc_torque_tuned, the torque default : ftc_torque_composite_inertia with the
     # thrust-axis position ESO, through the same searches) 10.8/3.3/11.4 mm (10.9/3.3/11.3 before its
     # gated yaw point); ftc_torque_composite_inertia (its tuned position loop, output limit with the yaw clipped to
     # what the rotors have left, its gated yaw-axis search, and authority schedule) 11.6/6.1/13.9 mm
@@ -90,7 +90,7 @@ def test_torque_path_with_a_rotor_fault_ftc_beats_pid(tmp_path) -> None:
     # the schedule 26.1/20.7/44.6; before the output limit and its re-tune 30.6/23.2/43.2;
     # before the position tuning 22.6/22.4/55.0; ftc_torque_real_rotors: 19.3/18.9/47.7) against PID
     # 301/461/2433 mm: the paper-gain PID's torque
-    # loops are faster than the 30 ms motors (CONTROL_SPEC 5.2 item 8) and it only just stays
+    # loops are faster than the 30 ms motors (docs/design/control.md 5.2 item 8) and it only just stays
     # airborne (torque/pid_slow_motors.toml, re-tuned for the motors: 30.1/28.2/83.2 mm)
     assert max(ftc["rmse_m"]) < 0.0137, ftc["rmse_m"]  # 11.4 mm measured, +20 %
     assert all(f < 0.5 * p for f, p in zip(ftc["rmse_m"], pid["rmse_m"], strict=True))
@@ -336,7 +336,7 @@ def test_params_push_verifies_echoes_and_diff_reports(tmp_path) -> None:
         assert any("NOT_A_PARAM" in b and "no echo" in b for b in bad)
         assert any("MC_ROLLRATE_P" in b and "kept 0.4" in b for b in bad)  # out of range: refused
     # failure injection: set on the bundled SITL (its AUTOPILOT_VERSION says so), refused elsewhere
-    # unless asked for (issue #13)
+    # unless asked for
     inject = FIRMWARE_PARAMS / "px4" / "sitl_failure_injection.params"
     with RunningBridge(lockstep=False) as rb:
         url = f"udpin:127.0.0.1:{rb.cfg.gcs_remote_port}"
@@ -581,7 +581,7 @@ def test_refuses_when_px4_would_ignore_setpoints() -> None:
 
 
 def test_sigterm_in_flight_lands_and_exits_0_with_the_summary_and_tlog_readable(tmp_path) -> None:
-    """What a systemd stop of the companion service does (issue #11 item 4)."""
+    """What a systemd stop of the companion service does."""
     import signal
     import subprocess
     import sys

@@ -1,4 +1,4 @@
-"""The companion's per-rotor effectiveness estimator (issue #5), in-process with the arm swinging."""
+"""The companion's per-rotor effectiveness estimator, in-process with the arm swinging."""
 
 from __future__ import annotations
 

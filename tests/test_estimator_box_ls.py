@@ -1,4 +1,4 @@
-"""CONTROL_SPEC 2.7's per-rotor estimator (box-constrained LS + CUSUM), flown in process on the rates
+"""docs/design/control.md 2.7's per-rotor estimator (box-constrained LS + CUSUM), flown in process on the rates
 path (the companion's cascade over the PX4-like core), helix with the arm swinging."""
 
 from __future__ import annotations
@@ -7,8 +7,8 @@ import math
 
 import pytest
 
+from companion.estimation.factory import make_estimator
 from companion.estimation.rotor_box_ls import BoxLsRotorEstimator
-from companion.estimation.rotor_fault import make_estimator
 from companion.vehicle import FIRMWARE_PARAMS, VehicleModel
 from sitl.campaign.run import RunTask, run_task
 

@@ -1,4 +1,4 @@
-"""The paper's experiments, reproduced in-process (issue #3): the numbers the issue demands."""
+"""The paper's experiments, reproduced in-process: the numbers the issue demands."""
 
 from __future__ import annotations
 
@@ -49,7 +49,7 @@ def test_ftc_rmse_reduction_thresholds(paper_results, case: int, xy_min: float) 
 
 
 def test_matches_the_independent_implementation_within_a_few_mm(paper_results) -> None:
-    # CONTROL_SPEC 4.8, RMSE in mm (x/y/z): implementations of the same spec must agree
+    # docs/design/control.md 4.8, RMSE in mm (x/y/z): implementations of the same spec must agree
     ref = {1: {"pid": (24.3, 20.1, 72.4), "ntsm": (35.1, 29.6, 116.0), "ftc": (10.0, 6.3, 7.6)},
            2: {"pid": (14.5, 10.9, 30.6), "ntsm": (20.2, 15.6, 45.8), "ftc": (10.3, 6.1, 6.4)},
            3: {"pid": (27.1, 24.3, 84.3), "ntsm": (39.7, 36.2, 142.1), "ftc": (9.2, 5.2, 6.3)}}
@@ -96,7 +96,7 @@ def test_tuned_ftc_no_worse_than_pid_without_faults_and_rho_stays_near_1(tuned_r
 
 
 def test_a_diverging_run_is_reported_with_its_time(vehicle: VehicleModel) -> None:
-    # the paper's torque-unit PID under real rotor limits and motor lag diverges (spec 5.2.8)
+    # the paper's torque-unit PID under real rotor limits and motor lag diverges (docs/design/control.md 5.2.8)
     res = compare(vehicle, load_scenario(paper_case_path(1)), {"pid": load_controller_set(None, None)["pid"]},
                   fault_model="rotor")["pid"]
     assert res.diverged and 0.0 < res.diverged_at_s < 5.0
@@ -128,7 +128,7 @@ def test_experiment_cli_writes_csv(tmp_path) -> None:
 def test_ftc_rotor_gains_fly_real_rotors_and_beat_both_baselines(vehicle: VehicleModel, case: int) -> None:
     """torque/ftc_real_rotors.toml on the rotor fault model (10 N rotors, 30 ms lag, coupled arm) against NTSM
     (paper gains) and torque/pid_slow_motors.toml (PID with attitude gains re-tuned for the motors; the
-    paper-gain PID diverges there, as CONTROL_SPEC 1.11 predicts). Measured RMSE x/y/z mm, FTC |
+    paper-gain PID diverges there, as docs/design/control.md 1.11 predicts). Measured RMSE x/y/z mm, FTC |
     NTSM | pid_torque_slow_motors: Case 0 7.6/3.1/9.5 | 14.4/10.6/7.4 | 8.3/7.4/6.8; Case 1 19.8/12.8/16.1 |
     25.9/32.6/124.6 | 22.1/21.3/77.3; Case 2 9.4/5.7/10.5 | 21.8/19.1/49.5 | 13.0/12.3/32.4;
     Case 3 (rotor mapping in case3.toml) 15.5/10.2/12.4 | 23.5/33.1/110.7 | 17.8/21.1/65.7."""

@@ -1,4 +1,4 @@
-"""The flight state machine (companion/flight.py), every transition, without a link (issue #11 item 3)."""
+"""The flight state machine (companion/flight.py), every transition, without a link."""
 
 from __future__ import annotations
 

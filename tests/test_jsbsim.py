@@ -1,4 +1,4 @@
-"""JSBSim as a second rigid-body engine and a cross-check of ours (issue #2)."""
+"""JSBSim as a second rigid-body engine and a cross-check of ours."""
 
 from __future__ import annotations
 

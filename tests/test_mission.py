@@ -1,4 +1,4 @@
-"""Missions: loading, validation and the references they give (issue #5)."""
+"""Missions: loading, validation and the references they give."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Motor outputs in PX4's units (issue #10 item 5): the map from the output parameters, PWM and DShot
+"""Motor outputs in PX4's units: the map from the output parameters, PWM and DShot
 decoding, ESC rpm, the SITL's output stage, and the service against a scripted PX4 peer that sends
 PWM or DShot values."""
 

@@ -1,4 +1,4 @@
-"""Real third-party MAVLink peers against ``sitl run`` (issue #4). Marked ``peer``: run with
+"""Real third-party MAVLink peers against ``sitl run``. Marked ``peer``: run with
 ``pytest -m peer`` after ``pip install mavproxy``; skipped when MAVProxy is not installed."""
 
 from __future__ import annotations
@@ -87,7 +87,7 @@ def test_mavproxy_downloads_all_parameters_and_changes_mode(tmp_path: Path) -> N
 
 @pytest.mark.skipif(not Path(MAVPROXY).exists(), reason="MAVProxy not installed (pip install mavproxy)")
 def test_mavproxy_against_the_ardupilot_personality_downloads_parameters_changes_mode_and_arms(tmp_path: Path) -> None:
-    """Issue #13 item 4: MAVProxy takes the personality for an ArduCopter (its mode names, its
+    """MAVProxy takes the personality for an ArduCopter (its mode names, its
     parameters), downloads every parameter, switches to GUIDED_NOGPS by name and arms."""
     from companion.vehicle import FIRMWARE_PARAMS
     from sitl.autopilot.ardupilot_params import ardupilot_store

@@ -1,4 +1,4 @@
-"""Plant physics (issue #2): each test names a behaviour and fails if it breaks."""
+"""Plant physics: each test names a behaviour and fails if it breaks."""
 
 from __future__ import annotations
 
@@ -330,7 +330,7 @@ def test_held_base_reaction_is_minus_link_momentum_rate(vehicle: VehicleModel) -
 
 
 def test_spec_arm_wrench_peaks(vehicle: VehicleModel) -> None:
-    # CONTROL_SPEC 1.2 / 4.8 cross-check at a level base: 2.36 N (body x), 3.03 N (body z).
+    # docs/design/control.md 1.2 / 4.8 cross-check at a level base: 2.36 N (body x), 3.03 N (body z).
     # The spec's 0.217 N*m pitch peak counts the links' spin as +q_ddot about y, which opposes
     # their orbital momentum for this geometry; with the physical sign the peak is 0.265 N*m.
     ap = ArmParams(vehicle.arm)

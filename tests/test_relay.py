@@ -1,5 +1,5 @@
-"""``sitl relay`` (issue #11 item 5) and the command client through it: with the first transmission
-of every command lost, the companion still flies the mission and hands back (issue #11's table:
+"""``sitl relay`` and the command client through it: with the first transmission
+of every command lost, the companion still flies the mission and hands back (the table:
 before the command client it stopped before take-off)."""
 
 from __future__ import annotations
@@ -107,7 +107,7 @@ def test_sample_streams_drop_reordered_and_duplicated_samples_and_bound_dt() -> 
 
 
 def test_reordering_and_duplicating_link_neither_spoils_tracking_nor_raises_an_alarm() -> None:
-    """Issue #11's table: delay uniform 0-20 ms (reordering) gave 75/115/129 mm and a false alarm on
+    """The table: delay uniform 0-20 ms (reordering) gave 75/115/129 mm and a false alarm on
     rotor 1. Now reordered and duplicated samples are dropped by time and counted, and dt comes from
     the sample times. Measured (wall-clock SITL, 5 % duplicates): 12.8/7.8/12.4 mm, no alarm, about 40 %
     of the samples arrive out of order, sample age p50 3.5 ms, p99 17.8 ms."""
@@ -125,18 +125,18 @@ def test_reordering_and_duplicating_link_neither_spoils_tracking_nor_raises_an_a
     assert s["odometry_delay"]["jitter_ms"] > 5.0 and counts["to_forward"]["duplicated"] > 0
 
 
-def test_linktable_rows_hold_the_issue_targets_and_the_verdict_needs_exit_done_no_alarm_and_ratio() -> None:
-    from sitl.harness.linktable import ROWS, _verdict
+def test_linktable_rows_hold_their_targets_and_the_verdict_needs_exit_done_no_alarm_and_ratio() -> None:
+    from sitl.harness.linktable import ROWS, row_verdict
 
     targets = {r.name: r.max_ratio for r in ROWS}
     assert targets["10 % loss both ways"] == 1.3 and targets["30 % loss both ways"] == 2.0
     assert targets["delay uniform 0-20 ms (reordering)"] == 3.0 and targets["10 % duplicates"] == 1.3
     row = next(r for r in ROWS if r.name == "30 % loss both ways")
     good = {"exit_code": 0, "phase": "done", "alarms": [], "rmse_m": [0.02, 0.01, 0.01]}
-    assert _verdict(row, good, [0.011, 0.005, 0.01]) == (pytest.approx(2.0), True)
-    assert not _verdict(row, good, [0.009, 0.005, 0.01])[1]  # x at 2.2x
-    assert not _verdict(row, {**good, "alarms": [{"rotor": 1}]}, [0.011, 0.005, 0.01])[1]
-    assert not _verdict(row, {**good, "exit_code": 3}, [0.011, 0.005, 0.01])[1]
+    assert row_verdict(row, good, [0.011, 0.005, 0.01]) == (pytest.approx(2.0), True)
+    assert not row_verdict(row, good, [0.009, 0.005, 0.01])[1]  # x at 2.2x
+    assert not row_verdict(row, {**good, "alarms": [{"rotor": 1}]}, [0.011, 0.005, 0.01])[1]
+    assert not row_verdict(row, {**good, "exit_code": 3}, [0.011, 0.005, 0.01])[1]
     restart = next(r for r in ROWS if r.restart and r.max_ratio is not None)
-    assert not _verdict(restart, good, [0.02, 0.01, 0.01])[1]  # not taken over: a new take-off
-    assert _verdict(restart, {**good, "took_over": True}, [0.02, 0.01, 0.01])[1]
+    assert not row_verdict(restart, good, [0.02, 0.01, 0.01])[1]  # not taken over: a new take-off
+    assert row_verdict(restart, {**good, "took_over": True}, [0.02, 0.01, 0.01])[1]

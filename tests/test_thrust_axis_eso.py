@@ -1,4 +1,4 @@
-"""CONTROL_SPEC 2.6.1's thrust-axis ESO (``[position.eso] form = "thrust_axis"``) and the gain files'
+"""docs/design/control.md 2.6.1's thrust-axis ESO (``[position.eso] form = "thrust_axis"``) and the gain files'
 ``[rates]`` attitude stage."""
 
 from __future__ import annotations
@@ -56,7 +56,8 @@ def test_the_gain_files_rates_table_sets_the_attitude_stage(vehicle: VehicleMode
 
 
 @pytest.mark.parametrize(("edit", "key"), [
-    (('c1_fraction = 0.280428  # roll/pitch c1 = 0.28 w_L: 8.0 1/s on the default vehicle (spec 2.6: <= 0.4)\n'
+    (('c1_fraction = 0.280428  # roll/pitch c1 = 0.28 w_L: 8.0 1/s on the default vehicle '
+      '(docs/design/control.md 2.6: <= 0.4)\n'
       'c1_yaw = 2.8            # 1/s', 'c1 = [80.0, 8.0, 2.8]'), "rates.c1[0]"),
     (('c1_fraction = 0.280428', 'c1_fraction = 0.5'), "rates.c1_fraction"),
     (('form = "thrust_axis"', 'form = "body"'), "position.eso.form"),

@@ -1,4 +1,4 @@
-"""Vehicle file loading and validation (issue #2)."""
+"""Vehicle file loading and validation."""
 
 from __future__ import annotations
 

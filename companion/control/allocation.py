@@ -1,14 +1,14 @@
 """Quad-X allocation of (U1, tau_x, tau_y, tau_z) to rotor thrusts, with priority desaturation.
 
 Rotor thrusts T = B^-1 U from the vehicle's geometry (B: thrust, r x thrust and the yaw reaction
-per rotor, FLU). Saturation to [0, T_max] keeps priorities (CONTROL_SPEC 1.11 / 5.2 item 8):
+per rotor, FLU). Saturation to [0, T_max] keeps priorities (docs/design/control.md 1.11 / 5.2 item 8):
 collective thrust first, then roll/pitch, then yaw: each lower-priority part is scaled down by the
 largest factor in [0, 1] that keeps every rotor inside its limits given the parts above it.
 Pure function of floats; the realized U = B T is returned too, for the ESOs ("applied" input).
 
 ``desaturation = "attitude_first"`` (the vehicle file's ``[rotors] desaturation``) desaturates as
 PX4's mixer does instead (``src/modules/control_allocator/ControlAllocation/
-ControlAllocationSequentialDesaturation.cpp``, airmode 0, PX4_CORE 4.4, the
+ControlAllocationSequentialDesaturation.cpp``, airmode 0, docs/design/px4_core.md 4.4, the
 laws below that the SITL's PX4-like core calls too): roll/pitch kept by cutting the collective (it is
 only ever reduced), then roll and pitch reduced if still saturated; then ``mixYaw``: yaw added,
 desaturated along yaw against a top raised by 15 % of the range, and the collective cut (reduce
@@ -29,7 +29,7 @@ the larger share. Yaw is left to the mixer (it already comes last there).
 ``output_saturation = "roll_pitch_first_yaw_last"`` adds ``limit_yaw_last``: the yaw torque clipped
 to what the rotors have left around that collective and roll/pitch, so that PX4's ``mixYaw`` never
 has to cut the collective for it. Without it, on the heavy-arm ``vehicles`` campaign a PX4-order
-mixer takes the lift the yaw demand asks for (README, issue #10).
+mixer takes the lift the yaw demand asks for (README).
 """
 
 from __future__ import annotations
@@ -190,7 +190,7 @@ def _inv4(M: list[list[float]]) -> list[list[float]]:
 
 
 def px4_normalized_mix(vehicle: VehicleModel) -> list[list[float]]:
-    """PX4's normalized mixing matrix for this rotor geometry (PX4_CORE.md 4.2-4.3, from
+    """PX4's normalized mixing matrix for this rotor geometry (docs/design/px4_core.md 4.2-4.3, from
     ``ControlAllocationPseudoInverse.cpp``): mix = pinv(B) with B the FLU effectiveness per unit
     thrust, roll/pitch columns scaled by max(roll_scale, pitch_scale) with
     scale = sqrt(|column|^2 / (n / 2)), the yaw column by its largest entry, the thrust column by

@@ -1,9 +1,9 @@
-"""Shared pieces of the controllers (CONTROL_SPEC sections 2.1, 2.2, 2.4, 5.2).
+"""Shared pieces of the controllers (docs/design/control.md sections 2.1, 2.2, 2.4, 5.2).
 
-* ``sig``  : sig^a(x) = |x|^a sign(x), sign(0) = 0 (spec 2.1; never a negative exponent, 5.2.1)
+* ``sig``  : sig^a(x) = |x|^a sign(x), sign(0) = 0 (docs/design/control.md 2.1; never a negative exponent, 5.2.1)
 * ``fal``  : Han's fal(e, zeta, v), continuous at |e| = v (Eq. 31)
 * ``extract_thrust_attitude``: U1 = u_p . R b3 and (phi_d, theta_d) from u_p (Eqs. 41-45)
-* ``advance_command_filter``: second-order filter giving x1d, x1d_dot, x1d_ddot (spec 2.4)
+* ``advance_command_filter``: second-order filter giving x1d, x1d_dot, x1d_ddot (docs/design/control.md 2.4)
 * ``Measurement``: what a controller reads (position, velocity, Euler angles and rates, R b3)
 
 Hot-path helpers take and return plain floats.
@@ -56,7 +56,7 @@ def wrap_pi(a: float) -> float:
 
 class Measurement(NamedTuple):
     """Controller input: world (z up) position/velocity, ZYX Euler angles, Euler-angle rates
-    x2 = W(eta) omega_b (spec 1.5), body rates, and the body z axis R b3 in the world."""
+    x2 = W(eta) omega_b (docs/design/control.md 1.5), body rates, and the body z axis R b3 in the world."""
 
     t_s: float
     position_m: tuple[float, float, float]
@@ -100,7 +100,7 @@ def extract_thrust_attitude(
     """(U1, phi_d, theta_d) from the desired force u_p (Eqs. 41-45).
 
     U1 = u_p . R b3 (projection on the current body z axis), phi_d = asin((u_px s - u_py c)/|u_p|),
-    theta_d = atan2(u_px c + u_py s, u_pz), with u_pz >= upz_min (spec 5.2 item 6) and |phi_d|,
+    theta_d = atan2(u_px c + u_py s, u_pz), with u_pz >= upz_min (docs/design/control.md 5.2 item 6) and |phi_d|,
     |theta_d| <= tilt_max_rad.
     """
     if upz < upz_min:
@@ -126,7 +126,7 @@ def extract_thrust_attitude(
 def advance_command_filter(xi: list[float], xi_dot: list[float], raw0: float, raw1: float, wf: float,
                            zeta: float, dt: float) -> None:
     """Advance the two-channel command filter xi_ddot = wf^2 (raw - xi) - 2 zeta wf xi_dot
-    (spec 2.4) by dt [s], in place. Forward Euler, in sub-steps of at most 0.5/wf when wf*dt > 1:
+    (docs/design/control.md 2.4) by dt [s], in place. Forward Euler, in sub-steps of at most 0.5/wf when wf*dt > 1:
     one step at 1 kHz and at 250 Hz with wf = 200 rad/s, several at a slow telemetry rate (at
     100 Hz a single step sits on the stability limit wf*dt = 2 and the filter rings: the rates
     cascade did not fly the helix at --rate 100 before this)."""

@@ -1,20 +1,20 @@
-"""Gains from the vehicle file (issue #10 item 2): the airframe-dependent gains of a gain file that
+"""Gains from the vehicle file: the airframe-dependent gains of a gain file that
 states only what does not depend on the airframe (gains.py's module docstring), derived for one
 vehicle at load time, and the stability rules checked on the derived values. Pure.
 
-* PID loop (CONTROL_SPEC 3.1's structure): u = M (kp' e + kd' e_dot + ki' int e) with M the total
+* PID loop (docs/design/control.md 3.1's structure): u = M (kp' e + kd' e_dot + ki' int e) with M the total
   mass (position) or the composite inertia with the arm hanging (attitude, per axis):
   kp = M w^2, kd = 2 zeta w M, ki = M ki_per_s3. Rule: the loop with its integrator,
   s^3 + 2 zeta w s^2 + w^2 s + ki_per_s3, is Hurwitz (Routh: 2 zeta w^3 > ki_per_s3).
 * Adaptation bounds: bias_max = fraction * m g (position, N) or fraction * the smaller of the
   roll and pitch torques at full rotor thrust through PX4's mix (attitude, N*m).
 * The rates stage's roll/pitch c1 = c1_fraction * w_L, with w_L the crossover of the autopilot's
-  rate loop on this airframe (CONTROL_SPEC 2.6): w_L = b K P / sqrt(1 + (tau_m w_L)^2), b the angular
+  rate loop on this airframe (docs/design/control.md 2.6): w_L = b K P / sqrt(1 + (tau_m w_L)^2), b the angular
   acceleration per unit normalized torque (torque scale / composite inertia), K and P the
   autopilot's MC_*RATE_K and MC_*RATE_P, tau_m the motor time constant. Rule (2.6): c1 <= 0.4 w_L,
   an error for a derived c1 (the loader caps c1_fraction at 0.4) and a warning for an absolute one.
 * Warnings, not errors (the paper's absolute gains must keep loading): an attitude PID faster than
-  the motors (w tau_m > 1: CONTROL_SPEC 5.2 item 8, it diverges on real rotors).
+  the motors (w tau_m > 1: docs/design/control.md 5.2 item 8, it diverges on real rotors).
 """
 
 from __future__ import annotations
@@ -28,9 +28,10 @@ from pathlib import Path
 from companion.config import ConfigError
 from companion.control.allocation import normalized_torque_scale_nm
 from companion.control.gains import V3, FtcGains, Gains, LoopShape, PidGains, RatesStage
+from companion.param_files import read_param_file
 from companion.vehicle import FIRMWARE_PARAMS, VehicleModel
 
-RATE_RULE = 0.4  # c1 <= 0.4 w_L (CONTROL_SPEC 2.6)
+RATE_RULE = 0.4  # c1 <= 0.4 w_L (docs/design/control.md 2.6)
 SHIPPED_PX4_PARAMS = FIRMWARE_PARAMS / "px4" / "companion_offboard.params"
 
 
@@ -45,8 +46,6 @@ class RateLoop:
 
 def rate_loop_from_params(path: str | Path = SHIPPED_PX4_PARAMS) -> RateLoop:
     """The rate-loop gains a PX4 parameter file sets (PX4's defaults for the ones it leaves)."""
-    from companion.params import read_param_file
-
     vals = {e.name: e.value for e in read_param_file(path)}
     default = {"MC_ROLLRATE_P": 0.15, "MC_PITCHRATE_P": 0.15, "MC_YAWRATE_P": 0.2}  # mc_rate_control_params
     names = ("MC_ROLLRATE", "MC_PITCHRATE", "MC_YAWRATE")
@@ -124,32 +123,6 @@ def for_vehicle(g: Gains, vehicle: VehicleModel, loop: RateLoop | None = None) -
         aa = dataclasses.replace(aa, bias_max=aa.bias_max_fraction * min(abs(sc[0]), abs(sc[1])))
     return dataclasses.replace(g, position_adaptation=pa, attitude_adaptation=aa, rates=rates,
                                derived_for=vehicle.name)
-
-
-def warnings_for(g: Gains, vehicle: VehicleModel, loop: RateLoop | None = None, path: str = "rates") -> list[str]:
-    """What the derived (or absolute) gains do that the rules advise against, in words, for the
-    output path flown: "rates" (the rates stage's c1, the shipped default when the file has no
-    [rates]) or "torque" (the attitude PID against the motors)."""
-    from companion.control.rates import rates_stage_for
-
-    d = for_vehicle(g, vehicle, loop)
-    out = []
-    if path == "rates":
-        w_l = rate_loop_crossover_rad_s(vehicle, loop or shipped_rate_loop())
-        c1 = rates_stage_for(d).c1
-        for i, axis in ((0, "roll"), (1, "pitch")):
-            if c1[i] > RATE_RULE * w_l[i] + 1e-9:
-                out.append(f"{g.source}: rates.c1 {axis} = {c1[i]:.3g} 1/s is above 0.4 w_L = "
-                           f"{RATE_RULE * w_l[i]:.3g} (w_L = {w_l[i]:.3g} rad/s on {vehicle.name}; CONTROL_SPEC 2.6)")
-    elif isinstance(d, PidGains):
-        J = vehicle.composite_inertia_diag_kg_m2()
-        tau = vehicle.rotors.motor_time_constant_s
-        for i, axis in enumerate(("roll", "pitch", "yaw")):
-            w = math.sqrt(d.kp_attitude[i] / J[i])
-            if w * tau > 1.0:
-                out.append(f"{g.source}: attitude {axis} w_n = {w:.3g} rad/s is faster than the motors "
-                           f"(w tau_m = {w * tau:.2g} > 1: diverges on real rotors, CONTROL_SPEC 5.2 item 8)")
-    return out
 
 
 def derived_rows(g: Gains, vehicle: VehicleModel, loop: RateLoop | None = None) -> list[tuple[str, str, str]]:

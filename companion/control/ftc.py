@@ -1,18 +1,18 @@
-"""The proposed fault-tolerant controller and the NTSM baseline (CONTROL_SPEC sections 2, 3.2).
+"""The proposed fault-tolerant controller and the NTSM baseline (docs/design/control.md sections 2, 3.2).
 
-Back-stepping cascade, per control tick (spec 2.5, forward Euler at the tick dt):
+Back-stepping cascade, per control tick (docs/design/control.md 2.5, forward Euler at the tick dt):
 
 1. position ESO (Eq. 37) with the previous tick's *applied* thrust and the current R b3;
 2. position NTSM: e3 = p - p_d, e4 = v - v_d, s_p = e3 + gamma^-1 sig^mu(e4) (Eq. 36),
    v_p = p_d_ddot + g b3 - gamma mu^-1 sig^(2-mu)(e4) - b1 s_p - b2 sig^lambda(s_p) - z3p,
    u_p = (m v_p - b1_hat R b3) / rho1_hat (Variant B, Eq. 40) or the 3-vector Variant A,
    then the adaptive step (Eqs. 38-39) with projection;
-3. U1 = u_p . R b3, (phi_d, theta_d) from u_p (Eqs. 41-45), then the command filter (spec 2.4);
+3. U1 = u_p . R b3, (phi_d, theta_d) from u_p (Eqs. 41-45), then the command filter (docs/design/control.md 2.4);
 4. attitude ESO (Eqs. 30-31) with the previous applied torques; attitude NTSM (Eqs. 20, 32)
    u_a = (J v_a - u_ba_hat) / rho_a_hat; adaptive step (Eqs. 28-29) with projection.
 
 With ``adaptive`` and ``eso`` off (``paper/ntsm.toml``) this is the NTSM baseline: rho_hat = 1,
-u_b_hat = 0, z3 = 0. Errors are e = actual - desired (spec 5.2 item 10).
+u_b_hat = 0, z3 = 0. Errors are e = actual - desired (docs/design/control.md 5.2 item 10).
 
 Step 5, ours (``[limits] output_saturation = "roll_pitch_first"``, torque path): (U1, tau_x, tau_y)
 kept inside the rotors' limits before the mixer, roll/pitch as one vector; ``"roll_pitch_first_yaw_last"``
@@ -21,7 +21,7 @@ clips tau_z into what is left too, so that PX4's mixer never cuts lift for yaw (
 Our additions (all off in the paper gain sets): ``[position.authority_schedule]`` (the position
 stage softened while the arm's moment takes the roll/pitch authority; ftc_laws.authority_scale),
 leakage -k_l (rho_hat - 1) and -k_l u_b_hat, a dead zone that freezes adaptation while |s_i| is
-small (spec 5.3), and ``[attitude] inertia =
+small (docs/design/control.md 5.3), and ``[attitude] inertia =
 "composite"``: J is the body's with the arm hanging instead of the body's alone (Eq. 4), for arms
 that carry much of the vehicle's inertia.
 
@@ -102,7 +102,7 @@ class BacksteppingNtsmController:
         self.rho_p = [1.0, 1.0, 1.0]  # Variant A: per world axis
         self.b_p = [0.0, 0.0, 0.0]
         self.eso_position = [[0.0, 0.0, 0.0] for _ in range(3)]  # [axis] -> [z1, z2, z3]
-        self.ta_z1 = [0.0, 0.0, 0.0]  # thrust-axis ESO (spec 2.6.1): position, velocity estimates
+        self.ta_z1 = [0.0, 0.0, 0.0]  # thrust-axis ESO (docs/design/control.md 2.6.1): position, velocity estimates
         self.ta_z2 = [0.0, 0.0, 0.0]
         self._dT = [0.0]  # thrust error along b3 [N], negative after a loss (dT_hat)
         self.eso_attitude = [[0.0, 0.0, 0.0] for _ in range(3)]
@@ -116,7 +116,7 @@ class BacksteppingNtsmController:
         self._env = [0.0]  # the authority schedule's load envelope (a share of the authority, 0..)
 
     def note_applied(self, u: tuple[float, float, float, float] | list[float]) -> None:
-        """The input actually applied after saturation/allocation (fed to the ESOs, spec 5.2.3)."""
+        """The input actually applied after saturation/allocation (fed to the ESOs, docs/design/control.md 5.2.3)."""
         self.applied = [u[0], u[1], u[2], u[3]]
 
     actuator_time_constant_s = 0.0
@@ -144,7 +144,7 @@ class BacksteppingNtsmController:
         self, meas: Measurement, ref: Reference, dt: float, rate_load: float = -1.0
     ) -> tuple[float, float, float, tuple[float, float, float], tuple[float, float, float],
                tuple[float, float, float]]:
-        """Steps 1-3 of spec 2.5: position ESO, NTSM and adaptation -> U1 [N] and the filtered
+        """Steps 1-3 of docs/design/control.md 2.5: position ESO, NTSM and adaptation -> U1 [N] and the filtered
         desired attitude (x1d, x1d_dot, x1d_ddot). Also the position stage of the rates cascade,
         which gives ``rate_load`` (the authority schedule's load; < 0: the attitude ESO's).
         The laws: ftc_laws.ftc_position_stage."""
@@ -159,7 +159,7 @@ class BacksteppingNtsmController:
     def attitude_stage(self, meas: Measurement, x1d: tuple[float, float, float],
                        x1d_dot: tuple[float, float, float], x1d_ddot: tuple[float, float, float],
                        dt: float) -> list[float]:
-        """Step 4 of spec 2.5: attitude ESO, NTSM (Eq. 32) and adaptation -> body torques [N*m].
+        """Step 4 of docs/design/control.md 2.5: attitude ESO, NTSM (Eq. 32) and adaptation -> body torques [N*m].
         The laws: ftc_laws.ftc_attitude_stage."""
         ua = ftc_attitude_stage(self._C, self._eso_a, self._ntsm_a, self._ad_a, self.J, self._f1c, meas.euler_rad,
                                 meas.euler_rates_rad_s, x1d, x1d_dot, x1d_ddot, dt, self.rho_hat, self.b_hat,
@@ -168,7 +168,7 @@ class BacksteppingNtsmController:
 
     def _thrust_axis_eso(self, pos: tuple[float, float, float], bz: tuple[float, float, float],
                          thrust_n: float, dt: float) -> None:
-        """One step of the thrust-axis ESO (CONTROL_SPEC 2.6.1; the law: ftc_laws.thrust_axis_eso)."""
+        """One step of the thrust-axis ESO (docs/design/control.md 2.6.1; the law: ftc_laws.thrust_axis_eso)."""
         thrust_axis_eso(self._eso_p, self.m, self.g, pos, bz, thrust_n, dt, self.ta_z1, self.ta_z2, self._dT)
 
     @property

@@ -1,5 +1,5 @@
-"""The FTC's and NTSM's laws (CONTROL_SPEC sections 2, 2.6.1, 3.2) as plain functions of floats,
-tuples and indexable state (issue #12): ``BacksteppingNtsmController`` (ftc.py) calls them with its
+"""The FTC's and NTSM's laws (docs/design/control.md sections 2, 2.6.1, 3.2) as plain functions of floats,
+tuples and indexable state: ``BacksteppingNtsmController`` (ftc.py) calls them with its
 lists, a compiled engine hands the same functions to numba (``companion.jit``) with arrays.
 
 The constants come in tuples built once by the controller:
@@ -32,7 +32,7 @@ def ftc_position_stage(C: Any, EP: Any, NP: Any, AP: Any, SCH: Any, pos: Any, ve
                        dt: float, rho: Any, bh: Any, rho_p: Any, b_p: Any, zp: Any, za: Any, z1: Any, z2: Any, dT: Any,
                        sp: Any, applied: Any, produced: Any, xi: Any, xid: Any, started: Any, env: Any,
                        rate_load: float) -> tuple[float, float, float, V3, V3, V3]:
-    """Steps 1-3 of spec 2.5: position ESO, NTSM and adaptation -> U1 [N], (phi_d, theta_d) and the
+    """Steps 1-3 of docs/design/control.md 2.5: position ESO, NTSM and adaptation -> U1 [N], (phi_d, theta_d) and the
     filtered desired attitude (x1d, x1d_dot, x1d_ddot). ``SCH``/``env``/``rate_load``: the authority
     schedule's constants, envelope state and (rates path; < 0 on the torque path) load
     (``authority_scale``)."""
@@ -153,7 +153,7 @@ def ntsm_surface(N: Any, e: float, ed: float) -> tuple[float, float, float, floa
 @law
 def thrust_axis_eso(EP: Any, m: float, g: float, pos: Any, bz: Any, thrust_n: float, dt: float, z1: Any, z2: Any,
                     dT: Any) -> None:
-    """CONTROL_SPEC 2.6.1: z1' = z2 - k1 e, z2' = (U1a + dT) b3 / m - g e_z - k2 fal(e),
+    """docs/design/control.md 2.6.1: z1' = z2 - k1 e, z2' = (U1a + dT) b3 / m - g e_z - k2 fal(e),
     dT' = -m k3 fal(e . b3), with e = z1 - p; one scalar extended state, no world-frame one."""
     k1, k2, k3, z1e, z2e, v, v1, v2 = EP
     K1, K2, K3 = k1[0], k2[0], k3[0]
@@ -174,7 +174,7 @@ def thrust_axis_eso(EP: Any, m: float, g: float, pos: Any, bz: Any, thrust_n: fl
 def ftc_attitude_stage(C: Any, EA: Any, NA: Any, AA: Any, J: Any, F1: Any, eta: Any, x2: Any, x1d: Any, x1d_dot: Any,
                        x1d_ddot: Any, dt: float, rho: Any, bh: Any, za: Any, sa: Any, applied: Any, produced: Any
                        ) -> V3:
-    """Step 4 of spec 2.5: attitude ESO, NTSM (Eq. 32) and adaptation -> body torques [N*m]."""
+    """Step 4 of docs/design/control.md 2.5: attitude ESO, NTSM (Eq. 32) and adaptation -> body torques [N*m]."""
     tau_act, use_eso, adaptive = C[7], C[9], C[10]
     app = produced if tau_act > 0.0 else applied
     f10 = F1[0] * x2[1] * x2[2]

@@ -1,13 +1,13 @@
 """Controller gain sets: ``firmware_params/controllers/*.toml``.
 
-Loaded into frozen dataclasses and validated against CONTROL_SPEC 5.1: 1 < mu < 2,
+Loaded into frozen dataclasses and validated against docs/design/control.md 5.1: 1 < mu < 2,
 0 < lambda < 1, positive gains, 0 < zeta1, zeta2 < 1, v > 0, rho_min in (0, 1), and an ESO whose
 linear-zone error polynomial s^3 + k1 s^2 + (k2 / v^(1-z1)) s + k3 / v^(1-z2) is Hurwitz. A
 violation raises :class:`~companion.config.ConfigError` naming the file, the key and the rule.
 
 A gain file states either absolute gains (the paper's files: kp [N/m], bias_max [N], c1 [1/s]) or
 what does not depend on the airframe, from which ``companion/control/derive.py`` computes the
-absolute ones for a vehicle (issue #10 item 2): a PID loop as ``omega_n_rad_s``, ``zeta`` and
+absolute ones for a vehicle: a PID loop as ``omega_n_rad_s``, ``zeta`` and
 ``ki_per_s3`` (kp = m w^2, kd = 2 zeta w m, ki = m ki_per_s3; J per axis for attitude), an
 adaptation bound as ``bias_max_fraction`` (of the hover weight m g, or of the roll/pitch torque at
 full thrust), the rates stage's roll/pitch c1 as ``c1_fraction`` of the autopilot's rate-loop
@@ -25,6 +25,23 @@ from companion.vehicle import FIRMWARE_PARAMS
 CONTROLLERS_DIR = FIRMWARE_PARAMS / "controllers"
 # the paper's gain sets (pid, ntsm, ftc): what `sitl experiment paper` flies by default
 PAPER_GAINS_DIR = CONTROLLERS_DIR / "paper"
+# What `companion run --controller ftc|pid` flies on each output path when no --gains is given: the one
+# place the defaults live (firmware_params/controllers/README.md says why each). rates: the tuned
+# thrust-axis FTC; torque: the tuned composite-inertia FTC with the thrust-axis ESO; pid: the paper's.
+DEFAULT_GAINS: dict[str, dict[str, Path]] = {
+    "rates": {"ftc": CONTROLLERS_DIR / "rates" / "ftc_tuned.toml", "pid": PAPER_GAINS_DIR / "pid.toml"},
+    "torque": {"ftc": CONTROLLERS_DIR / "torque" / "ftc_tuned.toml", "pid": PAPER_GAINS_DIR / "pid.toml"},
+}
+
+
+def default_gains_file(output: str, controller: str) -> Path:
+    """The gain file ``companion run`` flies for ``controller`` ("ftc" or "pid") on ``output``
+    ("rates" or "torque") when none is given."""
+    try:
+        return DEFAULT_GAINS[output][controller]
+    except KeyError:
+        raise ValueError(f"no default gain file for controller {controller!r} on the {output!r} path "
+                         f"(paths: {', '.join(DEFAULT_GAINS)}; controllers: ftc, pid)") from None
 
 V3 = tuple[float, float, float]
 
@@ -74,7 +91,7 @@ class AdaptationGains:
     bias_max: float  # N for the thrust channel, N*m for torques
     leakage: float = 0.0  # -k_l (rho_hat - 1) and -k_l b_hat [1/s]
     dead_zone: float = 0.0  # adaptation frozen while |s_i| < dead_zone
-    variant: str = "B"  # position only: "A" (3-vector rho_p) or "B" (scalar rho1, spec 1.10)
+    variant: str = "B"  # position only: "A" (3-vector rho_p) or "B" (scalar rho1, docs/design/control.md 1.10)
     bias_max_fraction: float | None = None  # bias_max from the vehicle (derive.py); bias_max 0 until then
 
 
@@ -86,7 +103,7 @@ class EsoGains:
     zeta1: float
     zeta2: float
     v: float
-    # position only: "world" (Eqs. 33-40: one ESO per world axis) or "thrust_axis" (CONTROL_SPEC
+    # position only: "world" (Eqs. 33-40: one ESO per world axis) or "thrust_axis" (docs/design/control.md
     # 2.6.1: one scalar thrust error along the measured body z axis; kappa*[0] are its gains)
     form: str = "world"
 
@@ -106,7 +123,7 @@ class AuthoritySchedule:
 
 @dataclass(frozen=True)
 class FtcGains:
-    """The proposed FTC; with ``adaptive`` and ``eso`` off it is the NTSM baseline (spec 3.2)."""
+    """The proposed FTC; with ``adaptive`` and ``eso`` off it is the NTSM baseline (docs/design/control.md 3.2)."""
 
     name: str
     source: str
@@ -129,7 +146,7 @@ class FtcGains:
     extraction_yaw: str = "reference"
     derived_for: str | None = None  # the vehicle the airframe-dependent gains were derived for
     # the inertia the attitude law divides by and multiplies with: "body" (Eq. 4's J, the UAV alone:
-    # the paper's) or "composite" (the body with the arm hanging, J_c of CONTROL_SPEC 2.7)
+    # the paper's) or "composite" (the body with the arm hanging, J_c of docs/design/control.md 2.7)
     attitude_inertia: str = "body"
     # the torque path's command before the mixer: "mixer" (sent as computed, the mixer desaturates)
     # or "roll_pitch_first" (kept inside the rotors' limits by the controller: allocation.py)
@@ -260,7 +277,7 @@ def _rates(root: Table) -> RatesStage | None:
     if rt.has("c1_fraction"):
         if rt.has("c1"):
             raise rt.error("c1_fraction", "either c1 [1/s] or c1_fraction (of the rate loop's crossover), not both")
-        # the rule of CONTROL_SPEC 2.6: c1 <= 0.4 w_L on roll/pitch
+        # the rule of docs/design/control.md 2.6: c1 <= 0.4 w_L on roll/pitch
         f = rt.number("c1_fraction", lo=0.0, hi=0.4, lo_open=True)
         return RatesStage((0.0, 0.0, rt.number("c1_yaw", 2.8, positive=True, hi=40.0)), k1, f, yy)
     rt.unknown_keys(["c1", "k1", "yaw_yield_from"])

@@ -1,15 +1,15 @@
-"""PID baseline (CONTROL_SPEC 3.1): the paper's gains as force/torque per unit error.
+"""PID baseline (docs/design/control.md 3.1): the paper's gains as force/torque per unit error.
 
 Position: u_p = m (p_d_ddot + g b3) + Kp e_p + Kd (v_d - v) + Ki int(e_p) [N], e_p = p_d - p;
-then U1 and (phi_d, theta_d) by Eqs. 41-45 and the command filter of spec 2.4.
+then U1 and (phi_d, theta_d) by Eqs. 41-45 and the command filter of docs/design/control.md 2.4.
 Attitude: u_a = Kp e_eta + Kd (x1d_dot - x2) + Ki int(e_eta) [N*m], e_eta = x1d - x1.
-(Classical error sign: desired - actual; spec 5.2 item 10.)
+(Classical error sign: desired - actual; docs/design/control.md 5.2 item 10.)
 
 ``[limits] output_saturation = "roll_pitch_first"`` keeps the torque path's command inside the
 rotors' limits before the mixer, as the FTC's can, and ``"roll_pitch_first_yaw_last"`` the yaw too
 (allocation.py).
 
-Anti-windup, as PX4 does where its loops saturate (issue #11):
+Anti-windup, as PX4 does where its loops saturate:
 - position: an axis's integrator stops while the force it helps demand is clipped and the error
   pushes further into the clip: vertically at the thrust floor (0.1 m g) or at the rotors' total
   thrust, as PX4's PositionControl::_velocityControl freezes the vertical integrator at its thrust

@@ -1,7 +1,7 @@
 """Rates-mode output: the FTC (or PID) cascade on top of an autopilot's rate loop
-(CONTROL_SPEC 2.6; what PX4 >= 1.14 accepts from a companion: SET_ATTITUDE_TARGET type_mask 128).
+(docs/design/control.md 2.6; what PX4 >= 1.14 accepts from a companion: SET_ATTITUDE_TARGET type_mask 128).
 
-Design (ours, after spec 2.6):
+Design (ours, after docs/design/control.md 2.6):
 
 * **Position stage**: the controller's own (the FTC's back-stepping NTSM with rho_hat1 / b_hat1 and
   the position ESO, or the PID's), unchanged: U1 [N] and the filtered desired attitude. U1 becomes
@@ -9,10 +9,10 @@ Design (ours, after spec 2.6):
   its output driver and adds no hover compensation, so T_norm = U1 / (n_rotors * T_max).
 * **Attitude stage, kinematic level**: with e1 = eta - eta_d (yaw wrapped),
   eta_dot_cmd = eta_d_dot - c1 e1 - k1 sig^lambda(e1), then omega_sp = W(eta)^-1 eta_dot_cmd,
-  clipped to MC_*RATE_MAX. c1 is bounded by the rate loop's bandwidth (spec 2.6: c1 <= 0.4 w_L on
+  clipped to MC_*RATE_MAX. c1 is bounded by the rate loop's bandwidth (docs/design/control.md 2.6: c1 <= 0.4 w_L on
   roll/pitch); the terminal term k1 sig^lambda gives finite-time convergence near zero error. No
   ESO on eta_dot = W(eta) omega_sp + d: its "disturbance" holds the rate loop's own lag, and
-  compensating it diverged in flight at every bandwidth tried (spec 2.6; issue #10 removed it).
+  compensating it diverged in flight at every bandwidth tried (docs/design/control.md 2.6; it was removed).
 * **PID in rates mode**: the same stage with k1 = 0 and no ESO (a proportional attitude loop, as
   PX4's own MC_*_P), so that the comparison isolates the fault-tolerant parts.
 * **Yaw last, near the collective's top** (ours, ``yaw_yield``): above ``yaw_yield_from`` of the full
@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 from companion.control.common import Measurement, wrap_pi
+from companion.control.derive import for_vehicle
 from companion.control.factory import Controller
 from companion.jit import law
 from companion.rotation import body_rates_from_euler
@@ -61,8 +62,6 @@ def rates_stage_for(gains: Any, vehicle: VehicleModel | None = None, loop: Any =
     if gains.needs_vehicle:
         if vehicle is None:
             raise ValueError(f"{gains.source}: its gains follow from the vehicle file; pass the vehicle")
-        from companion.control.derive import for_vehicle
-
         gains = for_vehicle(gains, vehicle, loop)
     base = PID_RATES if gains.kind == "pid" else FTC_RATES
     r = getattr(gains, "rates", None)
@@ -135,7 +134,7 @@ def yaw_yield(omega: Any, collective: float, w_meas_z: float, rate_max_z: float,
     wholly the measured rate at and above the top, unchanged below ``yield_from`` (1: never).
 
     Why: PX4's mixer lets yaw reach 15 % above the top and then cuts the collective to fit
-    (``mixYaw``, PX4_CORE 4.4), and PX4's yaw rate loop turns every yaw rate error into yaw torque.
+    (``mixYaw``, docs/design/px4_core.md 4.4), and PX4's yaw rate loop turns every yaw rate error into yaw torque.
     After a rotor fault the rotors' yaw moments no longer cancel, so holding the yaw rate takes
     collective just when a weak rotor and a heavy arm leave none: z falls behind. The torque path's
     output limit gives yaw what is left (``limit_yaw_last``); on the rates path the companion can

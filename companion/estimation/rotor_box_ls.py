@@ -1,5 +1,5 @@
 """Per-rotor effectiveness by box-constrained least squares on filtered residuals, with a CUSUM
-decision (CONTROL_SPEC 2.7, "Per-rotor fault estimation on the rates path"), from telemetry alone.
+decision (docs/design/control.md 2.7, "Per-rotor fault estimation on the rates path"), from telemetry alone.
 
 Same inputs and interface as ``rotor_fault.RotorFaultEstimator`` (motor commands, specific force and
 body rates in FLU at the telemetry rate; ``update`` returns the alarms it raised), so the companion and
@@ -81,7 +81,7 @@ def box_ls_constants(vehicle: VehicleModel, cfg: BoxLsConfig) -> tuple[Any, ...]
     J = tuple(vehicle.composite_inertia_diag_kg_m2())
     A = vehicle.allocation_rows()
     W = cfg.weights
-    Jg = (J[1] - J[2], J[2] - J[0], J[0] - J[1])  # gyroscopic terms with Jc too (spec 2.7)
+    Jg = (J[1] - J[2], J[2] - J[0], J[0] - J[1])  # gyroscopic terms with Jc too (docs/design/control.md 2.7)
     H = tuple(tuple(sum(W[r] * A[r][i] * A[r][j] for r in range(4)) for j in range(4)) for i in range(4))
     AtW = tuple(tuple(W[r] * A[r][i] for r in range(4)) for i in range(4))
     rs = vehicle.rotors

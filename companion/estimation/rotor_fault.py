@@ -1,4 +1,4 @@
-"""ESO-based per-rotor effectiveness estimator (issue #5), from telemetry alone.
+"""ESO-based per-rotor effectiveness estimator, from telemetry alone.
 
 Inputs per sample: the rotor commands (ACTUATOR_OUTPUT_STATUS, normalized signals), the specific
 force and the body rates (HIGHRES_IMU), all in FLU. Model (vehicle file): rotor thrust
@@ -40,7 +40,7 @@ class EstimatorConfig:
     warmup_s: float = 3.0  # no alarms while the ESO and the RLS settle
     prior_var: float = 0.05  # initial covariance of rho - 1: a healthy prior
     # the yaw-moment equation alone separates the CW pair from the CCW pair; weighted up (its
-    # signal, k_M * T, is small), it removed the false alarms seen with weight 1 (issue #5 note)
+    # signal, k_M * T, is small), it removed the false alarms seen with weight 1
     yaw_weight: float = 3.0
 
 
@@ -83,7 +83,7 @@ class RotorEstimatorBase(ABC):
     def flagged_effectiveness(self) -> list[float]:
         """Per rotor: the estimate once an alarm has named that rotor (floored at 0.5), else 1. Right
         after an onset the estimate is still settling, and the unflagged rotors' estimates scatter
-        0.85-1: using those biased the thrust compensation (measured, issue #5 note)."""
+        0.85-1: using those biased the thrust compensation (measured)."""
         flagged = {a[0] for a in self.alarms}
         return [max(0.5, r) if (i + 1) in flagged else 1.0 for i, r in enumerate(self.rho_hat)]
 
@@ -101,7 +101,7 @@ class RotorFaultEstimator(RotorEstimatorBase):
     def __post_init__(self) -> None:
         v = self.vehicle
         self._model(v)
-        # gyroscopic terms with the body's own inertia (CONTROL_SPEC 2.7 uses the composite one)
+        # gyroscopic terms with the body's own inertia (docs/design/control.md 2.7 uses the composite one)
         self.Jf = (v.inertia_kg_m2[1][1] - v.inertia_kg_m2[2][2], v.inertia_kg_m2[2][2] - v.inertia_kg_m2[0][0],
                    v.inertia_kg_m2[0][0] - v.inertia_kg_m2[1][1])
         self.reset()
@@ -229,23 +229,3 @@ class RotorFaultEstimator(RotorEstimatorBase):
             else:
                 self.below_since[i] = None
         return new
-
-
-ESTIMATORS = ("rls", "box_ls", "box_ls_track")
-
-
-def make_estimator(kind: str, vehicle: VehicleModel) -> RotorEstimatorBase:
-    """'rls': this module's ESO + recursive least squares with a level-and-hold alarm (issue #5);
-    'box_ls': CONTROL_SPEC 2.7's filtered box-constrained LS with a CUSUM decision (rotor_box_ls.py);
-    'box_ls_track': the same with the common-mode scale tracked on a healthy rotor, no window."""
-    if kind == "rls":
-        return RotorFaultEstimator(vehicle)
-    if kind == "box_ls":
-        from companion.estimation.rotor_box_ls import BoxLsRotorEstimator
-
-        return BoxLsRotorEstimator(vehicle)
-    if kind == "box_ls_track":
-        from companion.estimation.rotor_box_ls import BoxLsConfig, BoxLsRotorEstimator
-
-        return BoxLsRotorEstimator(vehicle, BoxLsConfig(common_mode="healthy_rotor", envelope_rate_rms_rad_s=2.5))
-    raise ValueError(f"estimator must be one of {', '.join(ESTIMATORS)}, got {kind!r}")

@@ -1,4 +1,4 @@
-"""The MAVLink command protocol, client side (issue #11 item 1): COMMAND_LONG resent until its
+"""The MAVLink command protocol, client side: COMMAND_LONG resent until its
 COMMAND_ACK, matched by command id. Pure: a ``send`` callable and the caller's clock, no socket.
 
 Follows MAVSDK's ``MavlinkCommandSender`` (``src/mavsdk/core/mavlink_command_sender.cpp``):

@@ -1,4 +1,4 @@
-"""ESC_STATUS (291) for pymavlink's dialects, which lack it (MAVLINK_REFERENCE.md, "the fork has 207
+"""ESC_STATUS (291) for pymavlink's dialects, which lack it (docs/design/mavlink.md, "the fork has 207
 messages ... ESC_STATUS is missing"). The one message is added to a dialect module's ``mavlink_map``
 so that its parser decodes it and its ``MAVLink`` object can pack it; framing, CRC and signing stay
 pymavlink's.

@@ -1,5 +1,5 @@
 """The one place that converts between MAVLink/PX4/JSBSim frames (NED world, FRD body) and the
-project's internal frames (world x north, y west, z up; body FLU; ARCHITECTURE.md section 3).
+project's internal frames (world x north, y west, z up; body FLU; docs/design/architecture.md section 3).
 
 Both conversions are the same proper rotation T = diag(1, -1, -1) (a half turn about x), so:
 vectors map as (x, y, z) -> (x, -y, -z) in either direction; a body-to-world rotation R maps as

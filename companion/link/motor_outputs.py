@@ -1,5 +1,5 @@
 """Motor outputs in the units PX4 reports them, mapped back to the 0..1 motor command the estimator
-models (issue #10, item 5). Pure: parameters and messages in, numbers or a reason out.
+models. Pure: parameters and messages in, numbers or a reason out.
 
 PX4's ACTUATOR_OUTPUT_STATUS carries the output driver's values, not 0..1
 (``src/modules/mavlink/streams/ACTUATOR_OUTPUT_STATUS.hpp`` copies ``actuator_outputs.output[]``):

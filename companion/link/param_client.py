@@ -1,4 +1,4 @@
-"""The MAVLink parameter protocol, client side (issue #11 item 1): PARAM_REQUEST_READ and PARAM_SET
+"""The MAVLink parameter protocol, client side: PARAM_REQUEST_READ and PARAM_SET
 resent until the PARAM_VALUE of that name arrives. Pure: ``send`` callables and the caller's clock.
 
 As MAVSDK's ``MavlinkParameterClient`` (``src/mavsdk/core/mavlink_parameter_client.cpp``): a request

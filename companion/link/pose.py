@@ -1,4 +1,4 @@
-"""The vehicle's pose from what ArduPilot sends (issue #13 item 2), pure: ArduPilot never streams
+"""The vehicle's pose from what ArduPilot sends, pure: ArduPilot never streams
 ODOMETRY (message 331 is not in its table of streamable messages, libraries/GCS_MAVLink/GCS_Common.cpp,
 so a SET_MESSAGE_INTERVAL for it is denied); its pose is LOCAL_POSITION_NED (position and velocity
 in NED from the EKF origin) plus ATTITUDE_QUATERNION (FRD -> NED, body rates FRD), each stamped

@@ -1,5 +1,5 @@
 """ArduPilot's motor outputs as it reports them, mapped back to the motor command the estimator models
-(issue #13 item 2). Pure: parameters and messages in, numbers or a reason out.
+. Pure: parameters and messages in, numbers or a reason out.
 
 ArduPilot has no ACTUATOR_OUTPUT_STATUS; SERVO_OUTPUT_RAW carries each servo output's PWM [us]. For a
 motor, ArduCopter computes (``libraries/AP_Motors/AP_MotorsMulticopter.cpp`` and

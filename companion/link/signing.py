@@ -1,5 +1,5 @@
 """MAVLink 2 signing helpers shared by the companion and the bundled SITL: the 32-byte key file
-and the signing timestamp (10 us units since 2015-01-01, MAVLINK_REFERENCE.md signing section)."""
+and the signing timestamp (10 us units since 2015-01-01, docs/design/mavlink.md signing section)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The telemetry streams a run needs (issue #11 item 3): their SET_MESSAGE_INTERVAL requests and
+"""The telemetry streams a run needs: their SET_MESSAGE_INTERVAL requests and
 answers, the samples taken in time order (streams.py), the rates measured once the requests have
 settled, and staleness (the watchdog's input). Wall time comes in as an argument.
 

@@ -1,4 +1,4 @@
-"""Telemetry as streams of timed samples (issue #11 item 2). Pure: sample times in, decisions and
+"""Telemetry as streams of timed samples. Pure: sample times in, decisions and
 counts out.
 
 A sample whose ``time_usec`` is not newer than the last one taken from its stream is dropped and
@@ -72,7 +72,7 @@ class LinkDelay:
 
 @dataclass
 class TimeSync:
-    """TIMESYNC (MAVLINK_REFERENCE): our request's answer gives the round trip and the clock offset
+    """TIMESYNC (docs/design/mavlink.md): our request's answer gives the round trip and the clock offset
     (autopilot minus companion); the autopilot's own requests are answered. Times in ns, given."""
 
     sent_ns: int = -1

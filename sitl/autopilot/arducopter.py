@@ -1,4 +1,4 @@
-"""The ArduCopter-like core of the SITL's ArduPilot personality (issue #13): flight modes, arming
+"""The ArduCopter-like core of the SITL's ArduPilot personality: flight modes, arming
 checks, GUIDED_NOGPS setpoints with GUID_OPTIONS and GUID_TIMEOUT, LAND/LOITER/ALT_HOLD for the
 hand-back, auto-disarm, around the inner loops of ``ardupilot_control.py``. Pure: every input carries a
 sim time, ``step(t, state, dt)`` returns the plant's motor signals. The same interface as the PX4-like

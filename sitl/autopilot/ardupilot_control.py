@@ -1,4 +1,4 @@
-"""ArduCopter's inner loops for the SITL's ArduPilot personality (issue #13), in the project's internal
+"""ArduCopter's inner loops for the SITL's ArduPilot personality, in the project's internal
 frames (body FLU; ArduPilot's FRD signs are applied where its factors are built). Pure.
 
 * :class:`AcPid` follows ``libraries/AC_PID/AC_PID.cpp`` ``update_all``: first-order filters on the

@@ -1,4 +1,4 @@
-"""ArduCopter's parameters for the SITL's ArduPilot personality (issue #13): names, types, defaults
+"""ArduCopter's parameters for the SITL's ArduPilot personality: names, types, defaults
 and ranges as ArduCopter 4.6 has them for what the personality does, plus the SITL's own ``SIM_*``
 settings (the same as the PX4 personality's). A ``.parm`` file loads as MAVProxy and Mission
 Planner write it (``NAME VALUE`` or ``NAME,VALUE``, ``#`` comments).

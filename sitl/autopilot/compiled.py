@@ -1,4 +1,4 @@
-"""The PX4-like core's inner loop compiled with numba, from the core's own laws (issue #12):
+"""The PX4-like core's inner loop compiled with numba, from the core's own laws:
 ``rate_control`` (PX4's rate controller), ``mix_allocate`` (the allocator's sequential
 desaturation) and ``thrust_model_signal`` (the THR_MDL_FAC inverse), the functions
 ``control.RateControl`` and ``control.Mixer`` call, strung into one kernel per 1 kHz step.

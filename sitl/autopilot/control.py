@@ -1,14 +1,14 @@
 """PX4's multicopter inner loops, in the project's internal frames (body FLU, world z up; the
 quaternion algebra is frame-agnostic, and the bridge converts MAVLink's FRD/NED in frames.py).
 
-* :class:`RateControl` follows ``src/lib/rate_control/rate_control.cpp`` (PX4_CORE.md 2.1-2.2):
+* :class:`RateControl` follows ``src/lib/rate_control/rate_control.cpp`` (docs/design/px4_core.md 2.1-2.2):
   tau = K (P e + I - D w_dot) + FF w_sp, D on the measured angular acceleration, the torque uses the
   integrator before its update, the integrator only unwinds on the saturated side, its gain shrinks
   for large errors (f = max(0, 1 - (e / 400 deg/s)^2)), it is clamped to MC_*_INT_LIM, frozen while
   (maybe) landed and reset while disarmed.
-* :func:`attitude_rates` follows ``AttitudeControl.cpp`` (PX4_CORE.md 3.1): reduced-attitude law with
+* :func:`attitude_rates` follows ``AttitudeControl.cpp`` (docs/design/px4_core.md 3.1): reduced-attitude law with
   MC_YAW_WEIGHT, w_sp = K e, yaw-rate feed-forward about world z, clamp to MC_*RATE_MAX.
-* :class:`Mixer` follows the control allocator (PX4_CORE.md 4.2-4.5): effectiveness from the rotor
+* :class:`Mixer` follows the control allocator (docs/design/px4_core.md 4.2-4.5): effectiveness from the rotor
   geometry, mix = pinv(B) with PX4's normalization, sequential desaturation with MC_AIRMODE = 0,
   clip to [0, 1], then the THR_MDL_FAC inverse in the output driver.
 """
@@ -144,7 +144,7 @@ def rate_control(rate: Sequence[float], rate_sp: Sequence[float], accel: Sequenc
 
     PX4 scales P, I and D by K once, in MulticopterRateControl::parameters_updated() (rate_k.emult(P/I/D));
     rate_control.cpp then adds the integrator as it stands, which already holds K * I: tau = K P e + int -
-    K D w_dot + FF sp (PX4_CORE 2.1). A NaN setpoint means no error on that axis."""
+    K D w_dot + FF sp (docs/design/px4_core.md 2.1). A NaN setpoint means no error on that axis."""
     t0 = t1 = t2 = 0.0
     for i in range(3):
         sp = rate_sp[i] if math.isfinite(rate_sp[i]) else rate[i]
@@ -269,7 +269,7 @@ def rate_derivative_filter(accel: Any, last: Any, w: Any, dt: float) -> None:
 
 
 class LandDetector:
-    """PX4's multicopter land detector, reduced to what the SITL needs (PX4_CORE.md 6.1). State
+    """PX4's multicopter land detector, reduced to what the SITL needs (docs/design/px4_core.md 6.1). State
     ``L``: landed, maybe landed, ground contact (1.0 / 0.0), then their three hysteresis timers [s];
     the update is the law ``land_detector_update``, which the compiled rates-path kernel calls too."""
 

@@ -4,11 +4,11 @@ auto-disarm), the autopilot's own hold/land position control, and the inner loop
 signals; no sockets, no clocks. The bridge decodes MAVLink into the calls below and encodes the
 state it reads back (``heartbeat_mode``, ``statustext`` outbox, ``events``).
 
-Sources (see PX4_CORE.md): custom_mode layout ``px4_custom_mode.h`` (7.5); mode requirements and
+Sources (see docs/design/px4_core.md): custom_mode layout ``px4_custom_mode.h`` (7.5); mode requirements and
 arming in a mode ``mode_requirements.cpp`` (7.1); offboard signal ``offboardCheck.cpp`` (7.2);
 offboard loss ``failsafe.cpp`` with COM_OBL_RC_ACT and no Hold delay (7.3); auto-disarm
 ``Commander.cpp handleAutoDisarm`` (6.3); rate-setpoint publication only in OFFBOARD and
-THROTTLE_IGNORE not counting as proof of life (5, MAVLINK_REFERENCE 1.1).
+THROTTLE_IGNORE not counting as proof of life (5, docs/design/mavlink.md 1.1).
 
 The core never learns about plant faults (as on a real vehicle).
 """
@@ -51,7 +51,7 @@ MAV_SEVERITY_CRITICAL, MAV_SEVERITY_WARNING, MAV_SEVERITY_INFO = 2, 4, 6
 @law
 def auto_disarm_due(landed: bool, taken_off: bool, landed_since: float, t: float, armed_t: float,
                     disarm_land_s: float, disarm_prflt_s: float) -> tuple[bool, float, bool]:
-    """Commander's auto-disarm of an armed vehicle (PX4_CORE 6.3, ``Commander.cpp handleAutoDisarm``):
+    """Commander's auto-disarm of an armed vehicle (docs/design/px4_core.md 6.3, ``Commander.cpp handleAutoDisarm``):
     (taken off, landed since [s] or NaN, disarm now) from the land detector's verdict at t [s]."""
     if not landed:
         return True, math.nan, False
@@ -273,7 +273,7 @@ class AutopilotCore:
     # -- the loop ------------------------------------------------------------------------------
 
     def _commander(self, t: float) -> None:
-        # offboard loss is a mode fallback, no Hold delay; re-evaluated each cycle (PX4_CORE 7.3)
+        # offboard loss is a mode fallback, no Hold delay; re-evaluated each cycle (docs/design/px4_core.md 7.3)
         if self.armed and self.user_mode == "OFFBOARD":
             if not self.offboard_signal(t):
                 action = self.obl_action
@@ -290,7 +290,7 @@ class AutopilotCore:
                 self._enter("OFFBOARD", "offboard signal regained")
         elif self.nav_state != self.user_mode and not self.armed:
             self.nav_state = self.user_mode
-        # auto-disarm (PX4_CORE 6.3)
+        # auto-disarm (docs/design/px4_core.md 6.3)
         if self.armed:
             since = math.nan if self.landed_since is None else self.landed_since
             taken_off, since, due = auto_disarm_due(self.land.landed, self.taken_off, since, t, self.armed_t,

@@ -1,5 +1,5 @@
 """The output driver's view of the motor commands, as PX4's ``actuator_outputs`` carries it (what the
-SITL's ACTUATOR_OUTPUT_STATUS and ESC_STATUS report; issue #10, item 5). Pure: parameters and
+SITL's ACTUATOR_OUTPUT_STATUS and ESC_STATUS report). Pure: parameters and
 commands in, numbers out.
 
 PX4's mixer module (``src/lib/mixer_module/mixer_module.cpp``, ``output_limit_calc_single`` and the

@@ -1,6 +1,6 @@
 """Typed parameter store with PX4's names, types (INT32 / REAL32), defaults and ranges.
 
-Defaults follow PX4 (PX4_CORE.md sections 2-7, MAVLINK_REFERENCE.md section 5.4, with the PX4 file
+Defaults follow PX4 (docs/design/px4_core.md sections 2-7, docs/design/mavlink.md section 5.4, with the PX4 file
 each comes from). The SITL's own settings are parameters too (``SIM_*``), so any ground station
 can change them: per-motor faults, torque input enable, arm motion, wind.
 
@@ -196,7 +196,7 @@ def vehicle_params(store: ParamStore, vehicle: Any) -> None:
 def load_qgc_params(store: ParamStore, path: str | Path) -> list[str]:
     """Apply a QGC ``.params`` file (parsed by ``companion.params``, the one parser of the format).
     Returns the names set; raises ParamError naming the file, the parameter and the rule."""
-    from companion.params import ParamFileError, read_param_file
+    from companion.param_files import ParamFileError, read_param_file
 
     try:
         entries = read_param_file(path)

@@ -1,4 +1,4 @@
-"""The SITL's MAVLink endpoint, in parts (ARCHITECTURE 2): ``shell`` (sockets, clocks, the frame
+"""The SITL's MAVLink endpoint, in parts (docs/design/architecture.md 2): ``shell`` (sockets, clocks, the frame
 loop: ``Bridge``), ``telemetry``, ``command_server``, ``param_server``, ``faults``,
 ``offboard_input`` and ``lockstep``."""
 

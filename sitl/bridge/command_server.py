@@ -1,4 +1,4 @@
-"""The SITL's COMMAND_LONG server, answering as PX4 does (MAVLINK_REFERENCE 1.5, 3): a COMMAND_ACK
+"""The SITL's COMMAND_LONG server, answering as PX4 does (docs/design/mavlink.md 1.5, 3): a COMMAND_ACK
 for every command addressed to us, UNSUPPORTED for what we do not do. A repeated command gets the
 same answer as the first (arming an armed vehicle, setting the mode it is in, the same interval:
 idempotent, as PX4's commander), so a client's resend after a lost ACK is harmless.

@@ -1,5 +1,5 @@
 """Faults and environment set over MAVLink (the SITL's side of the fault-injection command line):
-MAV_CMD_INJECT_FAILURE as PX4 does it (gated by SYS_FAILURE_EN, MAVLINK_REFERENCE 3.2) and the
+MAV_CMD_INJECT_FAILURE as PX4 does it (gated by SYS_FAILURE_EN, docs/design/mavlink.md 3.2) and the
 SITL's own SIM_* parameters (rotor effectiveness and bias, wind, the arm's motion). Both act on the
 plant's fault list in plant time.
 """

@@ -1,4 +1,4 @@
-"""The lockstep clock of ``sitl run`` (issue #11 item 3): which companion answer each frame waits
+"""The lockstep clock of ``sitl run``: which companion answer each frame waits
 for, how long, and when to stop waiting. Sim time advances only as the companion answers, so a run
 is deterministic whatever the process timing.
 

@@ -1,4 +1,4 @@
-"""The companion's setpoints as PX4 reads them (MAVLINK_REFERENCE 1.1, 1.4), pure: a
+"""The companion's setpoints as PX4 reads them (docs/design/mavlink.md 1.1, 1.4), pure: a
 SET_ATTITUDE_TARGET (type_mask 128: body rates + thrust; 7: attitude + thrust; THROTTLE_IGNORE is
 neither a setpoint nor proof of life, PX4 PR #27627) or a SET_ACTUATOR_CONTROL_TARGET group 0
 (normalized torques + thrust, the bundled SITL's torque input) -> the core's Setpoint, or why not.

@@ -1,4 +1,4 @@
-"""The SITL's side of the MAVLink parameter protocol, as PX4 answers it (MAVLINK_REFERENCE 5):
+"""The SITL's side of the MAVLink parameter protocol, as PX4 answers it (docs/design/mavlink.md 5):
 PARAM_REQUEST_LIST (paced: a few values per frame), PARAM_REQUEST_READ by name or index (an unknown
 name gets no PARAM_VALUE, a STATUSTEXT instead), PARAM_SET (the new value, or the unchanged one when
 refused, echoed to every link), INT32 byte-wise in the float field (5.3).

@@ -1,5 +1,5 @@
 """What the SITL is toward its peers: PX4 (``sitl run``, the default) or ArduCopter (``sitl run
---autopilot ardupilot``, issue #13). A personality is data and a few small functions on the same
+--autopilot ardupilot``). A personality is data and a few small functions on the same
 bridge: which core flies (``sitl/autopilot/core.py`` or ``arducopter.py``), its parameters and how
 they travel, its HEARTBEAT, its streams and what it answers to a request for one it does not have,
 which sample a lockstep frame waits to see answered.

@@ -13,7 +13,7 @@ and state go out at 10 Hz of wall time): a run is then reproducible whatever the
 the tlog's timestamps are that start's wall clock plus sim time, so mavlogdump and MAVExplorer show
 the flight at its real pace.
 
-MAVLink facts: MAVLINK_REFERENCE.md (the parts cite their sections). All frame conversions go
+MAVLink facts: docs/design/mavlink.md (the parts cite their sections). All frame conversions go
 through ``companion.link.frames``.
 """
 

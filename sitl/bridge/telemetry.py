@@ -1,10 +1,10 @@
-"""The SITL's telemetry toward a companion or a ground station, as PX4 sends it (issue #11 item 3):
+"""The SITL's telemetry toward a companion or a ground station, as PX4 sends it:
 the message encoders (internal frames -> NED/FRD through ``companion.link.frames`` only) and the
 stream table of each link (PX4's onboard-mode defaults for the offboard-API link, a small set for a
 ground station; SET_MESSAGE_INTERVAL changes them). Pure: the sim's state comes in as arguments.
 
-MAVLink facts (MAVLINK_REFERENCE.md): HEARTBEAT MAV_TYPE_QUADROTOR / MAV_AUTOPILOT_PX4 with PX4's
-custom_mode (1.2); SET_MESSAGE_INTERVAL (1.5); default onboard streams (PX4_CORE.md 10).
+MAVLink facts (docs/design/mavlink.md): HEARTBEAT MAV_TYPE_QUADROTOR / MAV_AUTOPILOT_PX4 with PX4's
+custom_mode (1.2); SET_MESSAGE_INTERVAL (1.5); default onboard streams (docs/design/px4_core.md 10).
 """
 
 from __future__ import annotations

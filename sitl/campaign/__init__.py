@@ -1,2 +1,2 @@
-"""Monte Carlo fault campaigns (issue #9): spec files, seeded sampling, one run per condition on the
+"""Monte Carlo fault campaigns: spec files, seeded sampling, one run per condition on the
 torque or rates path (in process, or over MAVLink), executors, statistics and figures."""

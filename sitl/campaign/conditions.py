@@ -6,8 +6,8 @@ force c v^2 [N] (``wind.drag_n_per_m2_s2`` = c), horizontal, towards ``wind.dire
 standard deviation g [m/s] about the mean becomes a force of standard deviation c (2 v g + g^2) on
 each horizontal axis (the plant's seeded sum-of-sines gust, ``sitl/plant/wind.py``).
 
-Feasibility (issue #9): can the faulted vehicle still produce 1.2 m g of collective thrust with
-zero body torque, and (issue #10) can it still hold its weight, i.e. make no more than m g with zero
+Feasibility: can the faulted vehicle still produce 1.2 m g of collective thrust with
+zero body torque, and can it still hold its weight, i.e. make no more than m g with zero
 torque? Linear programmes over the rotor thrusts (``max_on_torque_free_line``): the largest and the
 least applied collective subject to zero applied roll, pitch and yaw moment, with each rotor between
 what its fault leaves of [0, T_max]; evaluated at every instant the fault schedule changes. The

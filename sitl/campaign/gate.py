@@ -1,4 +1,4 @@
-"""``sitl campaign gate``: the shipping rule of a tuned gain file, as a command (issue #10 item 3).
+"""``sitl campaign gate``: the shipping rule of a tuned gain file, as a command.
 
 A search's winner (the candidate) replaces the point it was searched from (the incumbent) only if it
 loses no survival that a campaign can see, on campaigns other than the one it was chosen on. The

@@ -25,8 +25,8 @@ from companion.link.ports import free_udp_ports
 from companion.vehicle import FIRMWARE_PARAMS
 from sitl.campaign.conditions import fault_onset_s
 from sitl.campaign.files import helix_mission_toml, scenario_toml, vehicle_toml
+from sitl.campaign.flight import RHO_AFTER_ONSET_S
 from sitl.campaign.run import (
-    RHO_AFTER_ONSET_S,
     SURVIVAL_ERROR_M,
     SURVIVAL_TILT_DEG,
     RunTask,

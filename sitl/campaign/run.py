@@ -3,7 +3,7 @@
 * ``torque`` path: ``sitl.harness.experiment.run_one`` (the controller's U1..U4 straight into the
   plant with the paper fault model, through the quad-X allocation to the rotors with the rotor model);
   as the companion does, once the estimator has raised an alarm its collective effectiveness becomes
-  the FTC's rho_hat1 (``estimate_hook``; before issue #10's 23rd session only the rates path did).
+  the FTC's rho_hat1 (``estimate_hook``; before 2026-12-16 only the rates path did).
 * ``rates`` path: what a stock PX4 flies. The companion's rates cascade (``companion/control/rates.py``)
   at the telemetry rate (250 Hz) gives thrust + body rates to the PX4-like core (rate controller,
   mixer) at 1 kHz, as the companion service does over MAVLink: rate limits from MC_*RATE_MAX, and once
@@ -13,28 +13,23 @@ On both paths the per-rotor estimator (``companion/estimation/rotor_fault.py``) 
 the companion reads (HIGHRES_IMU: specific force from the last 1 ms velocity change and the body rates;
 ACTUATOR_OUTPUT_STATUS: the motor commands), as ``sitl/bridge.py`` computes them. A run is lost when
 the position error passes 0.5 m, the tilt 60 deg, or the vehicle falls ``ground_clearance_m`` below
-its start (issue #9); metrics stop there.
+its start; metrics stop there.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 import time
 from dataclasses import dataclass
 from typing import Any
 
-from companion.control.common import measure
 from companion.control.factory import make_controller
 from companion.control.ftc import BacksteppingNtsmController
 from companion.control.gains import Gains, load_gains
-from companion.control.rates import RatesCascade, rates_stage_for
 from companion.control_step import take_collective_estimate
-from companion.estimation.rotor_fault import RotorEstimatorBase, make_estimator
-from companion.link.motor_outputs import rpm_from_signal, signals_from_rpm
-from companion.rotation import world_to_body
-from companion.vehicle import FIRMWARE_PARAMS, RotorSet, VehicleModel, load_vehicle
+from companion.estimation.factory import make_estimator
+from companion.vehicle import VehicleModel, load_vehicle
 from sitl.campaign.conditions import (
     FEASIBLE_THRUST_TO_WEIGHT,
     HOVER_THRUST_TO_WEIGHT,
@@ -44,13 +39,12 @@ from sitl.campaign.conditions import (
     scenario_for,
     thrust_to_weight,
 )
-from sitl.harness.experiment import Limits, RunResult, Tracking, run_one
-from sitl.scenario import Scenario, load_scenario, start_state
+from sitl.campaign.flight import EstimatorTap, fly_rates
+from sitl.harness.experiment import Limits, RunResult, run_one
+from sitl.scenario import Scenario, load_scenario
 
 SURVIVAL_ERROR_M = 0.5
 SURVIVAL_TILT_DEG = 60.0
-TELEMETRY_HZ = 250.0
-RHO_AFTER_ONSET_S = 3.0
 
 
 @dataclass(frozen=True)
@@ -69,7 +63,7 @@ class RunTask:
     controller_vehicle: str
     seed: int
     estimator: str = "box_ls_track"  # companion/estimation: ESTIMATORS
-    engine: str = "scalar"  # "fast": the compiled kernels of sitl.fast (issue #12)
+    engine: str = "scalar"  # "fast": the compiled kernels of sitl.fast
 
 
 @functools.lru_cache(maxsize=32)
@@ -134,7 +128,7 @@ def run_task(task: RunTask) -> list[dict[str, Any]]:
         t0 = time.perf_counter()
         try:
             rec.update(fly(g, plant_vehicle, ctrl_vehicle, scen, task))
-        except Exception as exc:  # recorded, and the campaign goes on (issue #9)
+        except Exception as exc:  # recorded, and the campaign goes on
             rec["error"] = f"{type(exc).__name__}: {exc}"
         rec["wall_s"] = round(time.perf_counter() - t0, 4)
         out.append(rec)
@@ -221,119 +215,3 @@ def record(res: RunResult, est: EstimatorTap | None) -> dict[str, Any]:
         out.update(alarms=[{"rotor": a, "t_s": round(t, 4), "rho_hat": round(v, 4)} for a, t, v in e.alarms],
                    rho_hat_final=[round(x, 4) for x in e.rho_hat], rho_hat_after_onset=est.rho_after_onset)
     return out
-
-
-class EstimatorTap:
-    """Feeds the per-rotor estimator what the companion would read, every 4th 1 ms step (250 Hz), and
-    notes the faulted rotor's estimate ``RHO_AFTER_ONSET_S`` after the onset. With ``esc`` (the
-    companion's rotors, when both vehicle files give ``max_rpm``) it gets the rotors' lagged state
-    through ESC_STATUS's whole rpm, as the companion does over MAVLink."""
-
-    def __init__(self, estimator: RotorEstimatorBase, gravity_m_s2: float, onset_s: float | None,
-                 rotor: int | None, esc: RotorSet | None = None) -> None:
-        self.estimator = estimator
-        self.esc = esc
-        self.g = gravity_m_s2
-        self.t_rho = None if onset_s is None or rotor is None else onset_s + RHO_AFTER_ONSET_S
-        self.rotor = rotor
-        self.rho_after_onset: float | None = None
-
-    def on_step(self, k: int, state: Any, new: Any, signals: list[float] | None) -> None:
-        if signals is None:
-            return
-        if k == 0:
-            self.start(state)
-        if k % 4 == 3:
-            self.feed(state, new, signals)
-
-    def start(self, state: Any) -> None:
-        """The first sample at t = 0: it sets the estimator's clock and motor model (the MAVLink
-        transport's companion gets it in the frame of the release, with the trim outputs)."""
-        self.estimator.update(state.t_s, list(state.motor_signal), (0.0, 0.0, self.g), state.body_rates_rad_s)
-
-    def feed(self, state: Any, new: Any, signals: list[float]) -> None:
-        dt = new.t_s - state.t_s
-        v0, v1 = state.velocity_m_s, new.velocity_m_s
-        f = ((v1[0] - v0[0]) / dt, (v1[1] - v0[1]) / dt, (v1[2] - v0[2]) / dt + self.g)
-        fb = world_to_body(new.attitude_q, f)  # as the bridge's HIGHRES_IMU
-        t = new.t_s
-        rs = self.esc
-        if rs is not None and rs.max_rpm is not None:
-            rpm = [round(rpm_from_signal(u, rs, rs.max_rpm)) for u in new.motor_signal]
-            speeds = signals_from_rpm(rpm, rs, rs.max_rpm)
-            assert speeds is not None
-            self.estimator.update(t, speeds, fb, new.body_rates_rad_s, measured=True)
-        else:
-            self.estimator.update(t, list(signals), fb, new.body_rates_rad_s)
-        if self.t_rho is not None and self.rho_after_onset is None and t >= self.t_rho - 1e-9:
-            assert self.rotor is not None
-            self.rho_after_onset = round(self.estimator.rho_hat[self.rotor - 1], 4)
-
-
-def fly_rates(g: Gains, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleModel, scen: Scenario,
-              limits: Limits, est: EstimatorTap | None) -> RunResult:
-    """The rates cascade at 250 Hz over the PX4-like core and the plant at 1 kHz (no sockets)."""
-    from sitl.autopilot.core import AutopilotCore, Setpoint
-    from sitl.plant.jsbsim_engine import make_plant
-
-    veh = scen.vehicle_for(plant_vehicle)
-    plant = make_plant("native", veh, faults=scen.faults("rotor"), wind=scen.wind, ground_z_m=None,
-                       coupling=veh.arm.coupling)
-    core = AutopilotCore(veh, px4_params(veh))
-    core.armed = True
-    core.nav_state = core.user_mode = "OFFBOARD"
-    stage = rates_stage_for(g, ctrl_vehicle)
-    rm = core.rate_max
-    stage = dataclasses.replace(stage, rate_max_rad_s=(rm[0], rm[1], rm[2]))  # as the service reads MC_*RATE_MAX
-    cascade = RatesCascade(make_controller(g, ctrl_vehicle), ctrl_vehicle, stage)
-    use_estimate = g.kind != "pid" and est is not None
-    state = start_state(plant, veh, scen, "rotor")
-    core.motor_signal = list(state.motor_signal)
-    dt = scen.dt_s
-    per_frame = max(1, round(1.0 / (TELEMETRY_HZ * dt)))
-    frame_dt = per_frame * dt
-    track = Tracking(scen.metrics_from_s, limits)
-    traj = scen.trajectory
-    n = round(scen.duration_s / dt)
-    if est is not None:
-        est.start(state)
-    k = 0
-    while k < n and track.diverged_at is None:
-        t = k * dt
-        meas = measure(t, state.position_m, state.velocity_m_s, state.attitude_q, state.body_rates_rad_s)
-        if use_estimate and est is not None:
-            take_collective_estimate(cascade.ctrl, est.estimator)
-        out = cascade.step(meas, traj(t), frame_dt)
-        if out is None:
-            track.stop(t, "non-finite")
-            break
-        core.offboard_setpoint(Setpoint(t, "rates", out.thrust_norm, rates=out.body_rates_rad_s))
-        prev = state
-        for _ in range(per_frame):
-            tk = k * dt
-            u = core.step(tk, state, dt)
-            prev, state = state, plant.step_rotor(state, u, dt)
-            ref = traj(tk)
-            e = track.add(tk, prev.position_m, ref.position_m, prev.attitude_q, ref.yaw_rad)
-            k += 1
-            if track.check(tk + dt, state.position_m, state.attitude_q, e) or k >= n:
-                break
-        if est is not None and track.diverged_at is None:
-            est.feed(prev, state, core.motor_signal)
-    adaptive = bool(getattr(cascade.ctrl, "adaptive", False))
-    return RunResult(g.name, scen.name, "rotor", track.rmse(), track.mx, track.diverged_at is not None,
-                     track.diverged_at, k, list(cascade.rho_hat) if adaptive else [],
-                     list(cascade.b_hat) if adaptive else [], None, track.reason, track.max_norm,
-                     *track.heading_deg())
-
-
-def px4_params(vehicle: VehicleModel) -> Any:
-    """The parameters ``sitl run`` starts with (vehicle-derived THR_MDL_FAC and MPC_THR_HOVER, then the
-    companion's .params file), so the in-process core is the one the MAVLink transport flies."""
-    from sitl.autopilot.params import ParamStore, load_qgc_params, vehicle_params
-
-    ps = ParamStore()
-    vehicle_params(ps, vehicle)
-    load_qgc_params(ps, FIRMWARE_PARAMS / "px4" / "companion_offboard.params")
-    ps.drain_changes()
-    return ps

@@ -6,7 +6,7 @@ A spec names a base (scenario, vehicle, controllers, fault model, duration) and,
 ``{choice = [...], weights = [...]}``). A bad spec raises :class:`~companion.config.ConfigError`
 naming the file, the dotted key and what was expected.
 
-Sampling (ARCHITECTURE.md section 7): each key of each run draws from its own stream, seeded by
+Sampling (docs/design/architecture.md section 7): each key of each run draws from its own stream, seeded by
 (campaign seed, run index, key), so a run's conditions depend on nothing else: not on the executor,
 the worker count, the order runs complete in, nor on which other keys the spec samples.
 """
@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from companion.config import ConfigError, Table
-from companion.estimation.rotor_fault import ESTIMATORS
+from companion.estimation.factory import ESTIMATORS
 from companion.vehicle import VehicleModel, load_vehicle
 
 FAULT_KINDS = ("none", "loe", "bias", "stuck", "off", "intermittent", "scenario")

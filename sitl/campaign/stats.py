@@ -1,6 +1,6 @@
 """Campaign statistics: ``summary.json`` from the records of ``runs.jsonl`` (pure).
 
-Definitions (issue #9):
+Definitions:
 * survival rate: over the feasible runs a controller flew without an error, with ``lost`` (the runs
   it did not survive) and ``survival_ci95``, the Wilson score interval at 95 % (scipy's
   ``binomtest``): a 200-run campaign's 0.990 is 197 of 199 and could be anything from 0.964 to 0.997,
@@ -17,11 +17,11 @@ Definitions (issue #9):
   alarm after the onset names the faulted rotor (delay: that alarm's time minus the onset). A false
   alarm is any alarm in a run without a fault. ``rho_abs_error_p50``: the median |rho_hat - truth|
   of the faulted rotor 3 s after onset, over loss-of-effectiveness runs;
-* the paper's targets (paper fault model, with controllers named ``pid`` and ``ntsm``; issue #10):
+* the paper's targets (paper fault model, with controllers named ``pid`` and ``ntsm``):
   for each other controller, over the runs all three survived, the fraction in which its RMSE is
   below both baselines' on every axis (``best_on_every_axis``), in which its RMSE and its MAE
   reductions against the PID, 100 (1 - e / e_PID) %, reach the paper's for the run's case on every
-  axis (``rmse_reductions_met``, ``mae_reductions_met``; CONTROL_SPEC 4.6, the scenario files'
+  axis (``rmse_reductions_met``, ``mae_reductions_met``; docs/design/control.md 4.6, the scenario files'
   ``[paper] ftc``, carried in the campaign's identity), and all of these at once (``all_met``).
 """
 
@@ -154,7 +154,7 @@ def estimator_stats(recs: list[dict[str, Any]]) -> dict[str, Any]:
 
 def paper_targets(runs: list[dict[str, dict[str, Any]]], name: str,
                   paper_pct: dict[str, dict[str, list[float]]]) -> dict[str, Any]:
-    """Issue #10's paper_cases target for controller ``name`` (module docstring): ``runs`` holds each
+    """The paper_cases target for controller ``name`` (module docstring): ``runs`` holds each
     feasible run's records by controller; ``paper_pct``: the paper's FTC reductions per scenario
     ({"case1": {"rmse": [x, y, z], "mae": [...]}}, from the scenario files' ``[paper]`` tables); runs
     of a scenario without them count for ``best_on_every_axis`` only."""

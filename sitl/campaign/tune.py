@@ -1,4 +1,4 @@
-"""``sitl campaign tune``: a grid search over a gain file's keys, scored on a campaign (issue #10
+"""``sitl campaign tune``: a grid search over a gain file's keys, scored on a campaign (
 item 3: every controller gets the same search on the same no-fault campaign, and the search is a
 command, not a hand edit).
 

@@ -1,2 +1,2 @@
-"""Compiled engines for campaigns (issue #12): the project's laws (``companion.jit.law``) compiled by
+"""Compiled engines for campaigns: the project's laws (``companion.jit.law``) compiled by
 numba into kernels, state in arrays. Needs the optional extra ``fast`` (numba)."""

@@ -1,5 +1,5 @@
 """The FTC / NTSM controller step compiled from its laws (``companion/control/ftc_laws.py``, the
-functions ``BacksteppingNtsmController`` calls), state in numpy arrays (issue #12). ``CompiledFtc``
+functions ``BacksteppingNtsmController`` calls), state in numpy arrays. ``CompiledFtc``
 mirrors a controller object: the same constants, the same state, the same outputs to the bit
 (tests/test_compiled_plant.py); the campaign engine will call ``ftc_step`` inside its run kernels.
 """

@@ -1,4 +1,4 @@
-"""A whole rates-path run in one compiled kernel (issue #12): what ``sitl.campaign.run.fly_rates`` flies,
+"""A whole rates-path run in one compiled kernel: what ``sitl.campaign.run.fly_rates`` flies,
 the companion's rates cascade (``companion/control/rates.py``) at the telemetry rate over the PX4-like
 core in OFFBOARD (``sitl/autopilot/core.py``: the D-term filter, auto-disarm, the land detector, the
 rate controller, the mixer and the output curve) and the plant at 1 kHz, with the per-rotor estimator
@@ -256,7 +256,7 @@ def fast_fly_rates(g: Any, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleMod
     flown again on the scalar engine from the start."""
     from companion.control.factory import make_controller
     from companion.control.rates import rates_stage_for
-    from sitl.campaign.run import TELEMETRY_HZ, fly_rates, px4_params
+    from sitl.campaign.flight import TELEMETRY_HZ, fly_rates, px4_params
 
     f = flight_set_up(plant_vehicle, scen)
     dt = scen.dt_s

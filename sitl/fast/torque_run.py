@@ -1,4 +1,4 @@
-"""A whole torque-path run in one compiled kernel (issue #12, the fast engine's torque path): the
+"""A whole torque-path run in one compiled kernel (the fast engine's torque path): the
 FTC/NTSM or PID controller, the quad-X allocation, the rotor signals and the plant's rotor step with
 faults and wind, tracked as ``sitl.harness.experiment.run_one`` tracks it, with the per-rotor estimator
 fed as ``sitl.campaign.run.EstimatorTap`` feeds it, all from the very laws those call

@@ -347,5 +347,5 @@ def campaign_benchmarks(runs: int = 3, vehicle_path: Path | None = None) -> dict
         out[f"campaign_vehicle_step_us_{path}"] = best
         out[f"campaign_vehicle_steps_per_s_{path}"] = round(1e6 / best)
     out["campaign_vehicle_steps_per_s"] = out["campaign_vehicle_steps_per_s_torque"]
-    out["campaign_vehicle_step_us"] = out["campaign_vehicle_step_us_torque"]  # the name issue #12 gives it
+    out["campaign_vehicle_step_us"] = out["campaign_vehicle_step_us_torque"]  # the name  gives it
     return out

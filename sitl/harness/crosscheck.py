@@ -1,7 +1,7 @@
 """``sitl crosscheck``: fly one rotor-force history through the native plant and JSBSim.
 
 The history is scripted (open loop): hover thrust plus cosine differential thrusts that roll,
-pitch and yaw the vehicle by tens of degrees, with the arm swinging (spec 1.2 lumped wrench in both
+pitch and yaw the vehicle by tens of degrees, with the arm swinging (docs/design/control.md 1.2 lumped wrench in both
 engines, since JSBSim takes the arm as an external wrench). JSBSim applies a force set before step k
 from step k + 1 on, so the native plant gets the same history one step late ("matching input
 delay"). Reported: the largest position and attitude (angle of the relative rotation) divergence.

@@ -55,14 +55,14 @@ def fly(controller: str, motor: int = 1, effectiveness: float = 0.7, fault_after
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     comp = None
     injected: dict[str, Any] = {}
-    from sitl.inject import _connect, _set_param
+    from sitl.inject import connect_ground_station, set_sim_param
 
     # the ground-station connection is opened before the flight, so that scheduling the fault is
     # one PARAM_SET away when the helix is announced (spawning `sitl inject` then raced the
     # lockstep sim on a loaded machine and moved the onset from run to run)
     gcs_conn = None
     try:
-        gcs_conn = _connect(f"udpin:127.0.0.1:{gcs_remote}", 10.0)
+        gcs_conn = connect_ground_station(f"udpin:127.0.0.1:{gcs_remote}", 10.0)
         if output == "torque":
             _enable_torque_input(gcs_conn, 5.0)
         comp = subprocess.Popen(
@@ -82,8 +82,8 @@ def fly(controller: str, motor: int = 1, effectiveness: float = 0.7, fault_after
                 at = float(m.group(1)) + fault_after_helix_s
                 confirmed = True
                 try:  # what `sitl inject --motor M --effectiveness E --at T` sends, confirmed by echo
-                    _set_param(gcs_conn, "SIM_FAULT_T", at, 5.0)
-                    _set_param(gcs_conn, f"SIM_MOT{motor}_EFF", effectiveness, 5.0)
+                    set_sim_param(gcs_conn, "SIM_FAULT_T", at, 5.0)
+                    set_sim_param(gcs_conn, f"SIM_MOT{motor}_EFF", effectiveness, 5.0)
                 except Exception:
                     confirmed = False
                 injected = {"t_s": at, "motor": motor, "effectiveness": effectiveness, "confirmed": confirmed}
@@ -201,8 +201,18 @@ def run_demo(realtime_speed: float | None = None, motor: int = 1, effectiveness:
     print(f"rho_hat: the companion's per-rotor effectiveness estimate from telemetry alone (truth {truth});")
     print("alarm: the first rotor it flagged (box_ls_track: the lowest estimate, below 0.85, its CUSUM of the "
           "loss past 0.05 s) and how long after the onset.\n")
-    from sitl.cli import main as sitl_main
-
     print("In-process reproduction of the paper (no MAVLink), Case 1:")
-    return sitl_main(["experiment", "paper", "--case", "1", "--ftc-gains",
-                      str(FIRMWARE_PARAMS / "controllers" / "paper/ftc_tuned.toml"), "--compare-paper-ftc"])
+    print(paper_case_table(1))
+    return 0
+
+
+def paper_case_table(case: int) -> str:
+    """``sitl experiment paper --case N --ftc-gains paper/ftc_tuned.toml --compare-paper-ftc``'s table."""
+    from companion.vehicle import load_vehicle
+    from sitl.harness.experiment import compare, paper_gain_set
+    from sitl.harness.report import comparison_table
+    from sitl.scenario import load_scenario, paper_case_path
+
+    scenario = load_scenario(paper_case_path(case))
+    gains = paper_gain_set(None, FIRMWARE_PARAMS / "controllers" / "paper" / "ftc_tuned.toml", compare_paper_ftc=True)
+    return comparison_table(case, scenario, "paper", compare(load_vehicle(), scenario, gains), "pid")

@@ -1,5 +1,5 @@
 """How fast and how accurately the companion's per-rotor estimator finds a loss of effectiveness,
-and how often it raises a false alarm (issue #5), in-process: the PX4-like core and the plant at
+and how often it raises a false alarm, in-process: the PX4-like core and the plant at
 1 kHz, the PID rates cascade flying the helix at 250 Hz with the arm swinging, the estimator fed
 what ACTUATOR_OUTPUT_STATUS and HIGHRES_IMU would carry (specific force from the plant's
 velocity change, body rates, the motor signals)."""

@@ -4,9 +4,9 @@
 controller -> (paper fault model) U1..U4 straight into the plant's paper mode with the Eq. (8)
 fault, or (rotor fault model) quad-X allocation with priority desaturation -> rotor signals -> the
 plant's rotor mode with per-rotor faults, saturation and motor lag. The ESOs are told the input
-actually applied (after allocation and saturation; spec 5.2 item 3).
+actually applied (after allocation and saturation; docs/design/control.md 5.2 item 3).
 
-Metrics (spec 4.3): e = p_d - p per axis for samples with t >= the fault onset; RMSE and MAE
+Metrics (docs/design/control.md 4.3): e = p_d - p per axis for samples with t >= the fault onset; RMSE and MAE
 (maximum absolute error). Beside them (ours) the heading error psi_d - psi, wrapped, as an RMSE and
 a maximum in degrees: an arm works in the body frame, and a controller that lets its heading go to
 save collective must show what it costs. A run whose state goes non-finite, whose position error exceeds
@@ -97,8 +97,9 @@ def run_one(
     veh = scenario.vehicle_for(vehicle)
     faults = scenario.faults(fault_model)
     if coupling is None:
-        # paper mode reproduces the paper (spec 1.2 lumped arm, as CONTROL_SPEC 4.8 did); the
-        # rotor fault model flies the physical plant (coupled multibody arm)
+        # paper mode reproduces the paper (docs/design/control.md 1.2 lumped arm, as the independent
+        # implementation of docs/design/control.md 4.8 did); the rotor fault model flies the physical
+        # plant (coupled multibody arm)
         coupling = "lumped" if fault_model == "paper" else veh.arm.coupling
     if engine == "jsbsim":
         coupling = "lumped"
@@ -174,7 +175,7 @@ LOST_REASONS = ("", "non-finite", "error", "tilt", "ground")  # tracking_lost's 
 
 
 class Tracking:
-    """Tracking metrics (spec 4.3: RMSE and the maximum absolute error per axis over t >= t_from) and
+    """Tracking metrics (docs/design/control.md 4.3: RMSE and the maximum absolute error per axis over t >= t_from) and
     the divergence check of a run; shared by every in-process path (the laws below, which the
     compiled runs call too: sitl/fast/torque_run.py)."""
 
@@ -355,6 +356,18 @@ def load_controller_set(gains_dir: Path | None, ftc_gains: Path | None) -> dict[
             default_gains_path(kind, gains_dir) if gains_dir else default_gains_path(kind))
         out[kind] = load_gains(path)
     return out
+
+
+def paper_gain_set(gains_dir: Path | None, ftc_gains: Path | None,
+                   compare_paper_ftc: bool = False) -> dict[str, FtcGains | PidGains]:
+    """The controllers of ``sitl experiment paper``: pid, ntsm and ftc (``ftc_gains`` in place of the
+    paper's ftc); with ``compare_paper_ftc`` the paper-gain ftc flies too and ``ftc_gains`` is
+    ``ftc_tuned``."""
+    gains = load_controller_set(gains_dir, ftc_gains)
+    if ftc_gains is None or not compare_paper_ftc:
+        return gains
+    paper_ftc = default_gains_path("ftc", gains_dir) if gains_dir else default_gains_path("ftc")
+    return {"pid": gains["pid"], "ntsm": gains["ntsm"], "ftc": load_gains(paper_ftc), "ftc_tuned": gains["ftc"]}
 
 
 def compare(vehicle: VehicleModel, scenario: Scenario, gains: dict[str, FtcGains | PidGains],

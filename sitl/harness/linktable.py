@@ -1,4 +1,4 @@
-"""``sitl linktable``: issue #11's link table, measured. The default mission (helix, no fault) flown by
+"""``sitl linktable``: the link table, measured. The default mission (helix, no fault) flown by
 ``companion run --arm`` against ``sitl run --realtime`` through ``sitl relay`` on 127.0.0.1, once
 clean and once per impairment and seed; each row against its target. A shell: it starts the three
 processes, bounds every wait and always stops them.
@@ -106,7 +106,7 @@ def fly_through_relay(work: Path, tag: str, relay_args: tuple[str, ...], seed: i
     return out
 
 
-def _verdict(row: Row, res: dict[str, Any], clean: list[float] | None) -> tuple[float | None, bool]:
+def row_verdict(row: Row, res: dict[str, Any], clean: list[float] | None) -> tuple[float | None, bool]:
     rmse = res.get("rmse_m") or [None, None, None]
     ratio = None
     if clean is not None and all(v is not None for v in rmse):
@@ -143,7 +143,7 @@ def run_linktable(seeds: int = 4, out: Path | None = None, only: str | None = No
             wall = time.monotonic() - t0
             if row.max_ratio is None and res.get("rmse_m") and None not in res["rmse_m"]:
                 references["restart" if row.restart else "clean"] = list(res["rmse_m"])
-            ratio, ok = _verdict(row, res, references.get(row.baseline))
+            ratio, ok = row_verdict(row, res, references.get(row.baseline))
             all_ok = all_ok and ok
             rmse = res.get("rmse_m") or [None] * 3
             mm = "/".join("-" if v is None else f"{v * 1000:.1f}" for v in rmse)

@@ -1,7 +1,7 @@
 """The 2-link arm under the body: joint motion, kinematics, spec Eq. (1) dynamics and its
 coupling into the base.
 
-Geometry (CONTROL_SPEC 1.1): joint 1 at ``mount_point_m`` (body frame, FLU), both joint axes
+Geometry (docs/design/control.md 1.1): joint 1 at ``mount_point_m`` (body frame, FLU), both joint axes
 parallel to body y, q = 0 hanging straight down, q2 relative to link 1. Link i's CoM is at
 ``r_ci = r0 + ...`` with the unit direction d = [sin a, 0, -cos a] (a = q1, q1+q2). That direction
 is a rotation by -a about +y, so a link's angular velocity relative to the body is -a_dot*e_y
@@ -17,10 +17,10 @@ Two couplings of the arm into the base (``arm.coupling`` in the vehicle file):
   acceleration whose matrix is the composite inertia about the system CoM (parallel-axis theorem).
   The per-time parts are computed here (:func:`arm_terms`), the state-dependent parts in the
   rigid-body derivative (``rigid_body.py``).
-* ``lumped`` (spec 1.2 verbatim): rigid body of mass m = m_b + sum m_l and the UAV's inertia J, plus
+* ``lumped`` (docs/design/control.md 1.2 verbatim): rigid body of mass m = m_b + sum m_l and the UAV's inertia J, plus
   the reaction wrench F = -sum m_l a_ci, tau = sum r_ci x m_l (g_b - a_ci) - sum I_c w_dot_i
   (base-rotation terms neglected, the link weight counted once through m*g). This is the model the
-  paper's reproduction and CONTROL_SPEC 4.8's reference figures use.
+  paper's reproduction and docs/design/control.md 4.8's reference figures use.
 
 ``torque`` mode integrates spec Eq. (1) (M q_ddot + C q_dot + G(q, g_b) + F_v q_dot = tau_j) on
 the body treated as non-accelerating for the arm (gravity enters through the current attitude);
@@ -276,7 +276,7 @@ def no_arm_terms(J_body: Sequence[Sequence[float]], J_body_inv: Sequence[Sequenc
 
 
 def mass_matrix(ap: ArmParams, q2: float) -> tuple[float, float, float]:
-    """(M11, M12, M22) of spec 1.1 (Spong, relative angles), general link parameters."""
+    """(M11, M12, M22) of docs/design/control.md 1.1 (Spong, relative angles), general link parameters."""
     c2 = math.cos(q2)
     m2, L1, lc1, lc2 = ap.m2, ap.L1, ap.lc1, ap.lc2
     M11 = ap.m1 * lc1 * lc1 + m2 * (L1 * L1 + lc2 * lc2 + 2.0 * L1 * lc2 * c2) + ap.I1 + ap.I2
@@ -286,14 +286,14 @@ def mass_matrix(ap: ArmParams, q2: float) -> tuple[float, float, float]:
 
 
 def coriolis_times_qdot(ap: ArmParams, q2: float, qd1: float, qd2: float) -> tuple[float, float]:
-    """C(q, q_dot) q_dot of spec 1.1: h = -m2 L1 lc2 sin q2."""
+    """C(q, q_dot) q_dot of docs/design/control.md 1.1: h = -m2 L1 lc2 sin q2."""
     h = -ap.m2 * ap.L1 * ap.lc2 * math.sin(q2)
     return (h * qd2 * qd1 + h * (qd1 + qd2) * qd2, -h * qd1 * qd1)
 
 
 def gravity_torque(ap: ArmParams, q1: float, q2: float, g_body: Sequence[float]) -> tuple[float, float]:
     """G(q) for gravity g_body (body frame, m/s^2): G = -sum m_i Jv_i^T g_b.
-    For a level base (g_b = (0, 0, -g)) this is spec 1.1's G1, G2."""
+    For a level base (g_b = (0, 0, -g)) this is docs/design/control.md 1.1's G1, G2."""
     gx, gz = g_body[0], g_body[2]
     s1, c1 = math.sin(q1), math.cos(q1)
     s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
@@ -355,7 +355,7 @@ def held_base_wrench(
 def spec_arm_wrench(
     ap: ArmParams, js: Sequence[float], g_body: Sequence[float]
 ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-    """Spec 1.2 reaction wrench with the arm mass lumped into m: the held-base wrench minus the
+    """docs/design/control.md 1.2 reaction wrench with the arm mass lumped into m: the held-base wrench minus the
     link weight in the force (the weight is in m*g already)."""
     (fx, fy, fz), tau = held_base_wrench(ap, js, g_body)
     m = ap.mass

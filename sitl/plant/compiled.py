@@ -1,4 +1,4 @@
-"""The plant's rotor-mode step compiled with numba, from the plant's own laws (issue #12).
+"""The plant's rotor-mode step compiled with numba, from the plant's own laws.
 
 ``CompiledPlant`` is :class:`sitl.plant.plant.Plant` with ``step_rotor`` (and, for paper mode,
 ``step_generalized``) run by one compiled kernel each:
@@ -12,7 +12,7 @@ What the kernel covers: the planar case (``Plant.planar``: arm in the body x-z p
 the arm prescribed, held or absent, wind, ground contact. Anything else (a torque-driven arm, drag,
 a non-planar mount) runs the CPython step of the same object, so a ``CompiledPlant`` always flies.
 
-Pure core (ARCHITECTURE.md section 2): a function of state, input and time step; numba's cache
+Pure core (docs/design/architecture.md section 2): a function of state, input and time step; numba's cache
 lives under ``companion.jit.numba_cache_dir``.
 """
 
@@ -29,7 +29,7 @@ from sitl.plant.arm import lumped_arm_terms, planar_arm_terms, sine_joints
 from sitl.plant.plant import (
     Plant,
     PlantState,
-    _add_world_force,
+    add_world_force,
     lagged_signals,
     rotor_thrusts,
     rotor_wrench,
@@ -138,9 +138,9 @@ def advance_planar(deriv: Callable[..., Any], terms_at: Callable[..., Any], s: A
     if fx[15] > 0.5:  # world-frame wind force held over the step, rotated into the body at t
         q = (x[6], x[7], x[8], x[9])
         wind = (fx[12], fx[13], fx[14])
-        w0 = _add_world_force(w0, wind, q)
-        w1 = _add_world_force(w1, wind, q)
-        w2 = _add_world_force(w2, wind, q)
+        w0 = add_world_force(w0, wind, q)
+        w1 = add_world_force(w1, wind, q)
+        w2 = add_world_force(w2, wind, q)
     js0 = joints_at(prm, t)
     js2 = joints_at(prm, t + h)
     P0 = w0 + terms_at(prm, js0)

@@ -5,12 +5,12 @@ Two families:
 * **Rotor faults** (physical, what the SITL autopilot's motors suffer): per rotor, loss of
   effectiveness (factor 0..1 on the produced thrust), additive thrust bias [N], stuck at a thrust
   [N], motor off.
-* **Virtual-input faults** (CONTROL_SPEC Eq. 8, the paper's model): ``u_f = rho * u + u_b`` on
+* **Virtual-input faults** (docs/design/control.md Eq. 8, the paper's model): ``u_f = rho * u + u_b`` on
   the generalized inputs U1..U4 (thrust [N], body torques [N*m]).
 
 Each fault carries a :class:`Profile`: a step at ``start_s``, a linear ramp over ``ramp_s``, or an
 intermittent on/off square wave, optionally ending at ``end_s``. Faults switch exactly at sample
-boundaries: the plant evaluates them once per step at the step's start time (spec 5.2 item 9).
+boundaries: the plant evaluates them once per step at the step's start time (docs/design/control.md 5.2 item 9).
 Several faults on one channel combine: effectiveness factors multiply, biases add.
 
 A schedule can be changed at run time (``add``, ``clear``) by a shell (bridge, fault injection);

@@ -16,7 +16,7 @@ Facts this relies on (checked against JSBSim 1.3, see tests/test_jsbsim.py):
   over a manoeuvre) with GM giving the vehicle's g, and the standard (GM/r^2) gravity model;
 * yaw comes back in [0, 2 pi); JSBSim exposes Euler angles, not its quaternion.
 
-The arm acts on a rigid body of the total mass as spec 1.2's lumped wrench (the multibody
+The arm acts on a rigid body of the total mass as docs/design/control.md 1.2's lumped wrench (the multibody
 ``coupled`` model has no external-wrench form), so this engine supports ``coupling = "lumped"``
 only. Ground contact is handled here as in the native engine: while the vehicle rests, JSBSim is
 not stepped; at take-off it is re-initialized at the resting state.
@@ -251,7 +251,7 @@ class JsbsimPlant:
 
     def _disturbance_wrench(self, state: PlantState, t_next: float,
                             dt: float) -> tuple[list[float], list[float]]:
-        """Arm (spec 1.2) plus wind, body frame, for the step that starts at ``t_next`` (JSBSim
+        """Arm (docs/design/control.md 1.2) plus wind, body frame, for the step that starts at ``t_next`` (JSBSim
         applies it one step late). The force goes to the AB4-integrated translational rate, whose
         samples stand for the step start: it is taken at t_next. The moment goes to the
         Euler-integrated rotational rate: taken at the step's midpoint. The attitude is predicted

@@ -1,17 +1,17 @@
 """The aerial-manipulator plant: rotors + faults + arm + wind + ground around the rigid body.
 
-Pure core (ARCHITECTURE.md section 2): ``step_*(state, input, dt) -> new state``. The plant
+Pure core (docs/design/architecture.md section 2): ``step_*(state, input, dt) -> new state``. The plant
 object holds immutable parameters, the fault schedule (data a shell may change at run time) and a
 memo of the last arm evaluation (keyed by exact time, so it never changes a result).
 
-Two input modes (issue #2):
+Two input modes:
 
 * **rotor mode** (``step_rotor``): per-rotor normalized motor signals u in [0, 1] (what PX4's
   ``actuator_outputs`` carries). Saturation to [0, 1], first-order motor lag on the signal
   (integrated exactly: u(t+s) = u_c + (u0 - u_c) exp(-s/tau), like SIH's motor model), the PX4
   ``THR_MDL_FAC`` thrust curve, rotor faults, then thrust and yaw reaction per rotor on the quad-X.
 * **paper mode** (``step_generalized``): the generalized inputs U1 [N], U2..U4 [N*m] applied
-  directly with the virtual fault of spec Eq. (8), no saturation (spec 1.11).
+  directly with the virtual fault of spec Eq. (8), no saturation (docs/design/control.md 1.11).
 
 Ground contact at ``ground_z_m`` (default 0; ``None`` for free flight): a vehicle whose net
 vertical acceleration is not upward stays exactly at rest (no sinking, no jitter); it takes off
@@ -147,7 +147,7 @@ class Plant:
             arm = dataclasses.replace(arm, motion=dataclasses.replace(arm.motion, mode="hold"))
         self.arm = ArmParams(arm)
         # The rigid body's mass is always body + arm: with "coupled" the links are separate bodies
-        # of the multibody solve; with "lumped" their mass is in m (spec 5.2 item 11: once only).
+        # of the multibody solve; with "lumped" their mass is in m (docs/design/control.md 5.2 item 11: once only).
         self.mass_kg = vehicle.body_mass_kg + self.arm.mass
         self.m_inv = 1.0 / self.mass_kg
         self.g = vehicle.gravity_m_s2
@@ -399,9 +399,9 @@ class Plant:
         if self.wind.active:
             # world-frame wind force, held over the step, rotated into the body at the step start
             wind_w = self.wind.force(t)
-            w0 = _add_world_force(w0, wind_w, q)
-            w1 = _add_world_force(w1, wind_w, q)
-            w2 = _add_world_force(w2, wind_w, q)
+            w0 = add_world_force(w0, wind_w, q)
+            w1 = add_world_force(w1, wind_w, q)
+            w2 = add_world_force(w2, wind_w, q)
         p, v, w = state.position_m, state.velocity_m_s, state.body_rates_rad_s
         x = (p[0], p[1], p[2], v[0], v[1], v[2], q[0], q[1], q[2], q[3], w[0], w[1], w[2])
         f = self._f
@@ -473,7 +473,7 @@ class Plant:
         info.disturbance_moment_body_nm = (dist_m[0], dist_m[1], dist_m[2])
 
     def spec_arm_wrench(self, state: PlantState) -> tuple[V3, V3]:
-        """Spec 1.2's lumped reaction (body frame) at a state, for comparisons."""
+        """docs/design/control.md 1.2's lumped reaction (body frame) at a state, for comparisons."""
         js = prescribed_joints(self.arm.motion, state.t_s)
         return spec_arm_wrench(self.arm, js, _gravity_body(state.attitude_q, self.g))
 
@@ -552,7 +552,7 @@ def _quat_R(q: Sequence[float]) -> tuple[tuple[float, float, float], ...]:
 
 
 @law
-def _add_world_force(
+def add_world_force(
     f: Sequence[float], fw: Sequence[float], q: Sequence[float]
 ) -> tuple[float, float, float, float, float, float]:
     R = _quat_R(q)

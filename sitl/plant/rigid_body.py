@@ -1,8 +1,8 @@
 """6-DOF rigid body of the aerial manipulator: state derivative and one RK4 step (hot path).
 
 State (13 floats): position p and velocity v in the world frame (z up), attitude quaternion
-(w, x, y, z) body-to-world (no Euler singularity), body rates w (FLU). CONTROL_SPEC Eq. (2)
-with the arm's effect from ``arm.arm_terms`` (exact coupled Newton-Euler or spec 1.2 lumped).
+(w, x, y, z) body-to-world (no Euler singularity), body rates w (FLU). docs/design/control.md Eq. (2)
+with the arm's effect from ``arm.arm_terms`` (exact coupled Newton-Euler or docs/design/control.md 1.2 lumped).
 
 Written with plain floats and tuples: small numpy arrays cost ~10x more per step at this size
 (measured in ``sitl bench``). Forces that depend only on time (rotor thrusts after the motor
@@ -183,7 +183,7 @@ def derivative_planar(x: Sequence[float], P: Sequence[float]) -> Deriv:
 
 @law
 def derivative_planar_lumped(x: Sequence[float], P: Sequence[float]) -> Deriv:
-    """Rigid body of mass m and inertia J plus spec 1.2's lumped arm wrench (planar arm), also
+    """Rigid body of mass m and inertia J plus docs/design/control.md 1.2's lumped arm wrench (planar arm), also
     the no-arm case (all arm terms 0). P = (Fx, Fy, Fz, tx, ty, tz, Sddx, Sddz, Jxx, Jyy, Jzz,
     Jxz, c0y, J^-1 xx, yy, zz, xz, Sx, Sz, 1/m, g):
         a = R (F - S_ddot) / m + g_w,   w_dot = J^-1 (tau - w x J w - c0 + S x g_b)."""

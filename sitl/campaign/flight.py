@@ -1,0 +1,141 @@
+"""One flight of a campaign run, the pieces the scalar and the fast engine share: the estimator feed
+(``EstimatorTap``: what the companion reads, at 250 Hz) and the rates path in process (``fly_rates``:
+the companion's rates cascade over the PX4-like core and the plant, no sockets), with the parameters
+``sitl run`` starts with (``px4_params``). ``sitl.campaign.run`` picks the engine; the fast engine
+(``sitl.fast.rates_run``) falls back to ``fly_rates`` for a flight its kernel does not cover."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from companion.control.common import measure
+from companion.control.factory import make_controller
+from companion.control.gains import Gains
+from companion.control.rates import RatesCascade, rates_stage_for
+from companion.control_step import take_collective_estimate
+from companion.estimation.rotor_fault import RotorEstimatorBase
+from companion.link.motor_outputs import rpm_from_signal, signals_from_rpm
+from companion.rotation import world_to_body
+from companion.vehicle import FIRMWARE_PARAMS, RotorSet, VehicleModel
+from sitl.harness.experiment import Limits, RunResult, Tracking
+from sitl.scenario import Scenario, start_state
+
+TELEMETRY_HZ = 250.0
+RHO_AFTER_ONSET_S = 3.0
+
+
+class EstimatorTap:
+    """Feeds the per-rotor estimator what the companion would read, every 4th 1 ms step (250 Hz), and
+    notes the faulted rotor's estimate ``RHO_AFTER_ONSET_S`` after the onset. With ``esc`` (the
+    companion's rotors, when both vehicle files give ``max_rpm``) it gets the rotors' lagged state
+    through ESC_STATUS's whole rpm, as the companion does over MAVLink."""
+
+    def __init__(self, estimator: RotorEstimatorBase, gravity_m_s2: float, onset_s: float | None,
+                 rotor: int | None, esc: RotorSet | None = None) -> None:
+        self.estimator = estimator
+        self.esc = esc
+        self.g = gravity_m_s2
+        self.t_rho = None if onset_s is None or rotor is None else onset_s + RHO_AFTER_ONSET_S
+        self.rotor = rotor
+        self.rho_after_onset: float | None = None
+
+    def on_step(self, k: int, state: Any, new: Any, signals: list[float] | None) -> None:
+        if signals is None:
+            return
+        if k == 0:
+            self.start(state)
+        if k % 4 == 3:
+            self.feed(state, new, signals)
+
+    def start(self, state: Any) -> None:
+        """The first sample at t = 0: it sets the estimator's clock and motor model (the MAVLink
+        transport's companion gets it in the frame of the release, with the trim outputs)."""
+        self.estimator.update(state.t_s, list(state.motor_signal), (0.0, 0.0, self.g), state.body_rates_rad_s)
+
+    def feed(self, state: Any, new: Any, signals: list[float]) -> None:
+        dt = new.t_s - state.t_s
+        v0, v1 = state.velocity_m_s, new.velocity_m_s
+        f = ((v1[0] - v0[0]) / dt, (v1[1] - v0[1]) / dt, (v1[2] - v0[2]) / dt + self.g)
+        fb = world_to_body(new.attitude_q, f)  # as the bridge's HIGHRES_IMU
+        t = new.t_s
+        rs = self.esc
+        if rs is not None and rs.max_rpm is not None:
+            rpm = [round(rpm_from_signal(u, rs, rs.max_rpm)) for u in new.motor_signal]
+            speeds = signals_from_rpm(rpm, rs, rs.max_rpm)
+            assert speeds is not None
+            self.estimator.update(t, speeds, fb, new.body_rates_rad_s, measured=True)
+        else:
+            self.estimator.update(t, list(signals), fb, new.body_rates_rad_s)
+        if self.t_rho is not None and self.rho_after_onset is None and t >= self.t_rho - 1e-9:
+            assert self.rotor is not None
+            self.rho_after_onset = round(self.estimator.rho_hat[self.rotor - 1], 4)
+
+
+def fly_rates(g: Gains, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleModel, scen: Scenario,
+              limits: Limits, est: EstimatorTap | None) -> RunResult:
+    """The rates cascade at 250 Hz over the PX4-like core and the plant at 1 kHz (no sockets)."""
+    from sitl.autopilot.core import AutopilotCore, Setpoint
+    from sitl.plant.jsbsim_engine import make_plant
+
+    veh = scen.vehicle_for(plant_vehicle)
+    plant = make_plant("native", veh, faults=scen.faults("rotor"), wind=scen.wind, ground_z_m=None,
+                       coupling=veh.arm.coupling)
+    core = AutopilotCore(veh, px4_params(veh))
+    core.armed = True
+    core.nav_state = core.user_mode = "OFFBOARD"
+    stage = rates_stage_for(g, ctrl_vehicle)
+    rm = core.rate_max
+    stage = dataclasses.replace(stage, rate_max_rad_s=(rm[0], rm[1], rm[2]))  # as the service reads MC_*RATE_MAX
+    cascade = RatesCascade(make_controller(g, ctrl_vehicle), ctrl_vehicle, stage)
+    use_estimate = g.kind != "pid" and est is not None
+    state = start_state(plant, veh, scen, "rotor")
+    core.motor_signal = list(state.motor_signal)
+    dt = scen.dt_s
+    per_frame = max(1, round(1.0 / (TELEMETRY_HZ * dt)))
+    frame_dt = per_frame * dt
+    track = Tracking(scen.metrics_from_s, limits)
+    traj = scen.trajectory
+    n = round(scen.duration_s / dt)
+    if est is not None:
+        est.start(state)
+    k = 0
+    while k < n and track.diverged_at is None:
+        t = k * dt
+        meas = measure(t, state.position_m, state.velocity_m_s, state.attitude_q, state.body_rates_rad_s)
+        if use_estimate and est is not None:
+            take_collective_estimate(cascade.ctrl, est.estimator)
+        out = cascade.step(meas, traj(t), frame_dt)
+        if out is None:
+            track.stop(t, "non-finite")
+            break
+        core.offboard_setpoint(Setpoint(t, "rates", out.thrust_norm, rates=out.body_rates_rad_s))
+        prev = state
+        for _ in range(per_frame):
+            tk = k * dt
+            u = core.step(tk, state, dt)
+            prev, state = state, plant.step_rotor(state, u, dt)
+            ref = traj(tk)
+            e = track.add(tk, prev.position_m, ref.position_m, prev.attitude_q, ref.yaw_rad)
+            k += 1
+            if track.check(tk + dt, state.position_m, state.attitude_q, e) or k >= n:
+                break
+        if est is not None and track.diverged_at is None:
+            est.feed(prev, state, core.motor_signal)
+    adaptive = bool(getattr(cascade.ctrl, "adaptive", False))
+    return RunResult(g.name, scen.name, "rotor", track.rmse(), track.mx, track.diverged_at is not None,
+                     track.diverged_at, k, list(cascade.rho_hat) if adaptive else [],
+                     list(cascade.b_hat) if adaptive else [], None, track.reason, track.max_norm,
+                     *track.heading_deg())
+
+
+def px4_params(vehicle: VehicleModel) -> Any:
+    """The parameters ``sitl run`` starts with (vehicle-derived THR_MDL_FAC and MPC_THR_HOVER, then the
+    companion's .params file), so the in-process core is the one the MAVLink transport flies."""
+    from sitl.autopilot.params import ParamStore, load_qgc_params, vehicle_params
+
+    ps = ParamStore()
+    vehicle_params(ps, vehicle)
+    load_qgc_params(ps, FIRMWARE_PARAMS / "px4" / "companion_offboard.params")
+    ps.drain_changes()
+    return ps
