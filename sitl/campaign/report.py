@@ -94,6 +94,8 @@ def _cdf(plt: Any, feas: list[dict[str, Any]], names: list[str], d: Path) -> Pat
             if len(v):
                 ax.step(v, np.arange(1, len(v) + 1) / len(v), where="post", label=n)
         ax.set_xscale("log")
+        # a log axis spanning less than a decade labels its minor ticks too, and they overlap
+        ax.xaxis.set_minor_formatter(plt.NullFormatter())
         ax.set_xlabel(f"RMSE {'xyz'[i]} [mm]")
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("fraction of runs survived")

@@ -138,7 +138,8 @@ def flight_result(r: dict[str, Any]) -> str:
 
 
 def _print_table(results: dict[str, dict[str, Any]]) -> None:
-    print(f"{'controller':<16} {'RMSE x/y/z [mm]':<19} {'max|e| x/y/z [mm]':<19} {'rho_hat rotors 1-4':<24} "
+    w = max(16, *(len(r["controller"]) for r in results.values()))
+    print(f"{'controller':<{w}} {'RMSE x/y/z [mm]':<19} {'max|e| x/y/z [mm]':<19} {'rho_hat rotors 1-4':<24} "
           f"{'alarm':<18} {'latency med/p99 [ms]':<21} result")
     for r in results.values():
         lat = r["latency_ms"]
@@ -148,7 +149,7 @@ def _print_table(results: dict[str, dict[str, Any]]) -> None:
         al = r["alarms"][0] if r["alarms"] else None
         fault_t = r["fault"].get("t_s")
         al_s = "none" if al is None else f"rotor {al['rotor']} +{al['t_s'] - fault_t:.2f} s" if fault_t else "-"
-        print(f"{r['controller']:<16} {_mm(r['rmse_m']):<19} {_mm(r['mae_m']):<19} {rho:<24} {al_s:<18} "
+        print(f"{r['controller']:<{w}} {_mm(r['rmse_m']):<19} {_mm(r['mae_m']):<19} {rho:<24} {al_s:<18} "
               f"{lat_s:<21} {ok} ({r['wall_s']:.1f} s wall)")
     f = results["ftc"]
     for key in [k for k in results if k != "ftc"]:
