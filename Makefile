@@ -65,6 +65,7 @@ tune-torque: $(STAMP) ## the torque-path plan (firmware_params/tuning/torque.tom
 lock: ## refresh requirements.lock from the newest releases that pyproject.toml's ranges admit
 	rm -rf .venv-lock
 	$(PYTHON) -m venv .venv-lock
+	.venv-lock/bin/python -m pip install --quiet --disable-pip-version-check --upgrade setuptools wheel
 	.venv-lock/bin/python -m pip install --quiet --disable-pip-version-check '.[dev]'
 	{ sed -n '1,/^# Refresh/p' $(LOCK); .venv-lock/bin/python -m pip freeze --all --exclude-editable \
 	  | grep -v -E '^(pip|aerial-manipulator-ftc)[=@ ]'; } > $(LOCK).new

@@ -15,47 +15,29 @@
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
 import os
 import signal
-import sys
 import time
-from collections.abc import Callable, Iterator
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from sitl.campaign.executors import Progress, execute, executor_name, raise_interrupt
+from sitl.campaign.options import CampaignError, CampaignOptions
+from sitl.campaign.records import SPEED_KEYS, identity, open_dir, read_records, write_summary
 from sitl.campaign.run import RunTask, cached_gains, run_task
 from sitl.campaign.spec import CampaignSpec
 
-
-class CampaignError(RuntimeError):
-    """A campaign that cannot run as asked (a different campaign in the directory, a missing extra)."""
-
-
-@dataclass(frozen=True)
-class CampaignOptions:
-    runs: int
-    seed: int
-    path: str
-    transport: str = "inprocess"
-    workers: int = 1
-    dask: str | None = None  # scheduler address, or "local"
-    quiet: bool = False
-    estimator: str | None = None  # None: the spec's
-    engine: str = "auto"  # "fast": sitl.fast's compiled kernels, "scalar": CPython, "auto": fast where it can fly
-    controllers: tuple[str, ...] | None = None  # a subset of the spec's, by name (None: all)
+# the names other modules import from here
+__all__ = ["FAST_PATHS", "SPEED_KEYS", "CampaignError", "CampaignOptions", "check_options", "engine_for",
+           "read_records", "run_campaign", "selected_controllers", "tasks_to_fly", "write_summary"]
 
 
-# what a run into a directory measured about itself; `report` keeps them from the last run
-SPEED_KEYS = ("wall_s", "runs_flown", "runs_per_s", "vehicle_steps_per_s", "workers", "executor", "engine")
 FAST_PATHS = ("torque", "rates")  # what sitl.fast flies
 # runs.jsonl reaches the disk at least this often [s]: an interrupt or a crash loses at most
 # the runs of the last second, which resuming flies again
 FSYNC_EVERY_S = 1.0
-FAST_BATCH_RUNS = 20  # runs per pool or Dask task on the fast engine (one run is ~20 ms of kernel)
 
 
 def check_options(spec: CampaignSpec, opts: CampaignOptions) -> None:
@@ -94,64 +76,6 @@ def engine_for(spec: CampaignSpec, opts: CampaignOptions) -> str:
     return "fast" if opts.engine != "scalar" and reason is None else "scalar"
 
 
-def identity(spec: CampaignSpec, opts: CampaignOptions) -> dict[str, Any]:
-    ident = {"campaign": spec.name, "spec": spec.source, "spec_sha256": spec.sha256, "seed": opts.seed,
-             "path": opts.path, "transport": opts.transport, "fault_model": spec.fault_model,
-             "estimator": opts.estimator or spec.estimator}
-    if spec.fault_model == "paper":  # what the report's "paper's targets" measure against
-        ident["paper_reductions_pct"] = paper_reductions_pct(spec)
-    return ident
-
-
-def paper_reductions_pct(spec: CampaignSpec) -> dict[str, dict[str, list[float]]]:
-    """The paper's FTC reductions against the PID per scenario of the spec (its files' ``[paper] ftc``)."""
-    from sitl.scenario import load_scenario
-
-    out = {}
-    for p in spec.scenarios:
-        ftc = load_scenario(p).paper_reduction_vs_pid_pct.get("ftc")
-        if ftc:
-            out[p.stem] = {"rmse": list(ftc["rmse"]), "mae": list(ftc["mae"])}
-    return out
-
-
-def open_dir(out: Path, spec: CampaignSpec, opts: CampaignOptions) -> None:
-    """Create DIR, or check that it holds this campaign."""
-    out.mkdir(parents=True, exist_ok=True)
-    ident = identity(spec, opts)
-    marker = out / "campaign.json"
-    if marker.exists():
-        old = json.loads(marker.read_text())
-        diff = [k for k in ("spec_sha256", "seed", "path", "transport", "estimator")
-                if old.get(k, "rls") != ident[k]]  # directories from before the key flew rls
-        if diff:
-            what = ", ".join(f"{k}: {old.get(k)!r} here, {ident[k]!r} asked" for k in diff)
-            raise CampaignError(f"{out} holds another campaign ({what}); use another --out directory")
-    else:
-        _atomic_write(marker, json.dumps(ident, indent=1) + "\n")
-
-
-def read_records(path: Path, repair: bool = False) -> list[dict[str, Any]]:
-    """The whole records of ``runs.jsonl``; with ``repair``, a torn last line is cut off the file."""
-    if not path.exists():
-        return []
-    data = path.read_bytes()
-    out = []
-    good = 0
-    for line in data.splitlines(keepends=True):
-        if not line.endswith(b"\n"):
-            break
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError:
-            break
-        good += len(line)
-    if repair and good < len(data):
-        with path.open("r+b") as fh:
-            fh.truncate(good)
-    return out
-
-
 def selected_controllers(spec: CampaignSpec, opts: CampaignOptions) -> list[str]:
     """The gain files to fly: the spec's for the path, or the ones ``opts.controllers`` names."""
     controllers = [str(p) for p in spec.controllers_for(opts.path)]
@@ -183,15 +107,12 @@ def tasks_to_fly(spec: CampaignSpec, opts: CampaignOptions, done: set[tuple[int,
     return tasks
 
 
-def _raise_interrupt(signum: int, frame: object) -> None:
-    # KeyboardInterrupt (not an Exception): a flight's own error handling must not swallow it
-    raise KeyboardInterrupt
+def _flyer(opts: CampaignOptions) -> Callable[[RunTask], list[dict[str, Any]]]:
+    if opts.transport == "mavlink":
+        from sitl.campaign.mavlink import fly_task_mavlink
 
-
-def _worker_init() -> None:
-    # the parent alone answers Ctrl-C / SIGTERM (it stops the pool and keeps the file whole)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        return fly_task_mavlink
+    return run_task
 
 
 def run_campaign(spec: CampaignSpec, out: Path, opts: CampaignOptions,
@@ -209,13 +130,13 @@ def run_campaign(spec: CampaignSpec, out: Path, opts: CampaignOptions,
     t0 = time.perf_counter()
     steps = 0
     old = (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM))
-    signal.signal(signal.SIGINT, _raise_interrupt)
-    signal.signal(signal.SIGTERM, _raise_interrupt)
+    signal.signal(signal.SIGINT, raise_interrupt)
+    signal.signal(signal.SIGTERM, raise_interrupt)
     fd = os.open(jsonl, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
     progress = Progress(len(tasks), opts.quiet)
     synced = time.monotonic()
     try:
-        for recs in _execute(tasks, fly, opts):
+        for recs in execute(tasks, fly, opts):
             os.write(fd, "".join(json.dumps(r, sort_keys=True) + "\n" for r in recs).encode())
             if time.monotonic() - synced >= FSYNC_EVERY_S:  # a run is ~15 ms on the fast engine
                 os.fsync(fd)
@@ -233,140 +154,9 @@ def run_campaign(spec: CampaignSpec, out: Path, opts: CampaignOptions,
              "runs_per_s": round(len(tasks) / wall, 3) if tasks and wall > 0 else None,
              "vehicle_steps_per_s": round(steps / wall) if tasks and wall > 0 else None,
              "workers": 1 if opts.dask is None and opts.workers <= 1 else opts.workers,
-             "executor": _executor_name(opts), "engine": engine_for(spec, opts)}
+             "executor": executor_name(opts), "engine": engine_for(spec, opts)}
     summary = summarize(read_records(jsonl), identity(spec, opts), speed)
     write_summary(out, summary)
     return summary
 
 
-def write_summary(out: Path, summary: dict[str, Any]) -> None:
-    _atomic_write(out / "summary.json", json.dumps(summary, indent=1) + "\n")
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    with tmp.open("w") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
-def _executor_name(opts: CampaignOptions) -> str:
-    if opts.dask is not None:
-        return f"dask:{opts.dask}"
-    return "inprocess" if opts.workers <= 1 else "pool"
-
-
-def _flyer(opts: CampaignOptions) -> Callable[[RunTask], list[dict[str, Any]]]:
-    if opts.transport == "mavlink":
-        from sitl.campaign.mavlink import fly_task_mavlink
-
-        return fly_task_mavlink
-    return run_task
-
-
-def fly_batch(fly: Callable[[RunTask], list[dict[str, Any]]], tasks: list[RunTask]) -> list[list[dict[str, Any]]]:
-    """One pool or Dask task: several runs in a row (a worker's kernels and files stay warm)."""
-    return [fly(t) for t in tasks]
-
-
-def batches(tasks: list[RunTask]) -> list[list[RunTask]]:
-    """Runs per pool or Dask task: ``FAST_BATCH_RUNS`` on the fast engine, one on the scalar one
-    (a scalar run is seconds long, and one run per task keeps the progress bar live)."""
-    size = FAST_BATCH_RUNS if tasks and tasks[0].engine == "fast" else 1
-    return [tasks[i:i + size] for i in range(0, len(tasks), size)]
-
-
-def _execute(tasks: list[RunTask], fly: Callable[[RunTask], list[dict[str, Any]]],
-             opts: CampaignOptions) -> Iterator[list[dict[str, Any]]]:
-    if not tasks:
-        return
-    if opts.dask is not None:
-        yield from _execute_dask(batches(tasks), fly, opts)
-    elif opts.workers <= 1:
-        for t in tasks:
-            yield fly(t)
-    else:
-        yield from _execute_pool(batches(tasks), fly, opts.workers)
-
-
-def _execute_pool(tasks: list[list[RunTask]], fly: Callable[[RunTask], list[dict[str, Any]]],
-                  workers: int) -> Iterator[list[dict[str, Any]]]:
-    import multiprocessing
-
-    # spawn: a fork of a process with threads (tqdm's monitor, a Dask client) can deadlock
-    ex = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                             initializer=_worker_init)
-    pending: set[Future[list[list[dict[str, Any]]]]] = set()
-    queue = iter(tasks)
-    try:
-        for t in queue:  # keep twice as many in flight as workers: the rest waits in the parent
-            pending.add(ex.submit(fly_batch, fly, t))
-            if len(pending) >= 2 * workers:
-                break
-        while pending:
-            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for f in finished:
-                yield from f.result()
-                nxt = next(queue, None)
-                if nxt is not None:
-                    pending.add(ex.submit(fly_batch, fly, nxt))
-    except BaseException:
-        for f in pending:
-            f.cancel()
-        for p in list(getattr(ex, "_processes", {}).values()):
-            p.terminate()
-        ex.shutdown(wait=True, cancel_futures=True)
-        raise
-    ex.shutdown(wait=True)
-
-
-def _execute_dask(tasks: list[list[RunTask]], fly: Callable[[RunTask], list[dict[str, Any]]],
-                  opts: CampaignOptions) -> Iterator[list[dict[str, Any]]]:
-    try:
-        from dask.distributed import Client, LocalCluster, as_completed
-    except ImportError:
-        raise CampaignError("--dask needs Dask distributed: pip install -e '.[campaign]' "
-                            "(or pip install 'dask[distributed]')") from None
-    cluster = None
-    if opts.dask == "local":
-        cluster = LocalCluster(n_workers=max(1, opts.workers), threads_per_worker=1, processes=True,
-                               dashboard_address=None, host="127.0.0.1")
-        client = Client(cluster)
-    else:
-        client = Client(opts.dask, timeout=30)
-    try:
-        futures = client.map(functools.partial(fly_batch, fly), tasks, pure=False)
-        for f in as_completed(futures):
-            yield from f.result()
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-
-
-class Progress:
-    """A tqdm bar on stderr: runs done, runs/s, ETA and survival so far per controller."""
-
-    def __init__(self, total: int, quiet: bool) -> None:
-        self.bar = None
-        self.alive: dict[str, list[int]] = {}
-        if not quiet and total:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=total, unit="run", file=sys.stderr, dynamic_ncols=True)
-
-    def update(self, recs: list[dict[str, Any]]) -> None:
-        for r in recs:
-            a = self.alive.setdefault(r["controller"], [0, 0])
-            if r.get("feasible"):
-                a[0] += bool(r.get("survived"))
-                a[1] += 1
-        if self.bar is not None:
-            self.bar.set_postfix_str(" ".join(f"{k} {v[0]}/{v[1]}" for k, v in self.alive.items()), refresh=False)
-            self.bar.update(1)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()

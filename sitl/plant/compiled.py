@@ -26,15 +26,9 @@ import numpy as np
 
 from companion import jit
 from sitl.plant.arm import lumped_arm_terms, planar_arm_terms, sine_joints
-from sitl.plant.plant import (
-    Plant,
-    PlantState,
-    add_world_force,
-    lagged_signals,
-    rotor_thrusts,
-    rotor_wrench,
-)
+from sitl.plant.plant import Plant, PlantState
 from sitl.plant.rigid_body import derivative_planar, derivative_planar_lumped, rk4_step
+from sitl.plant.rotors import add_world_force, lagged_signals, rotor_thrusts, rotor_wrench
 
 # constant parameters (float64 array ``prm``)
 M_INV, G, THR_FAC, T_MAX, TAU_MOTOR = 0, 1, 2, 3, 4
