@@ -7,6 +7,7 @@ import dataclasses
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -15,17 +16,26 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from companion import jit
 from companion.config import ConfigError
 from companion.vehicle import FIRMWARE_PARAMS, load_vehicle
-from sitl.campaign.conditions import feasible, least_thrust_to_weight, scaled_vehicle, scenario_for, thrust_to_weight
+from sitl.campaign.conditions import (
+    feasible,
+    hold_thrust_to_weight,
+    least_thrust_to_weight,
+    scaled_vehicle,
+    scenario_for,
+    thrust_to_weight,
+)
 from sitl.campaign.execute import CampaignError, CampaignOptions, read_records, run_campaign
 from sitl.campaign.files import scenario_toml, vehicle_toml
-from sitl.campaign.run import RunTask, run_task
+from sitl.campaign.run import RunTask, prepare, run_task
 from sitl.campaign.spec import load_spec
 from sitl.campaign.stats import summarize
+from sitl.cli import main as sitl_main
 from sitl.plant.faults import FaultSchedule, Profile, RotorFault
 from sitl.scenario import load_scenario
 
@@ -96,7 +106,7 @@ def test_paper_fault_model_refuses_per_rotor_kinds(tmp_path: Path) -> None:
 
 def test_shipped_campaigns_load() -> None:
     names = {load_spec(p).name for p in sorted((FP / "campaigns").glob("*.toml"))}
-    assert names == {"paper_cases", "rotor_faults", "nofault", "vehicles"}
+    assert names == {"paper_cases", "rotor_faults", "nofault", "vehicles", "rotor_loss"}
     assert load_spec(FP / "campaigns" / "nofault.toml").runs >= 300
 
 
@@ -115,29 +125,64 @@ def test_sampling_depends_on_seed_run_and_key_only(tmp_path: Path) -> None:
     assert 0.68 < kinds.count("loe") / 400 < 0.82  # weights 1:3 -> 0.75
 
 
-def test_feasibility_from_allocation_and_fault_limits(vehicle) -> None:  # type: ignore[no-untyped-def]
-    def ok(f: RotorFault) -> bool:
-        return feasible(vehicle, FaultSchedule([f]), 5.0, "rotor")
+def test_feasibility_holds_the_weight_with_zero_roll_and_pitch_moment_yaw_free(vehicle) -> None:  # type: ignore[no-untyped-def]
+    """Hand cases on the default vehicle (10 N rotors, 2.0 kg: m g = 19.62 N). Zero roll and pitch
+    moment on a quad-X make the diagonal pairs equal (T1 = T2, T3 = T4), the yaw moment is free."""
+    def hold(*faults: RotorFault, v: Any = vehicle) -> tuple[float, float]:
+        return hold_thrust_to_weight(v, FaultSchedule(list(faults)), 5.0, "rotor")
 
-    # zero roll, pitch and yaw moment on a quad-X: all four thrusts equal, so one rotor limited to x N
-    # leaves 4x N against 1.2 m g = 23.54 N (10 N rotors, 2 kg)
-    assert ok(RotorFault(1, effectiveness=0.6, profile=Profile(start_s=1.0)))  # 24 N
-    assert not ok(RotorFault(3, effectiveness=0.58, profile=Profile(start_s=1.0)))  # 23.2 N
-    assert not ok(RotorFault(2, off=True, profile=Profile(start_s=1.0)))
-    # a stuck rotor leaves the single zero-torque collective 4x: 24 N lifts 1.2 m g but cannot hold
-    # m g (19.62 N), 5.5 N lifts too little; every controller lost the first kind
-    stuck = FaultSchedule([RotorFault(1, stuck_thrust_n=6.0, profile=Profile(start_s=1.0))])
+    def ok(*faults: RotorFault, v: Any = vehicle) -> bool:
+        return feasible(v, FaultSchedule(list(faults)), 5.0, "rotor")
+
+    at1 = Profile(start_s=1.0)
+    assert hold() == pytest.approx((0.0, 40.0 / 19.62), abs=1e-9) and ok()
+    # a loss leaves 2 (1 + e) T_max: 31.6 N at e = 0.58, which the zero-torque rule refused (23.2 N)
+    assert hold(RotorFault(3, effectiveness=0.58, profile=at1))[1] == pytest.approx(31.6 / 19.62)
+    assert ok(RotorFault(3, effectiveness=0.58, profile=at1))
+    # a rotor off: its pair partner idles and the other pair carries 20 N, spinning in yaw
+    assert hold(RotorFault(2, off=True, profile=at1)) == pytest.approx((0.0, 20.0 / 19.62), abs=1e-9)
+    assert ok(RotorFault(2, off=True, profile=at1))
+    # ... which a heavier body (2.36 kg, 23.2 N) cannot
+    heavy = scaled_vehicle(vehicle, {"vehicle.body_mass_scale": 1.2})
+    assert not ok(RotorFault(2, off=True, profile=at1), v=heavy)
+    # a rotor stuck at 6 N: its partner matches it (12 N) and the other pair makes up the rest
+    assert hold(RotorFault(1, stuck_thrust_n=6.0, profile=at1)) == pytest.approx((12.0 / 19.62, 32.0 / 19.62))
+    assert ok(RotorFault(1, stuck_thrust_n=6.0, profile=at1))
+    # stuck at 9.9 N: the pair alone gives 19.8 N > m g, the vehicle cannot stop climbing
+    assert hold(RotorFault(4, stuck_thrust_n=9.9, profile=at1))[0] == pytest.approx(19.8 / 19.62)
+    assert not ok(RotorFault(4, stuck_thrust_n=9.9, profile=at1))
+    # two rotors off, one of each pair: nothing holds the weight
+    assert not ok(RotorFault(1, off=True, profile=at1), RotorFault(3, off=True, profile=at1))
+    assert ok(RotorFault(1, bias_n=-4.5, profile=at1))  # 10 - 4.5 = 5.5 N at most: 31 N
+    # the zero-torque margins stay in the records beside the rule: 4 x 6 N for the stuck rotor
+    stuck = FaultSchedule([RotorFault(1, stuck_thrust_n=6.0, profile=at1)])
     assert thrust_to_weight(vehicle, stuck, 5.0, "rotor") == pytest.approx(24.0 / 19.62)
     assert least_thrust_to_weight(vehicle, stuck, 5.0, "rotor") == pytest.approx(24.0 / 19.62)
-    assert not ok(RotorFault(1, stuck_thrust_n=6.0, profile=Profile(start_s=1.0)))
-    assert not ok(RotorFault(4, stuck_thrust_n=5.5, profile=Profile(start_s=1.0)))
-    assert not ok(RotorFault(1, bias_n=-4.5, profile=Profile(start_s=1.0)))  # 10 - 4.5 = 5.5 N at most
-    # a rotor that cannot go below 2 N: the least zero-torque collective is 8 N, it hovers
-    assert ok(RotorFault(2, bias_n=2.0, profile=Profile(start_s=1.0)))
-    assert least_thrust_to_weight(vehicle, FaultSchedule([RotorFault(2, bias_n=2.0)]), 5.0, "rotor") \
-        == pytest.approx(8.0 / 19.62)
     assert thrust_to_weight(vehicle, FaultSchedule(), 5.0, "rotor") == pytest.approx(40.0 / 19.62)
-    assert least_thrust_to_weight(vehicle, FaultSchedule(), 5.0, "rotor") == pytest.approx(0.0, abs=1e-12)
+
+
+def test_the_collective_range_on_the_moment_free_plane_equals_highs_on_random_bounds(vehicle) -> None:  # type: ignore[no-untyped-def]
+    """The vertex enumeration of ``collective_range_on_plane`` against scipy's linprog (HiGHS) on 200
+    random rotor bounds of the default vehicle's allocation rows, empty polygons included."""
+    from scipy.optimize import linprog
+
+    from companion.control.allocation import QuadXAllocator
+    from sitl.campaign.conditions import collective_range_on_plane
+
+    B = np.asarray(QuadXAllocator(vehicle).B, dtype=float)
+    rng = np.random.default_rng(11)
+    empty = 0
+    for _ in range(200):
+        lo = rng.uniform(0.0, 6.0, 4)
+        bounds = [(float(a), float(a + w)) for a, w in zip(lo, rng.uniform(0.0, 6.0, 4), strict=True)]
+        got = collective_range_on_plane(B[0], B[1:3], np.zeros(2), bounds)
+        ref = [linprog(sg * B[0], A_eq=B[1:3], b_eq=np.zeros(2), bounds=bounds, method="highs") for sg in (1, -1)]
+        if ref[0].status != 0:
+            empty += 1
+            assert got == (math.inf, -math.inf)
+            continue
+        assert got == pytest.approx((ref[0].fun, -ref[1].fun), abs=1e-7)
+    assert 0 < empty < 200
 
 
 def test_vehicle_and_scenario_files_round_trip(tmp_path: Path, vehicle) -> None:  # type: ignore[no-untyped-def]
@@ -322,21 +367,23 @@ def test_an_engine_that_cannot_fly_the_campaign_is_refused_with_the_reason(tmp_p
     assert not any((tmp_path / d).exists() for d in "ren")
 
 
-def test_the_tuned_rates_ftc_survives_the_feasible_rotor_faults_and_no_stuck_rotor_counts_as_feasible(
-        tmp_path: Path) -> None:
-    """The survival target (>= 0.99) on a small campaign of the shipped kind: the first 100
-    runs of rotor_faults on the rates path, ftc_rates_tuned. Measured: 82 feasible, 82 survived (on
-    10,000 runs: 0.996); asserted: at most one lost. A stuck rotor is never feasible (it cannot hold
-    the vehicle's weight with zero torque)."""
+def test_the_tuned_rates_ftc_survives_rotor_faults_with_the_stuck_rotors_counted(tmp_path: Path) -> None:
+    """Survival on a small campaign of the shipped kind at its reporting seed: the first 100 runs of
+    rotor_faults on the rates path, ftc_rates_tuned. Every run is feasible under the hold-the-weight
+    rule (a rotor stuck at 3.5-6.5 N is matched by its pair partner), the stuck ones included, which the
+    zero-torque rule left out. Measured: 100 feasible, 96 survived; asserted: >= 94."""
     spec = load_spec(FP / "campaigns" / "rotor_faults.toml")
-    s = run_campaign(spec, tmp_path / "d", CampaignOptions(100, 1, "rates", quiet=True,
+    s = run_campaign(spec, tmp_path / "d", CampaignOptions(100, 1001, "rates", quiet=True,
                                                           controllers=("ftc_rates_tuned",)))
+    assert s["seed_use"] == "reporting"
     c = s["controllers"]["ftc_rates_tuned"]
-    assert s["feasible_runs"] == 82 and c["survived"] >= 81
+    assert s["feasible_runs"] == 100 and c["survived"] >= 94
     recs = read_records(tmp_path / "d" / "runs.jsonl")
     stuck = [r for r in recs if r["conditions"]["fault.kind"] == "stuck"]
-    assert stuck and not any(r["feasible"] for r in stuck)
+    assert stuck and all(r["feasible"] for r in stuck)
+    # the zero-torque margins the records keep: such a rotor leaves no zero-torque hover
     assert all(r["least_thrust_to_weight"] > 1.0 for r in stuck if r["thrust_to_weight"] >= 1.2)
+    assert all(r["hold_min_thrust_to_weight"] <= 1.0 <= r["hold_max_thrust_to_weight"] for r in stuck)
 
 
 def _shipped_file(name: str) -> Path:
@@ -378,19 +425,19 @@ def _survived(s: dict[str, Any], name: str) -> int:
     return int(s["controllers"][name]["survived"])
 
 
-def test_on_the_rates_path_the_authority_schedule_keeps_vehicles_both_controllers_lost_without_it(
+def test_on_the_rates_path_the_authority_schedule_keeps_the_pids_vehicles_runs_and_costs_the_ftc_none(
         tmp_path: Path) -> None:
-    """The shipped vehicles campaign (200 runs, 199 feasible) on the rates path, each rates file with
-    its schedule (loaded by the share of the rate demand MC_*RATE_MAX clips) and without it. Measured
-    with the yaw yield (rates.yaw_yield_from 0.9): ftc_rates_tuned 198 against 198, pid_rates_tuned 197
-    against 191 (before the yield: 197 against 196, 195 against 189). Asserted: the FTC with it >= 197
-    and not below itself without it; the PID >= 196 against <= 192."""
+    """The vehicles campaign at its reporting seed (200 runs, all feasible) on the rates path, each
+    rates file with its schedule (loaded by the share of the rate demand MC_*RATE_MAX clips) and
+    without it. Chosen on the tuning seed 4 (there: ftc_rates_tuned 198 against 198, pid_rates_tuned
+    197 against 191). Measured at seed 1004: the FTC 199 against 199, the PID 199 against 191.
+    Asserted: the FTC with it >= 198 and not below itself without it; the PID >= 197 against <= 193."""
     spec = _with_variants(tmp_path, RATES_PAIR, "vehicles", "rates", (("exponent = 2.0", "exponent = 0.0"),), "off")
-    s = run_campaign(spec, tmp_path / "v", CampaignOptions(200, 4, "rates", quiet=True))
-    assert s["feasible_runs"] == 199
+    s = run_campaign(spec, tmp_path / "v", CampaignOptions(200, 1004, "rates", quiet=True))
+    assert s["feasible_runs"] == 200
     ftc = _survived(s, "ftc_rates_tuned")
-    assert ftc >= 197 and ftc >= _survived(s, "ftc_rates_tuned_off")
-    assert _survived(s, "pid_rates_tuned") >= 196 and _survived(s, "pid_rates_tuned_off") <= 192
+    assert ftc >= 198 and ftc >= _survived(s, "ftc_rates_tuned_off")
+    assert _survived(s, "pid_rates_tuned") >= 197 and _survived(s, "pid_rates_tuned_off") <= 193
 
 
 def test_on_the_rates_path_the_soft_heading_loop_about_the_measured_yaw_keeps_vehicles_the_stiff_one_lost(
@@ -408,12 +455,14 @@ def test_on_the_rates_path_the_soft_heading_loop_about_the_measured_yaw_keeps_ve
     assert _survived(s, "pid_rates_tuned") >= 196 and _survived(s, "pid_rates_tuned_stiff") <= 188
 
 
-def test_the_yaw_yield_keeps_low_thrust_heavy_arm_vehicles_runs_that_px4s_yaw_step_lost(tmp_path: Path) -> None:
-    """rates.yaw_yield_from 0.9 against the same files with it off (1.0) on four held-out vehicles
-    runs (seed 100: runs 130, 248, 744, 952; T/W 1.23-1.26 after the fault, links x2.4-2.5 in mass):
-    without the yield PX4's mixYaw cuts the collective to hold the heading against the fault's yaw
-    moment and z falls behind. Measured: ftc_rates_tuned keeps 4 of 4 with it, 0 without;
-    pid_rates_tuned keeps runs 130, 248 and 744 with it, none of them without."""
+def test_the_yaw_yield_keeps_low_thrust_heavy_arm_vehicles_runs_that_px4s_yaw_step_loses(tmp_path: Path) -> None:
+    """rates.yaw_yield_from 0.9 against the same files with it off (1.0). The kind of run it matters
+    for was found on the tuning seed 100: a thrust-to-weight margin below 1.3 after the fault and links
+    over twice the shipped mass, where PX4's mixYaw cuts the collective to hold the heading against the
+    fault's yaw moment (there, of 15 such runs in the first 1,000, the FTC keeps 12 with the yield and 6
+    without). Asserted on the reporting seed 1004, the same rule picking its runs: 15 of the first
+    1,000; measured ftc_rates_tuned 13 with the yield against 10 without, pid_rates_tuned 12 against 8;
+    asserted: each keeps at least 2 more with it, and the FTC at least 12."""
     from sitl.campaign.execute import tasks_to_fly
 
     files = []
@@ -425,32 +474,32 @@ def test_the_yaw_yield_keeps_low_thrust_heavy_arm_vehicles_runs_that_px4s_yaw_st
                        .replace(f'name = "{name}"', f'name = "{name}_noyield"'))
         files += [str(_shipped_file(name)), str(off)]
     spec = load_spec(FP / "campaigns" / "vehicles.toml")
-    runs = (130, 248, 744, 952)
-    tasks = [t for t in tasks_to_fly(spec, CampaignOptions(953, 100, "rates", controllers=RATES_PAIR), set())
-             if t.run in runs]
-    kept: dict[str, set[int]] = {}
+    assert spec.seed_use(1004) == "reporting" and spec.seed_use(100) == "tuning"
+    tasks = [t for t in tasks_to_fly(spec, CampaignOptions(1000, 1004, "rates", controllers=RATES_PAIR), set())
+             if t.conditions["vehicle.link_mass_scale"] > 2.0 and prepare(t).thrust_to_weight < 1.3]
+    assert len(tasks) >= 10
+    kept: dict[str, int] = {}
     for t in tasks:
-        assert t.conditions["vehicle.link_mass_scale"] > 2.3
         for r in run_task(dataclasses.replace(t, controllers=tuple(files))):
             assert r["feasible"] and "error" not in r
-            kept.setdefault(r["controller"], set()).update({t.run} if r["survived"] else set())
-    assert kept["ftc_rates_tuned"] == set(runs) and not kept.get("ftc_rates_tuned_noyield")
-    pid_runs = {130, 248, 744}
-    assert pid_runs <= kept["pid_rates_tuned"] and not kept.get("pid_rates_tuned_noyield", set()) & pid_runs
+            kept[r["controller"]] = kept.get(r["controller"], 0) + bool(r["survived"])
+    assert kept["ftc_rates_tuned"] >= 12 and kept["ftc_rates_tuned"] >= kept["ftc_rates_tuned_noyield"] + 2
+    assert kept["pid_rates_tuned"] >= kept["pid_rates_tuned_noyield"] + 2
 
 
 def test_the_torque_ftc_survives_the_feasible_rotor_faults_and_more_vehicles_than_ftc_rotor(
         tmp_path: Path) -> None:
-    """The survival target on the torque path (the shipped specs fly the PX4-order allocation,
+    """Survival on the torque path (the shipped specs fly the PX4-order allocation,
     aerial_manipulator_px4mix.toml): ftc_torque_tuned, the torque default, on the first 100 runs of
-    rotor_faults (measured: 82 feasible, 82 survived; asserted: at most one lost), and on the first 60
+    rotor_faults at its reporting seed (measured: 100 feasible, the stuck rotors counted, 99 survived;
+    asserted: >= 97), and on the first 60
     of vehicles against ftc_torque_real_rotors (body J, the position stage as before the tuning, no output limit;
     measured 60 and 42 of 60 survived since the PX4-order mixer has PX4's yaw step (30 before); 53 for
     ftc_torque_composite_inertia before its output limit, 59 before its authority schedule; asserted: >= 59
     and <= 44)."""
     s = run_campaign(load_spec(FP / "campaigns" / "rotor_faults.toml"), tmp_path / "rf",
-                     CampaignOptions(100, 1, "torque", quiet=True, controllers=("ftc_torque_tuned",)))
-    assert s["feasible_runs"] == 82 and s["controllers"]["ftc_torque_tuned"]["survived"] >= 81
+                     CampaignOptions(100, 1001, "torque", quiet=True, controllers=("ftc_torque_tuned",)))
+    assert s["feasible_runs"] == 100 and s["controllers"]["ftc_torque_tuned"]["survived"] >= 97
     s = run_campaign(load_spec(FP / "campaigns" / "vehicles.toml"), tmp_path / "v",
                      CampaignOptions(60, 4, "torque", quiet=True,
                                      controllers=("ftc_torque_tuned", "ftc_torque_real_rotors")))
@@ -544,8 +593,28 @@ def test_paths_and_transports_that_cannot_fly_are_refused_before_anything_flies(
 def test_another_campaign_in_the_same_directory_is_refused(tmp_path: Path) -> None:
     spec = load_spec(write_spec(tmp_path, FAULTS))
     run_campaign(spec, tmp_path / "d", CampaignOptions(1, 7, "torque", quiet=True))
-    with pytest.raises(CampaignError, match="holds another campaign"):
+    with pytest.raises(CampaignError, match=r"holds records of another campaign or build \(seed: 7 here, 8 asked"):
         run_campaign(spec, tmp_path / "d", CampaignOptions(1, 8, "torque", quiet=True))
+
+
+def test_a_resume_after_a_gain_file_changed_is_refused_naming_the_file(tmp_path: Path) -> None:
+    """The directory's identity holds a digest of every gain, vehicle and scenario file a run reads
+    and of the code: a changed gain file (one gain edited) refuses the resume and names the file;
+    the unchanged file resumes (one more run flies, the first is kept)."""
+    gains = tmp_path / "pid.toml"
+    gains.write_text((FP / "controllers" / "torque/pid_slow_motors.toml").read_text())
+    spec_path = write_spec(tmp_path, FAULTS)
+    spec_path.write_text(spec_path.read_text().replace(
+        str(FP / "controllers" / "torque/pid_slow_motors.toml"), str(gains)))
+    spec = load_spec(spec_path)
+    run_campaign(spec, tmp_path / "d", CampaignOptions(1, 7, "torque", quiet=True))
+    ident = json.loads((tmp_path / "d" / "campaign.json").read_text())
+    assert str(gains) in ident["files"] and len(ident["code_sha256"]) == 16
+    run_campaign(spec, tmp_path / "d", CampaignOptions(2, 7, "torque", quiet=True))  # same identity: resumes
+    assert len(read_records(tmp_path / "d" / "runs.jsonl")) == 4
+    gains.write_text(gains.read_text().replace("[position]", "[position]\n# edited", 1))
+    with pytest.raises(CampaignError, match=re.escape(f"{gains}: changed since the records here were flown")):
+        run_campaign(spec, tmp_path / "d", CampaignOptions(3, 7, "torque", quiet=True))
 
 
 def test_interrupted_campaign_resumes_to_the_uninterrupted_result(tmp_path: Path) -> None:
@@ -578,7 +647,7 @@ def test_interrupted_campaign_resumes_to_the_uninterrupted_result(tmp_path: Path
         assert a[key] == b[key]
 
 
-def test_report_prints_the_table_and_json_and_writes_four_figures(tmp_path: Path) -> None:
+def test_report_prints_the_table_and_json_and_writes_five_figures(tmp_path: Path) -> None:
     p = write_spec(tmp_path, FAULTS)
     p.write_text(p.read_text().replace("duration_s = 2.0", "duration_s = 5.0"))  # alarms need > 4 s
     spec = load_spec(p)
@@ -594,7 +663,8 @@ def test_report_prints_the_table_and_json_and_writes_four_figures(tmp_path: Path
     res = subprocess.run([sys.executable, "-m", "sitl.cli", "campaign", "report", str(tmp_path / "d"), "--plot"],
                          capture_output=True, text=True, timeout=120, env=env, check=True)
     figs = sorted(p.name for p in (tmp_path / "d" / "figures").glob("*.png"))
-    assert figs == ["detection_delay.png", "fault_magnitude.png", "rmse_cdf.png", "worst_runs.png"], res.stderr
+    assert figs == ["detection_delay.png", "fault_magnitude.png", "frontier.png", "rmse_cdf.png",
+                    "worst_runs.png"], res.stderr
     assert all((tmp_path / "d" / "figures" / f).stat().st_size > 10_000 for f in figs)
 
 
@@ -692,3 +762,32 @@ def test_paper_cases_tuned_ftc_meets_the_papers_targets_and_the_report_prints_th
     assert t["ftc"]["all_met"] <= 7 / 12
     assert s["estimator_name"] == "box_ls_track" and "estimator" not in s
     assert "paper's targets (ftc_tuned, 12 runs all three survived)" in summary_table(s)
+
+
+def test_report_writes_one_row_per_run_and_controller_with_the_conditions_as_columns(tmp_path: Path) -> None:
+    """``sitl campaign report DIR --csv FILE --parquet FILE``: 3 runs x 2 controllers = 6 rows; the
+    conditions, the per-axis RMSE and the first alarm are columns; CSV and Parquet hold the same table."""
+    import csv
+
+    import pyarrow.parquet as pq
+
+    spec = load_spec(write_spec(tmp_path, FAULTS))
+    run_campaign(spec, tmp_path / "d", CampaignOptions(3, 7, "torque", quiet=True))
+    out_csv, out_pq = tmp_path / "t.csv", tmp_path / "t.parquet"
+    assert sitl_main(["campaign", "report", str(tmp_path / "d"), "--csv", str(out_csv),
+                      "--parquet", str(out_pq)]) == 0
+    with out_csv.open() as fh:
+        table = list(csv.DictReader(fh))
+    assert len(table) == 6 and {r["controller"] for r in table} == {"ftc_torque_real_rotors", "pid_torque_slow_motors"}
+    cols = set(table[0])
+    assert {"run", "controller", "path", "cond.fault.kind", "cond.fault.rotor", "cond.arm.phase_rad", "survived",
+            "feasible", "hold_max_thrust_to_weight", "rmse_m_x", "rmse_m_y", "rmse_m_z", "rho_hat_final_4",
+            "alarm_count", "first_alarm_rotor"} <= cols
+    recs = {(r["run"], r["controller"]): r for r in read_records(tmp_path / "d" / "runs.jsonl")}
+    row = table[0]
+    rec = recs[(int(row["run"]), row["controller"])]
+    assert float(row["rmse_m_y"]) == pytest.approx(rec["rmse_m"][1])
+    assert row["cond.fault.kind"] == rec["conditions"]["fault.kind"]
+    pt = pq.read_table(out_pq)
+    assert pt.num_rows == 6 and set(pt.column_names) == cols
+    assert pt.column("rmse_m_y").to_pylist()[0] == pytest.approx(rec["rmse_m"][1])

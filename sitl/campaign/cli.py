@@ -4,6 +4,7 @@ arguments, files and printing; the work is in ``sitl.campaign``)."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -21,6 +22,10 @@ def cmd_campaign_run(args: argparse.Namespace) -> int:
 
     spec = load_spec(args.spec)
     path = args.path or spec.path
+    if args.gains:  # the given gain files instead of the spec's controllers of the path
+        files = tuple(p.resolve() for p in args.gains)
+        spec = (dataclasses.replace(spec, controllers_rates=files) if path == "rates"
+                else dataclasses.replace(spec, controllers=files))
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     opts = CampaignOptions(runs=args.runs or spec.runs, seed=spec.seed if args.seed is None else args.seed,
                            path=path, transport=args.transport, workers=workers, dask=args.dask, quiet=args.quiet,
@@ -74,11 +79,12 @@ def cmd_campaign_tune(args: argparse.Namespace) -> int:
     return 0
 
 
-def _options(args: argparse.Namespace, runs: int | None, seed: int | None, path: str | None, spec: Any) -> Any:
+def _options(args: argparse.Namespace, runs: int | None, seed: int | None, path: str | None, spec: Any,
+             use: str = "tuning") -> Any:
     from sitl.campaign.execute import CampaignOptions
 
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
-    return CampaignOptions(runs=runs or spec.runs, seed=spec.seed if seed is None else seed,
+    return CampaignOptions(runs=runs or spec.runs, seed=spec.default_seed(use) if seed is None else seed,
                            path=path or spec.path, workers=workers, quiet=args.quiet, engine=args.engine)
 
 
@@ -107,7 +113,7 @@ def _campaign_plan(args: argparse.Namespace) -> int:
     def run_gate(step: GateStep, candidate: Path, incumbent: Path, out: Path) -> None:
         print(f"plan step {step.name}: gate {candidate} against {incumbent}", file=sys.stderr, flush=True)
         specs = [load_spec(s) for s in step.specs]
-        opts = _options(args, step.runs, step.seed, step.path, specs[0])
+        opts = _options(args, step.runs, step.seed, step.path, specs[0], use="gate")
         margin = DEFAULT_MARGIN if step.margin is None else step.margin
         print(gate_table(gate(specs, candidate, incumbent, out, opts, margin)))
 
@@ -127,7 +133,8 @@ def cmd_campaign_gate(args: argparse.Namespace) -> int:
 
     specs = [load_spec(s) for s in args.specs]
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
-    opts = CampaignOptions(runs=args.runs, seed=args.seed, path=args.path, workers=workers, quiet=args.quiet,
+    seed = specs[0].default_seed("gate") if args.seed is None else args.seed
+    opts = CampaignOptions(runs=args.runs, seed=seed, path=args.path, workers=workers, quiet=args.quiet,
                            engine=args.engine)
     margin = DEFAULT_MARGIN if args.margin is None else args.margin
     rc, result = _resumable("gate", (GateError, CampaignError),
@@ -141,6 +148,7 @@ def cmd_campaign_gate(args: argparse.Namespace) -> int:
 
 def cmd_campaign_report(args: argparse.Namespace) -> int:
     from sitl.campaign.execute import SPEED_KEYS, read_records, write_summary
+    from sitl.campaign.export import write_csv, write_parquet
     from sitl.campaign.report import summary_table, write_plots
     from sitl.campaign.stats import summarize
 
@@ -161,6 +169,10 @@ def cmd_campaign_report(args: argparse.Namespace) -> int:
     if args.plot:
         for p in write_plots(records, args.dir / "figures"):
             print(f"wrote {p}", file=sys.stderr)
+    if args.csv is not None:
+        print(f"wrote {write_csv(records, args.csv)}", file=sys.stderr)
+    if args.parquet is not None:
+        print(f"wrote {write_parquet(records, args.parquet)}", file=sys.stderr)
     return 0
 
 
@@ -174,13 +186,16 @@ def _add_run(csub: Any, engine_arg: Callable[[argparse.ArgumentParser], None]) -
     ex.add_argument("--dask", default=None, metavar="ADDRESS",
                     help="a Dask scheduler address, or 'local' for a LocalCluster (needs the campaign extra)")
     p.add_argument("--runs", type=int, default=None, help="sampled conditions (default: the spec's)")
-    p.add_argument("--seed", type=int, default=None, help="campaign seed (default: the spec's)")
+    p.add_argument("--seed", type=int, default=None, help="campaign seed (default: the spec's first reporting seed)")
     p.add_argument("--path", choices=("torque", "rates"), default=None, help="default: the spec's")
     p.add_argument("--transport", choices=("inprocess", "mavlink"), default="inprocess",
                    help="mavlink: each run through sitl run --lockstep + companion run (slow; for a subset)")
     p.add_argument("--estimator", choices=ESTIMATORS, default=None,
                    help="the per-rotor estimator the runs carry (default: the spec's, else box_ls_track)")
     engine_arg(p)
+    p.add_argument("--gains", type=Path, action="append", metavar="FILE",
+                   help="fly these gain files instead of the spec's controllers of the path (repeatable; the "
+                        "first is the one the paired figures compare, e.g. the FTC beside a search's candidates)")
     p.add_argument("--controllers", default=None, metavar="NAME,...",
                    help="fly only these of the spec's controllers (their gain files' names); the others can "
                         "be added later into the same directory")
@@ -205,7 +220,8 @@ def _add_tune(csub: Any, engine_arg: Callable[[argparse.ArgumentParser], None]) 
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="candidates, campaign, tune.json, best.toml")
     p.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
     p.add_argument("--runs", type=int, default=None, help="sampled conditions (default: the spec's)")
-    p.add_argument("--seed", type=int, default=None, help="campaign seed (default: the spec's)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="campaign seed (default: the spec's first tuning seed; a reporting seed is refused)")
     p.add_argument("--path", choices=("torque", "rates"), default=None, help="default: the spec's")
     engine_arg(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -220,7 +236,8 @@ def _add_gate(csub: Any, engine_arg: Callable[[argparse.ArgumentParser], None]) 
     p.add_argument("--incumbent", type=Path, required=True, help="the point it was searched from")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="one campaign per spec, gate.json, ship.toml")
     p.add_argument("--runs", type=int, default=2000, help="sampled conditions per campaign (default 2000)")
-    p.add_argument("--seed", type=int, default=41, help="campaign seed (default 41, not a shipped figure's)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="campaign seed (default: the first spec's first gate seed; a reporting seed is refused)")
     p.add_argument("--path", choices=("torque", "rates"), required=True)
     p.add_argument("--margin", type=float, default=None,
                    help="survival the candidate may lose at the 95 %% interval's lower end (default 0.005: "
@@ -236,6 +253,10 @@ def _add_report(csub: Any) -> None:
     p.add_argument("dir", type=Path)
     p.add_argument("--plot", action="store_true", help="write figures into DIR/figures (needs the plot extra)")
     p.add_argument("--json", action="store_true", help="print summary.json")
+    p.add_argument("--csv", type=Path, default=None, metavar="FILE",
+                   help="one row per (run, controller), the sampled conditions as columns")
+    p.add_argument("--parquet", type=Path, default=None, metavar="FILE",
+                   help="the same table as Parquet (needs the parquet extra: pyarrow)")
     p.set_defaults(func=cmd_campaign_report)
 
 

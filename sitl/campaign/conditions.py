@@ -6,15 +6,17 @@ force c v^2 [N] (``wind.drag_n_per_m2_s2`` = c), horizontal, towards ``wind.dire
 standard deviation g [m/s] about the mean becomes a force of standard deviation c (2 v g + g^2) on
 each horizontal axis (the plant's seeded sum-of-sines gust, ``sitl/plant/wind.py``).
 
-Feasibility: can the faulted vehicle still produce 1.2 m g of collective thrust with
-zero body torque, and can it still hold its weight, i.e. make no more than m g with zero
-torque? Linear programmes over the rotor thrusts (``max_on_torque_free_line``): the largest and the
-least applied collective subject to zero applied roll, pitch and yaw moment, with each rotor between
-what its fault leaves of [0, T_max]; evaluated at every instant the fault schedule changes. The
-second rule removes the stuck rotor: on a quad-X zero torque makes all four thrusts equal, so a rotor
-stuck at x N leaves the single collective 4x, which cannot both lift 1.2 m g and hold m g (measured on
-10,000 rates-path runs: every one of the 275 stuck runs the first rule let through was lost by
-every controller).
+Feasibility: a run is infeasible only where no rotor thrusts within what the fault leaves of
+[0, T_max] hold the weight with zero roll and pitch moment, the yaw moment free
+(``hold_collective_range``): the least and the largest collective under those two moment rows must
+bracket m g at every instant the fault schedule changes. On a quad-X zero roll and pitch moment make
+the diagonal pairs equal (T1 = T2, T3 = T4), so one rotor at effectiveness e leaves 2 (1 + e) T_max:
+with 10 N rotors and 2 kg even a rotor off (20 N) can hold the weight, spinning in yaw, and a rotor
+stuck at x N is flyable while its pair partner can match it and the other pair make up the rest. The
+records keep two margins beside it: ``hold_max_thrust_to_weight`` and ``hold_min_thrust_to_weight``
+(that range over the weight, its worst instant), and the stricter zero-torque margins of an earlier
+rule (``thrust_to_weight``: the largest collective with zero roll, pitch and yaw moment;
+``least_thrust_to_weight``: the least), which our controllers, holding their heading, need.
 """
 
 from __future__ import annotations
@@ -30,8 +32,6 @@ from companion.vehicle import Link, VehicleModel
 from sitl.plant.faults import FaultSchedule, Profile, RotorFault
 from sitl.plant.wind import Wind
 from sitl.scenario import Scenario
-
-FEASIBLE_THRUST_TO_WEIGHT = 1.2
 
 
 def scaled_vehicle(base: VehicleModel, c: dict[str, Any]) -> VehicleModel:
@@ -110,14 +110,96 @@ def fault_onset_s(scenario: Scenario, fault_model: str) -> float | None:
     return min((f.profile.start_s for f in faults), default=None)
 
 
-HOVER_THRUST_TO_WEIGHT = 1.0  # the least zero-torque collective must not exceed the weight
 
 
 def feasible(vehicle: VehicleModel, schedule: FaultSchedule, duration_s: float, fault_model: str) -> bool:
-    """Can the faulted vehicle give 1.2 m g of collective thrust, and hold m g, with zero torque, at
-    every fault change?"""
-    return (thrust_to_weight(vehicle, schedule, duration_s, fault_model) >= FEASIBLE_THRUST_TO_WEIGHT
-            and least_thrust_to_weight(vehicle, schedule, duration_s, fault_model) <= HOVER_THRUST_TO_WEIGHT)
+    """Can the faulted vehicle hold its weight with zero roll and pitch moment, yaw free, at every
+    fault change?"""
+    lo, hi = hold_thrust_to_weight(vehicle, schedule, duration_s, fault_model)
+    return lo <= 1.0 + 1e-9 and hi >= 1.0 - 1e-9
+
+
+def hold_thrust_to_weight(vehicle: VehicleModel, schedule: FaultSchedule, duration_s: float,
+                          fault_model: str) -> tuple[float, float]:
+    """(the largest over the run of the least collective, the least over the run of the largest
+    collective) with zero roll and pitch moment, yaw free, over the weight: the run is feasible when
+    the first is at most 1 and the second at least 1 (``(inf, -inf)`` where no thrusts give zero roll
+    and pitch moment)."""
+    weight = vehicle.total_mass_kg * vehicle.gravity_m_s2
+    ranges = [hold_collective_range(vehicle, schedule, t, fault_model) for t in _fault_times(schedule, duration_s)]
+    return max(r[0] for r in ranges) / weight, min(r[1] for r in ranges) / weight
+
+
+def _rotor_bounds(schedule: FaultSchedule, t: float, tmax: float) -> list[tuple[float, float]]:
+    """What each rotor's fault leaves of [0, T_max] at ``t`` [N]: a stuck rotor its one thrust."""
+    eff, bias, stuck = schedule.rotor_effects(t)
+    bounds = []
+    for i in range(4):
+        if stuck[i] >= 0.0:
+            x = min(stuck[i], tmax)
+            bounds.append((x, x))
+        else:  # thrust = clip(eff T + bias, 0, T_max) for T in [0, T_max]
+            bounds.append((min(max(bias[i], 0.0), tmax), min(max(eff[i] * tmax + bias[i], 0.0), tmax)))
+    return bounds
+
+
+def hold_collective_range(vehicle: VehicleModel, schedule: FaultSchedule, t: float,
+                          fault_model: str) -> tuple[float, float]:
+    """(least, largest) applied collective [N] with zero applied roll and pitch moment, the yaw moment
+    free, each rotor within its fault's bounds at ``t``: two linear programmes over the four thrusts
+    (``collective_range_on_plane``). ``(inf, -inf)`` when no thrusts give zero roll and pitch moment."""
+    from companion.control.allocation import QuadXAllocator
+
+    B = np.asarray(QuadXAllocator(vehicle).B, dtype=float)
+    tmax = vehicle.rotors.max_thrust_n
+    if fault_model == "paper":  # applied U_i = rho_i (B T)_i + b_i
+        rho, ub = schedule.virtual_effects(t)
+        rows = np.array([rho[1] * B[1], rho[2] * B[2]])
+        rhs = np.array([-ub[1], -ub[2]])
+        collective, offset = rho[0] * B[0], ub[0]
+        bounds = [(0.0, tmax)] * 4
+    else:
+        rows, rhs, collective, offset = B[1:3], np.zeros(2), B[0], 0.0
+        bounds = _rotor_bounds(schedule, t, tmax)
+    return collective_range_on_plane(collective, rows, rhs, bounds, offset)
+
+
+def collective_range_on_plane(collective: np.ndarray, rows: np.ndarray, rhs: np.ndarray,
+                              bounds: Sequence[tuple[float, float]], offset: float = 0.0) -> tuple[float, float]:
+    """min and max of ``collective . T + offset`` over the thrusts T within ``bounds`` with
+    ``rows T = rhs`` (two rows, four thrusts). The solutions form a plane T = T_p + N s; the bounds cut
+    it to a convex polygon whose vertices lie where two bounds are active, so both extremes are found
+    among the at most 28 such points (a degenerate pair of rows goes to scipy's linprog, HiGHS).
+    ``(inf, -inf)`` when the polygon is empty."""
+    _, sv, vt = np.linalg.svd(rows)
+    if sv[-1] <= 1e-9 * sv[0]:
+        from scipy.optimize import linprog
+
+        out = []
+        for sign in (1.0, -1.0):  # the least, then the largest
+            res = linprog(sign * collective, A_eq=rows, b_eq=rhs, bounds=list(bounds), method="highs")
+            if res.status != 0:
+                return (math.inf, -math.inf)
+            out.append(sign * float(res.fun) + offset)
+        return out[0], out[1]
+    null = vt[2:].T  # 4 x 2
+    tp = np.linalg.pinv(rows) @ rhs
+    lo = np.array([b[0] for b in bounds])
+    hi = np.array([b[1] for b in bounds])
+    tol = 1e-9 * max(1.0, float(np.max(np.abs(hi))))
+    # each bound as a line in s: null[i] . s = value - tp[i]
+    lines = [(null[i], v - tp[i]) for i in range(4) for v in (lo[i], hi[i])]
+    best_lo, best_hi = math.inf, -math.inf
+    for a in range(len(lines)):
+        for b in range(a + 1, len(lines)):
+            m = np.array([lines[a][0], lines[b][0]])
+            if abs(np.linalg.det(m)) <= 1e-12:
+                continue
+            t = tp + null @ np.linalg.solve(m, np.array([lines[a][1], lines[b][1]]))
+            if np.all(t >= lo - tol) and np.all(t <= hi + tol):
+                c = float(collective @ t) + offset
+                best_lo, best_hi = min(best_lo, c), max(best_hi, c)
+    return best_lo, best_hi
 
 
 def _fault_times(schedule: FaultSchedule, duration_s: float) -> list[float]:
@@ -130,7 +212,8 @@ def _fault_times(schedule: FaultSchedule, duration_s: float) -> list[float]:
 
 
 def thrust_to_weight(vehicle: VehicleModel, schedule: FaultSchedule, duration_s: float, fault_model: str) -> float:
-    """The least, over the run, of the largest zero-torque collective thrust over the weight. On a quad-X
+    """(A record's margin, not the feasibility rule.) The least, over the run, of the largest
+    zero-torque collective thrust over the weight. On a quad-X
     zero roll, pitch and yaw moment make all four thrusts equal, so one rotor at effectiveness e leaves
     4 e T_max: with 10 N rotors and 2 kg, e >= 0.59 for 1.2 m g."""
     weight = vehicle.total_mass_kg * vehicle.gravity_m_s2
@@ -162,14 +245,7 @@ def _max_collective(vehicle: VehicleModel, schedule: FaultSchedule, t: float, fa
         best = max_on_torque_free_line([-sign * rho[0]] * 4, [[rho[r] * x for x in B[r]] for r in (1, 2, 3)],
                                        [-ub[r] for r in (1, 2, 3)], [(0.0, tmax)] * 4)
         return (sign * best if math.isfinite(best) else (math.inf if least else -math.inf)) + ub[0]
-    eff, bias, stuck = schedule.rotor_effects(t)
-    bounds = []
-    for i in range(4):
-        if stuck[i] >= 0.0:
-            x = min(stuck[i], tmax)
-            bounds.append((x, x))
-        else:  # thrust = clip(eff T + bias, 0, T_max) for T in [0, T_max]
-            bounds.append((min(max(bias[i], 0.0), tmax), min(max(eff[i] * tmax + bias[i], 0.0), tmax)))
+    bounds = _rotor_bounds(schedule, t, tmax)
     if least:  # min sum T = -max (-sum T)
         best = max_on_torque_free_line([1.0] * 4, [B[1], B[2], B[3]], [0.0, 0.0, 0.0], bounds)
         return -best if math.isfinite(best) else math.inf

@@ -103,7 +103,7 @@ def tasks_to_fly(spec: CampaignSpec, opts: CampaignOptions, done: set[tuple[int,
         cond = sample_spec.sample(run)
         tasks.append(RunTask(run, cond, str(spec.scenario_path(cond)), str(spec.vehicle), missing, spec.fault_model,
                              opts.path, spec.duration_s, spec.ground_clearance_m, spec.controller_vehicle,
-                             opts.seed, opts.estimator or spec.estimator, engine))
+                             opts.seed, opts.estimator or spec.estimator, engine, spec.survival_error_m))
     return tasks
 
 

@@ -8,21 +8,28 @@ rule is a paired non-inferiority test, fixed before the figures it decides were 
 - over the runs feasible for both, ``b`` is the number the candidate alone lost and ``c`` the number
   the incumbent alone lost; the paired survival difference (candidate - incumbent) is
   ``(c - b) / n``;
-- its 95 % interval is conditional on the ``d = b + c`` discordant runs: the Wilson interval of
-  ``b / d`` mapped through ``(d / n) (1 - 2 p)``. With ``d = 0`` the difference is exactly 0;
+- its 95 % interval is Tango's score interval for a difference of paired proportions (T. Tango,
+  "Equivalence test and confidence interval for the difference in proportions for the
+  paired-sample design", Statistics in Medicine 17 (1998) 891-908; recommended among eleven methods
+  by R. G. Newcombe, Statistics in Medicine 17 (1998) 2635-2650): every difference whose score
+  statistic, with the nuisance cell at its restricted maximum-likelihood value, stays within
+  +-1.96. It is unconditional: the concordant runs count, so (0, 0, n) gives a non-degenerate
+  interval (+-3.84 / (n + 3.84)) and (9, 0, 2000) one that reaches below -0.005;
 - the candidate passes a campaign when the interval's lower end is at or above ``-margin``
   (default 0.005: half of the 1 % loss that the 0.99 survival target allows), and ships when it
   passes every gate campaign. McNemar's exact two-sided p (``binomtest(b, d)``) is reported beside it.
 
-The earlier rule ("no survival loss at seed 41", one 300-run sample) decided on differences of one
-run. On 2,000 runs an equal candidate with 5 runs lost by each alone has the interval +-0.0026, so the
-rule passes an equal file and refuses one that loses half a percent more.
+The rule is stated in docs/guide/tuning.md and was fixed there before it was flown. An earlier
+interval conditioned on the discordant runs (the Wilson interval of ``b / d`` mapped through
+``(d / n) (1 - 2 p)``): it passed (9, 0, 2000) although McNemar's p is 0.004, and gave [0, 0]
+without a discordant run.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
@@ -39,24 +46,54 @@ class GateError(ValueError):
     """A gate that cannot be decided (the same controller name twice, no feasible run)."""
 
 
+Z95 = 1.959963984540054  # the standard normal's 97.5 % quantile
+
+
+def tango_score(b_t: int, c_t: int, n: int, delta: float) -> float:
+    """Tango's score statistic for the paired difference ``delta = (b_t - c_t) / n`` hypothesised,
+    ``b_t`` the runs only the first file survived, ``c_t`` those only the second survived (Tango 1998,
+    Eq. 3, with the restricted maximum-likelihood estimate of the second discordant cell)."""
+    a_coef = 2.0 * n
+    b_coef = -b_t - c_t + (2.0 * n - b_t + c_t) * delta
+    c_coef = -c_t * delta * (1.0 - delta)
+    q21 = (math.sqrt(max(b_coef * b_coef - 4.0 * a_coef * c_coef, 0.0)) - b_coef) / (2.0 * a_coef)
+    var = n * (2.0 * q21 + delta * (1.0 - delta))
+    num = b_t - c_t - n * delta
+    if var <= 0.0:
+        return 0.0 if num == 0.0 else math.copysign(math.inf, num)
+    return num / math.sqrt(var)
+
+
+def tango_interval(b_t: int, c_t: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """The score interval: the differences whose |score| <= z (the score falls as delta grows)."""
+    from scipy.optimize import brentq
+
+    point = (b_t - c_t) / n
+    eps = 1e-12
+    lo = -1.0 + eps if tango_score(b_t, c_t, n, -1.0 + eps) <= z else brentq(
+        lambda d: tango_score(b_t, c_t, n, d) - z, -1.0 + eps, point, xtol=1e-12)
+    hi = 1.0 - eps if tango_score(b_t, c_t, n, 1.0 - eps) >= -z else brentq(
+        lambda d: tango_score(b_t, c_t, n, d) + z, point, 1.0 - eps, xtol=1e-12)
+    return lo, hi
+
+
 def survival_difference(b: int, c: int, n: int) -> dict[str, Any]:
     """Paired survival difference candidate - incumbent over ``n`` runs, where ``b`` runs were lost by
-    the candidate alone and ``c`` by the incumbent alone: the difference, its conditional 95 %
-    interval and McNemar's exact two-sided p."""
+    the candidate alone and ``c`` by the incumbent alone: the difference, Tango's 95 % score interval
+    and McNemar's exact two-sided p."""
     if n <= 0 or b < 0 or c < 0 or b + c > n:
         raise GateError(f"no paired difference from b={b}, c={c} of n={n} runs")
     d = b + c
-    diff = (c - b) / n
+    # the candidate survived alone in c runs and the incumbent alone in b
+    low, high = tango_interval(c, b, n)
     if d == 0:
-        return {"difference": 0.0, "ci95": [0.0, 0.0], "mcnemar_p": 1.0}
-    from scipy.stats import binomtest
+        p = 1.0
+    else:
+        from scipy.stats import binomtest
 
-    test = binomtest(b, d, 0.5)
-    ci = test.proportion_ci(confidence_level=0.95, method="wilson")
-    low = (d / n) * (1.0 - 2.0 * float(ci.high))
-    high = (d / n) * (1.0 - 2.0 * float(ci.low))
-    return {"difference": round(diff, 5), "ci95": [round(low, 5), round(high, 5)],
-            "mcnemar_p": round(float(test.pvalue), 4)}
+        p = float(binomtest(b, d, 0.5).pvalue)
+    return {"difference": round((c - b) / n, 5), "ci95": [round(low, 5), round(high, 5)],
+            "mcnemar_p": round(p, 4)}
 
 
 def paired_losses(records: list[dict[str, Any]], candidate: str, incumbent: str) -> dict[str, Any]:
@@ -94,6 +131,11 @@ def gate(specs: Sequence[CampaignSpec], candidate: Path, incumbent: Path, out: P
          opts: CampaignOptions, margin: float = DEFAULT_MARGIN) -> dict[str, Any]:
     """Fly both files over every spec (``out/<spec stem>``), decide, and write ``gate.json`` and
     ``ship.toml`` (the candidate's file if it passes every campaign, else the incumbent's)."""
+    for spec in specs:
+        try:
+            spec.refuse_reporting_seed(opts.seed, "sitl campaign gate")
+        except ValueError as exc:
+            raise GateError(str(exc)) from None
     names = (load_gains(candidate).name, load_gains(incumbent).name)
     if names[0] == names[1]:
         if candidate.read_bytes() != incumbent.read_bytes():

@@ -27,7 +27,6 @@ from sitl.campaign.conditions import fault_onset_s
 from sitl.campaign.files import helix_mission_toml, scenario_toml, vehicle_toml
 from sitl.campaign.flight import RHO_AFTER_ONSET_S
 from sitl.campaign.run import (
-    SURVIVAL_ERROR_M,
     SURVIVAL_TILT_DEG,
     RunTask,
     cached_gains,
@@ -56,7 +55,7 @@ def fly_task_mavlink(task: RunTask) -> list[dict[str, Any]]:
         (work / "mission.toml").write_text(helix_mission_toml(scen, HOLD_S))
         for gains_path in task.controllers:
             g = cached_gains(gains_path)
-            rec = {**pr.record_head(task, g.name), "transport": "mavlink"}
+            rec = {**pr.record_head(task, g.name, g.kind), "transport": "mavlink"}
             t0 = time.perf_counter()
             try:
                 companion, tlog = fly_pair(work, gains_path, duration, task.estimator)
@@ -120,7 +119,8 @@ def evaluate(scen: Scenario, companion: dict[str, Any], tlog: Path, task: RunTas
     from companion.link.autopilot import decode_odometry
 
     z0 = scen.initial_position_m[2]
-    track = Tracking(scen.metrics_from_s, Limits(SURVIVAL_ERROR_M, SURVIVAL_TILT_DEG, z0 - task.ground_clearance_m))
+    limits = Limits(task.survival_error_m, SURVIVAL_TILT_DEG, z0 - task.ground_clearance_m)
+    track = Tracking(scen.metrics_from_s, limits)
     rotor = faulted_rotor(task.conditions, scen)
     onset = fault_onset_s(scen, "rotor")
     t_rho = None if onset is None or rotor is None else HOLD_S + onset + RHO_AFTER_ONSET_S

@@ -35,11 +35,23 @@ def _heading(c: dict[str, Any]) -> str:
     return "-" if vals[0] is None else "{:.1f}/{:.1f}, {:.1f}".format(*vals)
 
 
+def _seed_line(s: dict[str, Any]) -> str:
+    """The seed and its use in the spec's register; a figure off a reporting seed says so."""
+    use = s.get("seed_use", "unregistered")
+    if "seed" not in s:
+        return "seed: not recorded"
+    if use == "reporting":
+        return f"seed {s['seed']}: a reporting seed of the spec (no tuning or gate choice has flown it)"
+    return (f"seed {s['seed']}: a {use} seed of the spec, NOT a reporting seed: these figures were seen by "
+            "choices (or by no register) and are not the figures to report")
+
+
 def summary_table(s: dict[str, Any]) -> str:
     w = max([12, *(len(n) for n in s["controllers"])])
     lines = [f"campaign {s['campaign']} ({s['fault_model']} fault model, {s['path']} path, {s['transport']}): "
              f"{s['runs']} runs, {s['feasible_runs']} feasible ({s['infeasible_runs']} that no controller can fly "
              f"are left out), {s['errors']} errors",
+             _seed_line(s),
              "RMSE and max |e| (the tables' MAE: maximum absolute error) over the feasible runs survived, x/y/z mm:",
              "survival: runs survived / feasible runs flown, the rate and its 95 % Wilson interval",
              f"{'controller':<{w}} {'survival':<34} {'RMSE p50':<17} {'RMSE p90':<17} {'RMSE p99':<17} "
@@ -54,6 +66,20 @@ def summary_table(s: dict[str, Any]) -> str:
         ci = " (95 %: " + ", ".join(f"{c[0]:.2f}-{c[1]:.2f}" for c in cis) + ")" if cis and None not in cis else ""
         lines.append(f"paired {key}: win rate x/y/z {win}{ci}, median RMSE ratio {ratio} over {p['both_survived']} "
                      f"runs both survived; won by surviving: {p['won_by_surviving']}")
+    sp = s.get("strongest_pid")
+    if sp:
+        first = next(iter(s["controllers"]))
+        parts = []
+        for axis, a in zip("xyz", sp["per_axis"], strict=True):
+            if a is None:
+                parts.append(f"{axis} -")
+                continue
+            ci = a["win_rate_ci95"]
+            ci_s = f" [{ci[0]:.2f}, {ci[1]:.2f}]" if ci and None not in ci else ""
+            ratio = _rate(a["median_rmse_ratio"])
+            parts.append(f"{axis} {a['baseline']} (win {_rate(a['win_rate'])}{ci_s}, ratio {ratio})")
+        lines.append(f"{first} against the strongest PID per axis (lowest RMSE p50): " + "; ".join(parts)
+                     + f"; the PID surviving most: {sp['best_survival']}")
     for name, e in (s.get("estimator") or {}).items():
         lines.append(f"estimator ({name}'s flights): {e['faulted_runs']} faulted runs, detected "
                      f"{_rate(e['detection_rate'])}, right rotor {_rate(e['right_rotor_rate'])}, delay p50/p90 "
@@ -80,8 +106,49 @@ def write_plots(records: list[dict[str, Any]], directory: Path) -> list[Path]:
     feas = [r for r in records if r.get("feasible") and "error" not in r]
     names = controller_order(feas)
     paths = [_cdf(plt, feas, names, directory), _magnitude(plt, feas, names, directory),
-             _delays(plt, feas, names, directory), _worst(plt, feas, names, directory)]
+             _delays(plt, feas, names, directory), _worst(plt, feas, names, directory),
+             _frontier(plt, feas, names, directory)]
     return [p for p in paths if p is not None]
+
+
+def _frontier(plt: Any, feas: list[dict[str, Any]], names: list[str], d: Path) -> Path | None:
+    """Survival (with its 95 % Wilson interval) against the median RMSE norm of the runs survived,
+    one point per controller: a tuning search's candidates flown beside the FTC draw the baselines'
+    accuracy/survival frontier with the FTC on it. The first controller is drawn apart."""
+    import math
+
+    from sitl.campaign.stats import wilson_interval
+
+    pts = []
+    for n in names:
+        recs = [r for r in feas if r["controller"] == n]
+        alive = [r for r in recs if r["survived"] and all(x is not None for x in r["rmse_m"])]
+        if not recs or not alive:
+            continue
+        norms = sorted(math.sqrt(sum(x * x for x in r["rmse_m"])) for r in alive)
+        ci = wilson_interval(sum(1 for r in recs if r["survived"]), len(recs))
+        if ci is None:
+            continue
+        lo, hi = ci
+        pts.append((n, 1000 * norms[len(norms) // 2], sum(1 for r in recs if r["survived"]) / len(recs), lo, hi))
+    if len(pts) < 2:
+        return None
+    fig, ax = plt.subplots(figsize=(7, 5))
+    for i, (n, x, y, lo, hi) in enumerate(pts):
+        first = i == 0
+        ax.errorbar([x], [y], yerr=[[y - lo], [hi - y]], fmt="o" if first else ".", ms=9 if first else 6,
+                    color="C3" if first else "C0", capsize=2, zorder=3 if first else 2)
+        if first or len(pts) <= 12:
+            ax.annotate(n, (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7)
+    ax.set_xlabel("median RMSE norm of the runs survived [mm]")
+    ax.set_ylabel("survival over the feasible runs (95 % interval)")
+    ax.set_title(f"accuracy against survival ({pts[0][0]} in red)")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    out = d / "frontier.png"
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
 
 
 def _cdf(plt: Any, feas: list[dict[str, Any]], names: list[str], d: Path) -> Path:

@@ -12,7 +12,8 @@
 On both paths the per-rotor estimator (``companion/estimation/rotor_fault.py``) runs at 250 Hz on what
 the companion reads (HIGHRES_IMU: specific force from the last 1 ms velocity change and the body rates;
 ACTUATOR_OUTPUT_STATUS: the motor commands), as ``sitl/bridge.py`` computes them. A run is lost when
-the position error passes 0.5 m, the tilt 60 deg, or the vehicle falls ``ground_clearance_m`` below
+the position error passes the spec's ``survival_error_m`` (0.5 m unless it says otherwise), the tilt
+60 deg, or the vehicle falls ``ground_clearance_m`` below
 its start; metrics stop there.
 """
 
@@ -31,9 +32,8 @@ from companion.control_step import take_collective_estimate
 from companion.estimation.factory import make_estimator
 from companion.vehicle import VehicleModel, load_vehicle
 from sitl.campaign.conditions import (
-    FEASIBLE_THRUST_TO_WEIGHT,
-    HOVER_THRUST_TO_WEIGHT,
     fault_onset_s,
+    hold_thrust_to_weight,
     least_thrust_to_weight,
     scaled_vehicle,
     scenario_for,
@@ -64,6 +64,7 @@ class RunTask:
     seed: int
     estimator: str = "box_ls_track"  # companion/estimation: ESTIMATORS
     engine: str = "scalar"  # "fast": the compiled kernels of sitl.fast
+    survival_error_m: float = 0.5  # a run is lost past this position error [m] (the spec's survival_error_m)
 
 
 @functools.lru_cache(maxsize=32)
@@ -90,12 +91,16 @@ class Prepared:
     scenario: Scenario
     thrust_to_weight: float
     least_thrust_to_weight: float  # the least zero-torque collective over the weight (conditions.py)
+    hold_range: tuple[float, float]  # the roll/pitch-free collective range over the weight, yaw free
 
-    def record_head(self, task: RunTask, controller: str) -> dict[str, Any]:
-        """The part of a record that does not depend on the flight."""
-        return {"run": task.run, "controller": controller, "path": task.path, "conditions": task.conditions,
-                "feasible": (self.thrust_to_weight >= FEASIBLE_THRUST_TO_WEIGHT
-                             and self.least_thrust_to_weight <= HOVER_THRUST_TO_WEIGHT),
+    def record_head(self, task: RunTask, controller: str, kind: str | None = None) -> dict[str, Any]:
+        """The part of a record that does not depend on the flight (``kind``: the gain file's
+        controller type, "pid", "ntsm" or "ftc")."""
+        return {"run": task.run, "controller": controller, "controller_kind": kind, "path": task.path,
+                "conditions": task.conditions,
+                "feasible": self.hold_range[0] <= 1.0 + 1e-9 and self.hold_range[1] >= 1.0 - 1e-9,
+                "hold_min_thrust_to_weight": _rounded(self.hold_range[0]),
+                "hold_max_thrust_to_weight": _rounded(self.hold_range[1]),
                 "thrust_to_weight": round(self.thrust_to_weight, 4),
                 "least_thrust_to_weight": (round(self.least_thrust_to_weight, 4)
                                            if math.isfinite(self.least_thrust_to_weight) else None),
@@ -113,7 +118,12 @@ def prepare(task: RunTask) -> Prepared:
     faults = scen.faults(task.fault_model)
     margin = thrust_to_weight(plant_vehicle, faults, duration, task.fault_model)
     least = least_thrust_to_weight(plant_vehicle, faults, duration, task.fault_model)
-    return Prepared(plant_vehicle, ctrl_vehicle, scen, margin, least)
+    hold = hold_thrust_to_weight(plant_vehicle, faults, duration, task.fault_model)
+    return Prepared(plant_vehicle, ctrl_vehicle, scen, margin, least, hold)
+
+
+def _rounded(x: float) -> float | None:
+    return round(x, 4) if math.isfinite(x) else None
 
 
 def run_task(task: RunTask) -> list[dict[str, Any]]:
@@ -124,7 +134,7 @@ def run_task(task: RunTask) -> list[dict[str, Any]]:
     out = []
     for gains_path in task.controllers:
         g = cached_gains(gains_path)
-        rec = pr.record_head(task, g.name)
+        rec = pr.record_head(task, g.name, g.kind)
         t0 = time.perf_counter()
         try:
             rec.update(fly(g, plant_vehicle, ctrl_vehicle, scen, task))
@@ -139,7 +149,7 @@ def fly(g: Gains, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleModel, scen:
         task: RunTask) -> dict[str, Any]:
     """One controller's flight; the record's measured part."""
     z0 = scen.initial_position_m[2]
-    limits = Limits(SURVIVAL_ERROR_M, SURVIVAL_TILT_DEG, z0 - task.ground_clearance_m)
+    limits = Limits(task.survival_error_m, SURVIVAL_TILT_DEG, z0 - task.ground_clearance_m)
     onset = fault_onset_s(scen, task.fault_model)
     esc = ctrl_vehicle.rotors if plant_vehicle.rotors.max_rpm and ctrl_vehicle.rotors.max_rpm else None
     est = EstimatorTap(make_estimator(task.estimator, ctrl_vehicle), ctrl_vehicle.gravity_m_s2, onset,

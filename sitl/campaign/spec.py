@@ -139,8 +139,38 @@ class CampaignSpec:
     controllers_rates: tuple[Path, ...]
     controller_vehicle: str  # "sampled" (the controller knows the sampled vehicle) or "base"
     ground_clearance_m: float
+    survival_error_m: float  # a run is lost once its position error passes this [m]
     estimator: str  # the companion's per-rotor estimator the runs carry (companion/estimation: ESTIMATORS)
     distributions: dict[str, Distribution] = field(default_factory=dict)
+    # the seed register: {"tuning": (...), "gate": (...), "reporting": (...)}; empty when undeclared
+    seeds: dict[str, tuple[int, ...]] = field(default_factory=dict)
+
+    def seed_use(self, seed: int) -> str:
+        """What the register says a seed is for: "tuning", "gate", "reporting" or "unregistered"."""
+        for use in SEED_USES:
+            if seed in self.seeds.get(use, ()):
+                return use
+        return "unregistered"
+
+    def default_seed(self, use: str) -> int:
+        """The seed a command of this use flies when none is given: the register's first of that use
+        (the spec's ``seed`` when the register has none)."""
+        if not self.seeds:
+            return self.seed
+        chosen = self.seeds.get(use, ())
+        if not chosen:
+            raise ConfigError(self.source, f"campaign.seeds.{use}",
+                              f"a {use} seed for a {use} run (or give --seed; not a reporting seed "
+                              f"{list(self.seeds['reporting'])})", [])
+        return chosen[0]
+
+    def refuse_reporting_seed(self, seed: int, command: str) -> None:
+        """``tune`` and ``gate`` must not see the seeds the reported figures fly (ConfigError)."""
+        if self.seed_use(seed) == "reporting":
+            raise ConfigError(self.source, "campaign.seeds.reporting",
+                              f"{command} to fly a tuning or gate seed, not reporting seed {seed} (tuning: "
+                              f"{list(self.seeds.get('tuning', ()))}, gate: {list(self.seeds.get('gate', ()))})",
+                              seed)
 
     def controllers_for(self, path: str) -> tuple[Path, ...]:
         return self.controllers_rates if path == "rates" else self.controllers
@@ -257,6 +287,32 @@ def _scenarios(t: Table, base: Path) -> tuple[tuple[Path, ...], tuple[float, ...
     return _paths(t, "scenario", base), (1.0,)
 
 
+SEED_USES = ("tuning", "gate", "reporting")
+
+
+def _seed_register(ct: Table) -> dict[str, tuple[int, ...]]:
+    """``[campaign.seeds]``: lists of seeds by use, each seed in one list only."""
+    if not ct.has("seeds"):
+        return {}
+    st = ct.table("seeds")
+    st.unknown_keys(list(SEED_USES))
+    out: dict[str, tuple[int, ...]] = {}
+    seen: dict[int, str] = {}
+    for use in SEED_USES:
+        raw = st.data.get(use, [])
+        if not isinstance(raw, list) or not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0
+                                                for x in raw):
+            raise st.error(use, "a list of seeds (integers >= 0)", raw)
+        for x in raw:
+            if x in seen:
+                raise st.error(use, f"each seed in one use only (seed {x} is also a {seen[x]} seed)", raw)
+            seen[x] = use
+        out[use] = tuple(raw)
+    if not out["reporting"]:
+        raise st.error("reporting", "at least one reporting seed (the figures the docs print)", [])
+    return out
+
+
 def load_spec(path: str | Path) -> CampaignSpec:
     """Load and validate a campaign spec; raises ConfigError naming the file, the key, the rule."""
     p = Path(path).resolve()
@@ -265,7 +321,7 @@ def load_spec(path: str | Path) -> CampaignSpec:
     ct = root.table("campaign")
     ct.unknown_keys(["name", "description", "runs", "seed", "fault_model", "path", "duration_s", "scenario",
                      "vehicle", "controllers", "controllers_rates", "controller_vehicle", "ground_clearance_m",
-                     "estimator"])
+                     "survival_error_m", "estimator", "seeds"])
     base = p.parent
     fault_model = ct.string("fault_model", "rotor", choices=("rotor", "paper"))
     scenarios, weights = _scenarios(ct, base)
@@ -283,18 +339,23 @@ def load_spec(path: str | Path) -> CampaignSpec:
             elif full in DEFAULTS and table in st.data:
                 dists[full] = _distribution(Table({name: DEFAULTS[full]}, p, f"sample.{table}."), name, rule)
     duration = ct.number("duration_s", positive=True, hi=600.0) if ct.has("duration_s") else None
+    seeds = _seed_register(ct)
+    if seeds and ct.has("seed"):
+        raise ct.error("seed", "no seed beside [campaign.seeds] (the register's first reporting seed is the default)",
+                       ct.data["seed"])
     spec = CampaignSpec(
         name=ct.string("name", p.stem), source=str(p), sha256=hashlib.sha256(p.read_bytes()).hexdigest(),
         description=ct.string("description", ""), runs=ct.integer("runs", lo=1, hi=10_000_000),
-        seed=ct.integer("seed", 0, lo=0), fault_model=fault_model,
+        seed=seeds["reporting"][0] if seeds else ct.integer("seed", 0, lo=0), fault_model=fault_model,
         path=ct.string("path", "torque", choices=PATHS), duration_s=duration,
         scenarios=scenarios, scenario_weights=weights, vehicle=_paths(ct, "vehicle", base)[0],
         controllers=controllers,
         controllers_rates=_paths(ct, "controllers_rates", base) if ct.has("controllers_rates") else controllers,
         controller_vehicle=ct.string("controller_vehicle", "sampled", choices=("sampled", "base")),
         ground_clearance_m=ct.number("ground_clearance_m", 1.0, positive=True),
+        survival_error_m=ct.number("survival_error_m", 0.5, positive=True, hi=100.0),
         estimator=ct.string("estimator", "box_ls_track", choices=ESTIMATORS),
-        distributions=dists,
+        distributions=dists, seeds=seeds,
     )
     _check_spec(spec, root)
     return spec

@@ -50,11 +50,13 @@ def summarize(records: list[dict[str, Any]], ident: dict[str, Any], speed: dict[
     feasible = [k for k in runs if any(r.get("feasible") for r in by_run[k].values())]
     names = controller_order(records)
     # the identity's estimator name moves aside: "estimator" holds its statistics (rotor fault model)
-    out: dict[str, Any] = {**{k: v for k, v in ident.items() if k not in ("estimator", "paper_reductions_pct")},
+    kept = {k: v for k, v in ident.items() if k not in ("estimator", "paper_reductions_pct", "files")}
+    out: dict[str, Any] = {**kept,
                            "estimator_name": ident.get("estimator"), "runs": len(runs),
                            "feasible_runs": len(feasible), "infeasible_runs": len(runs) - len(feasible)}
     out["controllers"] = {n: controller_stats([by_run[k][n] for k in feasible if n in by_run[k]]) for n in names}
     out["paired"] = {f"{names[0]}_vs_{b}": paired(by_run, feasible, names[0], b) for b in names[1:]}
+    out["strongest_pid"] = strongest_baseline(records, names, out["controllers"], out["paired"])
     if ident["fault_model"] == "rotor":
         out["estimator"] = {n: estimator_stats([by_run[k][n] for k in feasible if n in by_run[k]]) for n in names}
     elif ident.get("paper_reductions_pct") and {"pid", "ntsm"} <= set(names):
@@ -100,6 +102,35 @@ def wilson_interval(successes: int, trials: int) -> list[float] | None:
 
     ci = binomtest(successes, trials).proportion_ci(confidence_level=0.95, method="wilson")
     return [round(float(ci.low), 4), round(float(ci.high), 4)]
+
+
+def is_pid(records: list[dict[str, Any]], name: str) -> bool:
+    """A PID baseline: its records' ``controller_kind`` (records from before it: the name's prefix)."""
+    kinds = {r.get("controller_kind") for r in records if r["controller"] == name}
+    return "pid" in kinds or (kinds <= {None} and name.startswith("pid"))
+
+
+def strongest_baseline(records: list[dict[str, Any]], names: list[str], controllers: dict[str, Any],
+                       pairs: dict[str, Any]) -> dict[str, Any] | None:
+    """The strongest PID baseline on each figure against the first controller: per axis the PID with
+    the lowest median RMSE over its survived runs, with the first controller's paired win rate, its
+    interval and the median RMSE ratio against it; and the PID that survives most."""
+    pids = [n for n in names[1:] if is_pid(records, n)]
+    if not pids:
+        return None
+    axes: list[dict[str, Any] | None] = []
+    for i in range(3):
+        rmse = {n: controllers[n]["rmse_m_p50"][i] for n in pids if controllers[n]["rmse_m_p50"][i] is not None}
+        if not rmse:
+            axes.append(None)
+            continue
+        best = min(rmse, key=lambda n: rmse[n])
+        p = pairs[f"{names[0]}_vs_{best}"]
+        axes.append({"baseline": best, "baseline_rmse_m_p50": rmse[best], "win_rate": p["win_rate"][i],
+                     "win_rate_ci95": p["win_rate_ci95"][i], "median_rmse_ratio": p["median_rmse_ratio"][i]})
+    survival = max(pids, key=lambda n: (controllers[n]["survival_rate"] if controllers[n]["survival_rate"] is not None
+                                        else -1.0))
+    return {"per_axis": axes, "best_survival": survival}
 
 
 def paired(by_run: dict[int, dict[str, dict[str, Any]]], feasible: list[int], a: str, b: str) -> dict[str, Any]:

@@ -219,7 +219,12 @@ def score(records: list[dict[str, Any]], name: str) -> dict[str, Any]:
 
 def tune(spec: CampaignSpec, base: Path, grid: dict[str, list[Any]], out: Path,
          opts: CampaignOptions, fixed: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Write, fly and rank the grid; returns (and writes) tune.json's content."""
+    """Write, fly and rank the grid; returns (and writes) tune.json's content. A reporting seed of the
+    spec's register is refused (TuneError): a choice must not see the figures it is reported on."""
+    try:
+        spec.refuse_reporting_seed(opts.seed, "sitl campaign tune")
+    except ValueError as exc:
+        raise TuneError(str(exc)) from None
     points = write_candidates(base, grid, out / "candidates", spec.vehicle, fixed)
     valid = tuple(Path(p["file"]) for p in points if "refused" not in p)
     if not valid:
