@@ -58,7 +58,7 @@ class ControlStep:
         if self.use_estimate and self.estimator.alarms:
             # once the estimator has confirmed a fault, its collective effectiveness is the FTC's
             # thrust-channel rho_hat1 (on both output paths; on the torque path it took rotor 4's z from
-            # 61.9 to 46.2 mm, rotor 3's from 31.8 to 35.8, README): the control law and its ESO's model
+            # 61.9 to 46.2 mm, rotor 3's from 31.8 to 35.8, docs/research-log.md): the control law and its ESO's model
             # both use it, so the ESO only carries the rest. Before that the ESO alone carries the
             # fault: right after an onset the estimate is still settling, and feeding it in then cost
             # 2-3x on z (dividing the thrust by it on top of the ESO compensated twice). Only rotors

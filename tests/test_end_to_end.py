@@ -391,7 +391,7 @@ def test_the_same_flight_runs_in_real_time() -> None:
 
 
 def test_the_helix_flies_at_a_100_hz_control_rate() -> None:
-    """--rate 100 (what a 921600-baud UART carries, README): the command filter sub-steps, so
+    """--rate 100 (what a 921600-baud UART carries, docs/guide/px4.md): the command filter sub-steps, so
     the FTC flies the same helix (measured 16.1/11.9/14.4 mm; a single Euler step at wf*dt = 2 did
     not fly it: 271/456/2433 mm)."""
     from companion.vehicle import load_vehicle

@@ -29,7 +29,7 @@ the larger share. Yaw is left to the mixer (it already comes last there).
 ``output_saturation = "roll_pitch_first_yaw_last"`` adds ``limit_yaw_last``: the yaw torque clipped
 to what the rotors have left around that collective and roll/pitch, so that PX4's ``mixYaw`` never
 has to cut the collective for it. Without it, on the heavy-arm ``vehicles`` campaign a PX4-order
-mixer takes the lift the yaw demand asks for (README).
+mixer takes the lift the yaw demand asks for (docs/research-log.md).
 """
 
 from __future__ import annotations

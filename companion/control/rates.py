@@ -51,7 +51,7 @@ class RatesStageGains:
 # both track better, the PID much more (PID 19.4/23.0/89.2 -> 11.9/12.4/39.0 mm, FTC 17.3/15.0/19.6
 # -> 14.3/13.2/18.9), but the per-rotor estimator then raised false alarms in 5 of 12 no-fault
 # runs of sitl/harness/estimator_study.py (0 of 12 at 16) and named the wrong rotor in 3 of 12
-# fault runs. Kept at 16 for the estimator; at 16 the PID's x/y is not at its best (README).
+# fault runs. Kept at 16 for the estimator; at 16 the PID's x/y is not at its best (docs/research-log.md).
 FTC_RATES = RatesStageGains(c1=(16.0, 16.0, 2.8))
 PID_RATES = RatesStageGains(c1=(16.0, 16.0, 2.8), k1=(0.0, 0.0, 0.0))
 

@@ -30,6 +30,63 @@ from collections.abc import Callable, Sequence
 from companion.vehicle import VehicleModel
 
 
+def sqrt_controller(error: float, p: float, second_ord_lim: float, dt: float) -> float:
+    """``AP_Math/control.cpp`` ``sqrt_controller``: the correction rate for ``error`` with gain ``p``,
+    linear near zero and a square root beyond ``second_ord_lim / p^2`` (``p`` 0: the square root
+    alone; a limit <= 0: linear), never overshooting the error within ``dt`` (when dt > 0)."""
+    if second_ord_lim <= 0.0:
+        rate = error * p
+    elif p == 0.0:
+        rate = math.copysign(math.sqrt(2.0 * second_ord_lim * abs(error)), error) if error != 0.0 else 0.0
+    else:
+        linear_dist = second_ord_lim / (p * p)
+        if error > linear_dist:
+            rate = math.sqrt(max(0.0, 2.0 * second_ord_lim * (error - linear_dist / 2.0)))
+        elif error < -linear_dist:
+            rate = -math.sqrt(max(0.0, 2.0 * second_ord_lim * (-error - linear_dist / 2.0)))
+        else:
+            rate = error * p
+    if dt > 0.0:
+        return max(-abs(error) / dt, min(abs(error) / dt, rate))
+    return rate
+
+
+def inv_sqrt_controller(output: float, p: float, d_max: float) -> float:
+    """``AP_Math/control.cpp`` ``inv_sqrt_controller``: the error ``sqrt_controller`` turns into
+    ``output`` (the stopping distance of a rate under the same gain and limit)."""
+    if d_max > 0.0 and p == 0.0:
+        return output * output / (2.0 * d_max)
+    if d_max <= 0.0:
+        return output / p if p != 0.0 else 0.0
+    if abs(output) < d_max / p:
+        return output / p
+    stopping = (d_max / (p * p)) * 0.5 + output * output / (2.0 * d_max)
+    return stopping if output > 0.0 else -stopping
+
+
+def thrust_to_actuator(thrust: float, expo: float, spin_min: float, spin_max: float) -> float:
+    """``AP_Motors_Thrust_Linearization::thrust_to_actuator`` (no battery scaling, lift_max 1): the
+    actuator in [0, 1] whose thrust is ``thrust`` under MOT_THST_EXPO, between the spin limits."""
+    t = min(1.0, max(0.0, thrust))
+    e = min(1.0, max(-1.0, expo))
+    if e == 0.0:
+        ratio = t
+    else:
+        ratio = ((e - 1.0) + math.sqrt(max(0.0, (1.0 - e) ** 2 + 4.0 * e * t))) / (2.0 * e)
+    return spin_min + (spin_max - spin_min) * min(1.0, max(0.0, ratio))
+
+
+def actuator_to_thrust(actuator: float, expo: float, spin_min: float, spin_max: float) -> float:
+    """``actuator_to_thrust``: ``remove_thrust_curve_and_volt_scaling`` of the throttle ratio, the
+    inverse of :func:`thrust_to_actuator`."""
+    ratio = min(1.0, max(0.0, (actuator - spin_min) / (spin_max - spin_min)))
+    e = min(1.0, max(-1.0, expo))
+    if e == 0.0:
+        return ratio
+    x = ratio * 2.0 * e - (e - 1.0)
+    return min(1.0, max(0.0, (x * x - (1.0 - e) ** 2) / (4.0 * e)))
+
+
 def lowpass_alpha(dt: float, cutoff_hz: float) -> float:
     """``calc_lowpass_alpha_dt``: 1 (no filter) for a cutoff <= 0."""
     if cutoff_hz <= 0.0 or dt <= 0.0:
@@ -183,13 +240,7 @@ class MotorsMatrix:
 
     def _to_actuator(self, thrust: float) -> float:
         """``thrust_to_actuator``: MOT_THST_EXPO's inverse between MOT_SPIN_MIN and MOT_SPIN_MAX."""
-        t = min(1.0, max(0.0, thrust))
-        e = min(1.0, max(-1.0, self.expo))
-        if e == 0.0:
-            ratio = t
-        else:
-            ratio = ((e - 1.0) + math.sqrt(max(0.0, (1.0 - e) ** 2 + 4.0 * e * t))) / (2.0 * e)
-        return self.spin_min + (self.spin_max - self.spin_min) * min(1.0, max(0.0, ratio))
+        return thrust_to_actuator(thrust, self.expo, self.spin_min, self.spin_max)
 
     def pwm(self, armed: bool) -> list[int]:
         """SERVO_OUTPUT_RAW: ``output_to_pwm`` (MOT_PWM_MIN while disarmed)."""

@@ -41,8 +41,16 @@ def qinv(q: Sequence[float]) -> Quat:
     return (q[0], -q[1], -q[2], -q[3])
 
 
+FLT_EPSILON = 1.1920929e-07  # PX4's matrix library works in float
+
+
 def qcanonical(q: Sequence[float]) -> Quat:
-    return (q[0], q[1], q[2], q[3]) if q[0] >= 0.0 else (-q[0], -q[1], -q[2], -q[3])
+    """PX4's ``matrix::Quaternion::canonical``: the sign that makes the first component larger than
+    FLT_EPSILON in magnitude positive (w >= 0 alone flips at random when w is about 0)."""
+    for i in range(4):
+        if abs(q[i]) > FLT_EPSILON:
+            return (q[0], q[1], q[2], q[3]) if q[i] > 0.0 else (-q[0], -q[1], -q[2], -q[3])
+    return (q[0], q[1], q[2], q[3])
 
 
 def body_z(q: Sequence[float]) -> tuple[float, float, float]:
