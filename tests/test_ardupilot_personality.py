@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import struct
+from typing import Any
 
 import pytest
 from mavclient import RunningBridge
@@ -264,3 +265,71 @@ def test_demo_flight_on_the_ardupilot_personality_meets_issue_13s_targets(tmp_pa
     px4 = (0.0081, 0.0074, 0.0154)
     assert all(a < 1.3 * p for a, p in zip(ftc["rmse_m"], px4, strict=True)), ftc["rmse_m"]
     assert ftc["rmse_m"][2] < 0.6 * pid["rmse_m"][2]  # 13.4 against 27.6 mm
+
+
+def test_guid_timeout_levels_at_the_yaw_it_has_not_north(vehicle: VehicleModel) -> None:
+    """ModeGuided::angle_control_run (ArduCopter 4.5.2 on, PR #26407): after GUID_TIMEOUT the vehicle
+    levels at the yaw it had, where the earlier code turned it to north. The companion yaws the vehicle
+    at 0.5 rad/s for 1 s, then falls silent (GUID_TIMEOUT 0.5 s): the yaw held is the 0.36 rad it had at
+    the timeout, and the heading swings about it (the swinging arm; measured mean over the last 5 s
+    0.35 rad). Asserted: the held yaw more than 0.15 rad from north, the mean within 3 deg of it."""
+    p = ardupilot()
+    params = p.make_params(vehicle, AP_FILES)
+    core = p.make_core(vehicle, params)
+    plant = make_plant("native", vehicle, ground_z_m=None)
+    s = plant.initial_state(position_m=(0.0, 0.0, 5.0))
+    core.start_airborne(0.0, s, 1e-3)
+    core.set_mode(0.0, 20)
+    hover = params.get("MOT_THST_HOVER")
+    yaws = []
+    for k in range(10000):
+        t = k * 1e-3
+        if t < 1.0:
+            core.offboard_setpoint(Setpoint(t, "rates", hover, rates=(0.0, 0.0, 0.5)))
+        s = plant.step_rotor(s, core.step(t, s, 1e-3), 1e-3)
+        if k >= 5000:
+            yaws.append(quat_to_euler(s.attitude_q)[2])
+    assert any(e.kind == "failsafe" and "GUID_TIMEOUT" in e.text for e in core.events)
+    assert abs(core.level_yaw_rad) > 0.15
+    assert abs(math.degrees(sum(yaws) / len(yaws) - core.level_yaw_rad)) < 3.0
+
+
+def test_ill_defined_attitude_targets_are_rejected_as_arducopter_does() -> None:
+    """handle_message_set_attitude_target: THROTTLE_IGNORE, a partial rate mask and a quaternion in use
+    off unit length by more than 1e-3 stop the vehicle (REJECTED); all rates ignored with an attitude,
+    or all rates given with the attitude ignored, are taken; PX4's reading takes the partial mask."""
+    from sitl.bridge.offboard_input import REJECTED, ardupilot_attitude_target, attitude_target
+    from sitl.mavlink_io import mavlink as mav
+
+    def msg(mask: int, q: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0)) -> Any:
+        return mav.MAVLink_set_attitude_target_message(0, 1, 1, mask, list(q), 0.1, 0.0, 0.0, 0.5)
+
+    assert ardupilot_attitude_target(msg(128 | 64), 0.0) == REJECTED
+    assert ardupilot_attitude_target(msg(128 | 4), 0.0) == REJECTED  # yaw rate ignored alone
+    assert ardupilot_attitude_target(msg(7, (1.01, 0.0, 0.0, 0.0)), 0.0) == REJECTED
+    assert ardupilot_attitude_target(msg(7, (1.0005, 0.0, 0.0, 0.0)), 0.0) != REJECTED
+    assert not isinstance(ardupilot_attitude_target(msg(128), 0.0), str)
+    assert not isinstance(attitude_target(msg(128 | 4), 0.0), str)  # PX4 holds the yaw rate instead
+
+
+def test_a_rejected_setpoint_levels_the_vehicle_in_guided_nogps(vehicle: VehicleModel) -> None:
+    """After an ill-defined message the vehicle levels at once: without it, the last rate setpoint
+    (0.4 rad/s of roll) would hold until GUID_TIMEOUT (0.5 s). Roll 0.4 s after the message, measured:
+    1.0 deg with the rejection, 15.6 deg without it. Asserted: under 2 deg."""
+    p = ardupilot()
+    params = p.make_params(vehicle, AP_FILES)
+    core = p.make_core(vehicle, params)
+    plant = make_plant("native", vehicle, ground_z_m=None)
+    s = plant.initial_state(position_m=(0.0, 0.0, 5.0))
+    core.start_airborne(0.0, s, 1e-3)
+    core.set_mode(0.0, 20)
+    hover = params.get("MOT_THST_HOVER")
+    for k in range(700):  # rolling at 0.4 rad/s for 0.3 s, then an ill-defined message
+        t = k * 1e-3
+        if t < 0.3:
+            core.offboard_setpoint(Setpoint(t, "rates", hover, rates=(0.4, 0.0, 0.0)))
+        elif k == 300:
+            core.reject_setpoint(t)
+        s = plant.step_rotor(s, core.step(t, s, 1e-3), 1e-3)
+    assert core.setpoint is None and any("ill-defined" in e.text for e in core.events)
+    assert abs(math.degrees(quat_to_euler(s.attitude_q)[0])) < 2.0

@@ -160,3 +160,61 @@ def test_rate_controller_scales_p_i_d_by_k_once_as_px4() -> None:
     assert rc.integral[0] == pytest.approx(integral, rel=1e-9)
     # the last step's torque uses the integrator before its update
     assert tau[0] == pytest.approx(2.0 * rc.P[0] * e + integral * (n - 1) / n, rel=1e-9)
+
+
+@pytest.mark.parametrize(("action", "expected"), [(0, "AUTO_RTL"), (1, "AUTO_RTL"), (2, "AUTO_RTL"), (3, "AUTO_RTL"),
+                                                  (4, "AUTO_LAND"), (5, "AUTO_LOITER")])
+def test_offboard_loss_without_manual_control_falls_through_to_rtl_as_px4(vehicle: VehicleModel, action: int,
+                                                                         expected: str) -> None:
+    """failsafe.cpp checkModeFallback (v1.15/v1.16, modeCanRun counting mode_req_manual_control):
+    COM_OBL_RC_ACT 0/1/2 (Position, Altitude, Stabilized) need sticks; with none they fall to RTL,
+    and PX4 says why. 3, 4 and 5 are taken as they are."""
+    core, plant, s, t = offboard_armed(vehicle, COM_OBL_RC_ACT=action)
+    s, t = fly(core, plant, s, t, 1.05)
+    assert core.nav_state == expected and core.user_mode == "OFFBOARD"
+    said = " ".join(text for _, text in core.outbox)
+    if action <= 2:
+        assert "No offboard signal, No manual control input" in said
+
+
+def test_offboard_loss_with_sticks_present_takes_position_mode(vehicle: VehicleModel) -> None:
+    """COM_RC_IN_MODE 1 (MAVLink sticks) and MANUAL_CONTROL arriving: Position mode can run."""
+    core, plant, s, t = offboard_armed(vehicle, COM_OBL_RC_ACT=0, COM_RC_IN_MODE=1)
+    for k in range(21):
+        core.manual_control(t + 0.05 * k)
+        s, _ = fly(core, plant, s, t + 0.05 * k, 0.05)
+    assert core.nav_state == "POSCTL"
+
+
+def test_a_switch_to_position_mode_without_sticks_is_refused_with_px4s_message(vehicle: VehicleModel) -> None:
+    core, plant, s = make(vehicle)
+    s, t = fly(core, plant, s, 0.0, 0.1)
+    ok, why = core.set_mode(t, 3, 0)
+    assert not ok and why == "Switching to mode 'Position control' is currently not possible: No manual control input"
+    assert core.nav_state == "AUTO_LOITER"
+    assert not core.set_mode(t, 2, 0)[0] and not core.set_mode(t, 7, 0)[0]  # Altitude, Stabilized
+    core2, _, _ = make(vehicle, COM_RC_IN_MODE=1)
+    core2.manual_control(t)
+    assert core2.set_mode(t, 3, 0)[0]
+
+
+def test_rtl_climbs_to_the_return_altitude_before_it_returns(vehicle: VehicleModel) -> None:
+    """rtl_direct.cpp: from 2 m away and about 5 m up, with RTL_RETURN_ALT 10 m, the vehicle first climbs
+    to 10 m above home where it is, then flies home at that altitude, then lands there."""
+    core, plant, s = make(vehicle, RTL_RETURN_ALT=10.0, COM_OBL_RC_ACT=3)
+    sp = lambda t: Setpoint(t, "rates", 0.62, rates=(0.0, 0.0, 0.0))  # noqa: E731
+    s, t = fly(core, plant, s, 0.0, 0.2, sp)
+    assert core.set_mode(t, 6, 0)[0] and core.arm(t, True, False)[0]
+    s, t = fly(core, plant, s, t, 1.0, sp)
+    s = s._replace(position_m=(2.0, 0.0, s.position_m[2]))  # displaced from home, as after a flight
+    s, t = fly(core, plant, s, t, 1.05)
+    assert core.nav_state == "AUTO_RTL" and core.rtl_alt == pytest.approx(10.0)
+    track = []
+    for _ in range(60):
+        s, t = fly(core, plant, s, t, 0.25)
+        track.append((s.position_m[0], s.position_m[2], core.rtl_phase))
+    climbing = [p for p in track if p[2] == "climb"]
+    assert climbing and all(abs(x - 2.0) < 0.3 for x, _, _ in climbing)  # straight up first
+    first_return = next(p for p in track if p[2] != "climb")
+    assert first_return[1] > 9.4  # it left only near the return altitude
+    assert any(p[2] == "land" for p in track) or core.nav_state == "AUTO_LAND"

@@ -422,3 +422,38 @@ def test_repeated_commands_are_answered_as_the_first_idempotent_as_px4() -> None
         for cmd, params in ((mavlink.MAV_CMD_DO_SET_MODE, (29, 6, 0)), (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1, 0))):
             assert [c.command(cmd, *params).result for _ in range(2)] == [mavlink.MAV_RESULT_ACCEPTED] * 2
         rb.stop()
+
+
+def test_offboard_loss_without_sticks_climbs_in_rtl_and_a_position_switch_is_refused() -> None:
+    """Over MAVLink, lockstep: COM_OBL_RC_ACT 0 (Position) with no manual control (COM_RC_IN_MODE 4, as
+    the companion's parameter file sets it) falls through to RTL (HEARTBEAT AUTO.RTL, PX4's reason
+    in STATUSTEXT), which climbs toward RTL_RETURN_ALT (set to 20 m) before it turns home. Before that,
+    a switch to Position mode is refused with PX4's message."""
+    def set_int(gcs: Client, name: str, value: int) -> None:
+        gcs.mav.param_set_send(1, 1, name.encode(), struct.unpack("<f", struct.pack("<i", value))[0], 6)
+        assert gcs.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name) is not None
+
+    with RunningBridge(lockstep=True, frame_hz=250.0) as rb, rb.client() as c:
+        c.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 4000)
+        gcs = rb.client("gcs")
+        set_int(gcs, "COM_OBL_RC_ACT", 0)
+        gcs.mav.param_set_send(1, 1, b"RTL_RETURN_ALT", 20.0, 9)
+        assert gcs.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "RTL_RETURN_ALT") is not None
+        gcs.close()
+        said: list[str] = []
+        ack = c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 3, 0,
+                        on_msg=lambda m: said.append(m.text) if m.get_type() == "STATUSTEXT" else None)
+        assert ack.result == mavlink.MAV_RESULT_DENIED
+        stream(c, 0.5, 0.0, on_msg=lambda m: said.append(m.text) if m.get_type() == "STATUSTEXT" else None)
+        assert any("Switching to mode 'Position" in s for s in said)  # 50 characters of it on the wire
+        assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 29, 6, 0).result == mavlink.MAV_RESULT_ACCEPTED
+        assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0).result == mavlink.MAV_RESULT_ACCEPTED
+        stream(c, 1.0, 0.55)  # climb a little, then silence
+        rtl = c.wait(lambda m: m.get_type() == "HEARTBEAT" and decode_custom_mode(m.custom_mode) == (4, 5), 20.0)
+        assert rtl is not None
+        heights = []
+        c.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED" and (heights.append(-m.z) or len(heights) > 400), 30.0)
+        summary = rb.stop()
+    fs = [e for e in summary["mode_changes"] if "offboard signal lost" in e["text"]]
+    assert fs and "AUTO_RTL" in fs[0]["text"]
+    assert max(heights) > heights[0] + 3.0  # it climbs toward the return altitude

@@ -96,6 +96,7 @@ class ArduCopterCore:
         self.hold_pos = (0.0, 0.0, 0.0)
         self.landed_since: float | None = None
         self._timed_out = False
+        self.level_yaw_rad = 0.0  # the yaw GUIDED_NOGPS levels at after a timeout [rad]
         self.gcs_last_t: float | None = None  # the last HEARTBEAT from SYSID_MYGCS (None: never seen)
         self._vz_int = 0.0  # the vertical velocity loop's integral [m/s/s]
         self._dt = 1e-3
@@ -159,6 +160,15 @@ class ArduCopterCore:
         if self.nav_state == "GUIDED_NOGPS":
             self.offboard_t = sp.t
             self.setpoint = sp
+            self._timed_out = False
+
+    def reject_setpoint(self, t: float) -> None:
+        """An ill-defined SET_ATTITUDE_TARGET (``handle_message_set_attitude_target`` calls
+        ``mode_guided.init``): in GUIDED_NOGPS the setpoint is dropped and the vehicle levels and holds
+        its altitude, as after GUID_TIMEOUT, until a valid one arrives."""
+        if self.nav_state == "GUIDED_NOGPS" and self.setpoint is not None:
+            self._event("denied", "SET_ATTITUDE_TARGET ill-defined: guided re-initialised")
+            self.setpoint = None
             self._timed_out = False
 
     def set_mode(self, t: float, number: int) -> tuple[bool, str]:
@@ -271,8 +281,11 @@ class ArduCopterCore:
             if not self._timed_out and sp is not None:
                 self._say(MAV_SEVERITY_WARNING, "Guided: setpoint timeout, levelling")
                 self._event("failsafe", "GUID_TIMEOUT: level, zero climb rate")
+            if not self._timed_out:
+                # ModeGuided::angle_control_run (4.5.2 on, PR #26407): level at the yaw it has, not north
+                self.level_yaw_rad = quat_to_euler(s.attitude_q)[2]
             self._timed_out = sp is not None
-            return self._position_hold(s, climb_m_s=0.0, horizontal=False, level_yaw_north=True)
+            return self._position_hold(s, climb_m_s=0.0, horizontal=False, hold_yaw_rad=self.level_yaw_rad)
         use_thrust = int(self.params.get("GUID_OPTIONS")) & GUID_OPTION_SET_ATTITUDE_TARGET_THRUST
         if not use_thrust:  # the field is a climb rate: 0.5 holds, 0 / 1 = full descent / climb
             climb = (sp.thrust - 0.5) * 2.0 * (self.params.get("PILOT_SPEED_UP") / 100.0)
@@ -286,7 +299,7 @@ class ArduCopterCore:
         return _Target(q=sp.q, throttle=throttle)
 
     def _position_hold(self, s: Any, climb_m_s: float | None, horizontal: bool,
-                       level_yaw_north: bool = False) -> _Target:
+                       hold_yaw_rad: float | None = None) -> _Target:
         """Altitude (and position) hold by a P-P cascade on ground truth; ``climb_m_s`` None holds the
         altitude captured at the mode change."""
         g = self.vehicle.gravity_m_s2
@@ -306,7 +319,7 @@ class ArduCopterCore:
         nxy = math.hypot(ax, ay)
         if nxy > fz * math.tan(tilt):
             ax, ay = ax * fz * math.tan(tilt) / nxy, ay * fz * math.tan(tilt) / nxy
-        yaw = 0.0 if level_yaw_north else quat_to_euler(s.attitude_q)[2]
+        yaw = quat_to_euler(s.attitude_q)[2] if hold_yaw_rad is None else hold_yaw_rad
         n = math.sqrt(ax * ax + ay * ay + fz * fz)
         cy, sy = math.cos(yaw), math.sin(yaw)
         phi = math.asin(max(-1.0, min(1.0, (ax * sy - ay * cy) / n)))

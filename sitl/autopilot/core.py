@@ -6,7 +6,11 @@ state it reads back (``heartbeat_mode``, ``statustext`` outbox, ``events``).
 
 Sources (see docs/design/px4_core.md): custom_mode layout ``px4_custom_mode.h`` (7.5); mode requirements and
 arming in a mode ``mode_requirements.cpp`` (7.1); offboard signal ``offboardCheck.cpp`` (7.2);
-offboard loss ``failsafe.cpp`` with COM_OBL_RC_ACT and no Hold delay (7.3); auto-disarm
+offboard loss ``failsafe.cpp`` with COM_OBL_RC_ACT and no Hold delay (7.3): PX4 v1.15/v1.16's
+``checkModeFallback`` falls through to RTL when the chosen fallback needs manual control and there is
+none (``modeCanRun`` then counts ``mode_req_manual_control``), and ``ModeChecks`` refuses a switch to
+such a mode ("No manual control input"); RTL climbs to RTL_RETURN_ALT above home first, returns,
+then lands (``rtl.cpp``, ``rtl_direct.cpp``); auto-disarm
 ``Commander.cpp handleAutoDisarm`` (6.3); rate-setpoint publication only in OFFBOARD and
 THROTTLE_IGNORE not counting as proof of life (5, docs/design/mavlink.md 1.1).
 
@@ -44,6 +48,10 @@ NO_ARMING_IN = ("AUTO_LAND", "AUTO_RTL", "TERMINATION")
 # COM_OBL_RC_ACT -> action
 OBL_ACTIONS = {0: "POSCTL", 1: "ALTCTL", 2: "STAB", 3: "AUTO_RTL", 4: "AUTO_LAND", 5: "AUTO_LOITER",
                6: "TERMINATION", 7: "DISARM"}
+# the modes that need manual control (mode_requirements.cpp: mode_req_manual_control), and how PX4's
+# events name them
+MANUAL_MODES = {"POSCTL": "Position control", "ALTCTL": "Altitude control", "STAB": "Stabilized"}
+RC_IN_MODE_DISABLED = 4  # COM_RC_IN_MODE: stick input disabled
 
 MAV_SEVERITY_CRITICAL, MAV_SEVERITY_WARNING, MAV_SEVERITY_INFO = 2, 4, 6
 
@@ -128,6 +136,9 @@ class AutopilotCore:
 
             self._inner = CompiledInnerLoop(self.rate, self.mixer)
         self.offboard_t = -math.inf  # last proof of life
+        self.manual_t = -math.inf  # last MANUAL_CONTROL (sticks); the SITL itself has none
+        self.rtl_phase = "climb"
+        self.rtl_alt = 0.0  # the altitude RTL returns at [m, world z]
         self.setpoint: Setpoint | None = None
         self.armed_t = 0.0
         self.taken_off = False
@@ -155,6 +166,9 @@ class AutopilotCore:
         p0 = self.params
         self.of_loss_t = p0.get("COM_OF_LOSS_T")
         self.obl_action = OBL_ACTIONS.get(int(p0.get("COM_OBL_RC_ACT")), "POSCTL")
+        self.rc_in_mode = int(p0.get("COM_RC_IN_MODE"))
+        self.rc_loss_t = p0.get("COM_RC_LOSS_T")
+        self.rtl_return_alt = p0.get("RTL_RETURN_ALT")
         self.disarm_land = p0.get("COM_DISARM_LAND")
         self.disarm_prflt = p0.get("COM_DISARM_PRFLT")
         self.yaw_weight = p0.get("MC_YAW_WEIGHT")
@@ -182,6 +196,25 @@ class AutopilotCore:
 
     def offboard_signal(self, t: float) -> bool:
         return t - self.offboard_t < self.of_loss_t
+
+    def reject_setpoint(self, t: float) -> None:
+        """PX4 has no rejection that stops the vehicle: an unusable message is simply not a setpoint."""
+
+    def manual_control(self, t: float) -> None:
+        """A MANUAL_CONTROL message (a joystick over MAVLink) arrived at ``t``."""
+        self.manual_t = t
+
+    def manual_control_ok(self, t: float) -> bool:
+        """Manual control present: stick input enabled and a MANUAL_CONTROL within COM_RC_LOSS_T."""
+        return self.rc_in_mode != RC_IN_MODE_DISABLED and t - self.manual_t <= self.rc_loss_t
+
+    def offboard_loss_mode(self, t: float) -> str:
+        """The mode an offboard loss falls back to: COM_OBL_RC_ACT, unless that mode needs manual
+        control and there is none, when PX4 v1.15/v1.16 falls through to RTL."""
+        action = self.obl_action
+        if action in MANUAL_MODES and not self.manual_control_ok(t):
+            return "AUTO_RTL"
+        return action
 
     def arm(self, t: float, arm: bool, force: bool) -> tuple[bool, str]:
         """MAV_CMD_COMPONENT_ARM_DISARM. Returns (accepted, reason)."""
@@ -245,6 +278,9 @@ class AutopilotCore:
             return self._deny(f"Mode change denied: mode {main}.{sub} not supported")
         if nav == "OFFBOARD" and not self.offboard_signal(t):
             return self._deny("Switching to Offboard is currently not available: no offboard signal")
+        if nav in MANUAL_MODES and not self.manual_control_ok(t):
+            return self._deny(f"Switching to mode '{MANUAL_MODES[nav]}' is currently not possible: "
+                              "No manual control input")
         if nav != self.user_mode:
             self.user_mode = nav
             self._enter(nav, "user request")
@@ -257,6 +293,10 @@ class AutopilotCore:
         self.nav_state = nav
         if nav in ("POSCTL", "ALTCTL", "AUTO_LOITER", "AUTO_LAND", "AUTO_RTL", "STAB"):
             self._capture_hold()
+        if nav == "AUTO_RTL":
+            self.rtl_phase = "climb"
+            z = self._state.position_m[2] if self._state is not None else self.home[2]
+            self.rtl_alt = max(z, self.home[2] + self.rtl_return_alt)
         self._event("mode", f"{old} -> {nav} ({why})")
 
     def _capture_hold(self) -> None:
@@ -276,10 +316,12 @@ class AutopilotCore:
         # offboard loss is a mode fallback, no Hold delay; re-evaluated each cycle (docs/design/px4_core.md 7.3)
         if self.armed and self.user_mode == "OFFBOARD":
             if not self.offboard_signal(t):
-                action = self.obl_action
+                action = self.offboard_loss_mode(t)
                 if self.nav_state == "OFFBOARD":
+                    why = ("No offboard signal, No manual control input" if action != self.obl_action
+                           else "No offboard signal")
                     self._event("failsafe", f"offboard signal lost: {action}")
-                    self._say(MAV_SEVERITY_WARNING, f"Failsafe activated: offboard signal lost, {action}")
+                    self._say(MAV_SEVERITY_WARNING, f"Failsafe activated: switching to {action} ({why})")
                     if action == "DISARM":
                         self._disarm("failsafe")
                         self.nav_state = self.user_mode
@@ -352,6 +394,20 @@ class AutopilotCore:
         self.motor_signal = [self.mixer.signal(x) for x in rel]
         return self.motor_signal
 
+    def _rtl_step(self, pos: Any, vel: Any) -> str:
+        """PX4's RTL for a multicopter (``rtl_direct.cpp``): climb where it is to the return altitude
+        (RTL_RETURN_ALT above home, or the altitude it had if higher), return at it, then land at
+        home. Returns the nav state the position loop flies this step."""
+        if self.rtl_phase == "climb":
+            self.hold_pos = (self.hold_pos[0], self.hold_pos[1], self.rtl_alt)
+            if pos[2] >= self.rtl_alt - 0.5:
+                self.rtl_phase = "return"
+        if self.rtl_phase == "return":
+            self.hold_pos = (self.home[0], self.home[1], self.rtl_alt)
+            if math.hypot(pos[0] - self.home[0], pos[1] - self.home[1]) < 0.5 and math.hypot(vel[0], vel[1]) < 0.5:
+                self.rtl_phase = "land"
+        return "AUTO_LAND" if self.rtl_phase == "land" else "AUTO_RTL"
+
     def _position_mode(self, state: Any) -> None:
         """The autopilot's own simple modes: POSCTL/Hold/RTL hold position, ALTCTL holds altitude
         level, STAB holds level at hover thrust, LAND descends at MPC_LAND_SPEED then idles.
@@ -372,14 +428,13 @@ class AutopilotCore:
                 else:
                     ay = acc
         if nav == "AUTO_RTL":
-            # return to the arming position at the current altitude, then land there
-            self.hold_pos = (self.home[0], self.home[1], self.hold_pos[2])
-            if math.hypot(pos[0] - self.home[0], pos[1] - self.home[1]) < 0.5 and math.hypot(vel[0], vel[1]) < 0.5:
-                nav = "AUTO_LAND"
+            nav = self._rtl_step(pos, vel)
         if nav == "AUTO_LAND":
             vz_sp = -p.get("MPC_LAND_SPEED")
         elif nav in ("POSCTL", "AUTO_LOITER", "AUTO_RTL", "ALTCTL"):
-            vz_sp = max(-1.0, min(1.0, 1.0 * (self.hold_pos[2] - pos[2])))
+            # RTL's climb runs at up to MPC_Z_VEL_MAX_UP; the other modes hold altitude at 1 m/s
+            up = p.get("MPC_Z_VEL_MAX_UP") if nav == "AUTO_RTL" and self.rtl_phase == "climb" else 1.0
+            vz_sp = max(-1.0, min(up, 1.0 * (self.hold_pos[2] - pos[2])))
         else:
             vz_sp = None
         if vz_sp is not None:

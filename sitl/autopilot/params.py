@@ -74,10 +74,14 @@ _DEFS: list[tuple[str, int, float, float, float, str]] = [
     ("COM_DISARM_PRFLT", REAL32, 10.0, -1.0, 20.0, "auto-disarm without take-off [s] (<= 0 disables)"),
     ("COM_DISARM_LAND", REAL32, 2.0, -1.0, 20.0, "auto-disarm after landing [s] (<= 0 disables)"),
     ("COM_RC_IN_MODE", INT32, 4, 0, 4, "manual control input (4: none; the SITL has no sticks)"),
+    ("COM_RC_LOSS_T", REAL32, 0.5, 0.0, 35.0, "manual control loss timeout [s]"),
+    # return mode: src/modules/navigator/rtl_params.c
+    ("RTL_RETURN_ALT", REAL32, 60.0, 0.0, 150.0, "return altitude above home [m]: RTL climbs to it first"),
     # land detector / position control
     ("MPC_THR_HOVER", REAL32, 0.5, 0.1, 0.8, "hover thrust (land detector and the SITL's own position modes)"),
     ("MPC_THR_MIN", REAL32, 0.12, 0.05, 1.0, "minimum collective thrust in auto modes"),
     ("MPC_LAND_SPEED", REAL32, 0.7, 0.6, 1.2, "landing descent speed [m/s]"),
+    ("MPC_Z_VEL_MAX_UP", REAL32, 3.0, 0.5, 8.0, "maximum climb speed in the autopilot's own modes [m/s]"),
     ("LNDMC_Z_VEL_MAX", REAL32, 0.25, 0.0, 10.0, "land detector max vertical speed [m/s]"),
     ("LNDMC_XY_VEL_MAX", REAL32, 1.5, 0.0, 10.0, "land detector max horizontal speed [m/s]"),
     ("LNDMC_ROT_MAX", REAL32, 20.0, 0.1, 180.0, "land detector max rotation [deg/s]"),

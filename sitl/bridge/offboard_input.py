@@ -15,6 +15,8 @@ from sitl.mavlink_io import mavlink
 
 INVALID = "invalid"  # not finite, or a degenerate quaternion: counted
 IGNORED = "ignored"  # not a setpoint (THROTTLE_IGNORE, nothing to use)
+REJECTED = "rejected"  # ArduCopter: ill-defined, and the vehicle stops (mode_guided.init)
+RATE_IGNORE_BITS = 1 | 2 | 4  # ATTITUDE_TARGET_TYPEMASK_BODY_{ROLL,PITCH,YAW}_RATE_IGNORE
 
 
 def attitude_target(m: Any, t: float) -> Setpoint | str:
@@ -54,3 +56,20 @@ def actuator_control(m: Any, t: float) -> Setpoint | str:
         return INVALID
     torque = frames.frd_to_flu([min(max(x, -1.0), 1.0) for x in c[:3]])
     return Setpoint(t, "torque", min(max(c[3], 0.0), 1.0), torque=torque)
+
+
+def ardupilot_attitude_target(m: Any, t: float) -> Setpoint | str:
+    """SET_ATTITUDE_TARGET as ArduCopter reads it (``GCS_MAVLINK_Copter::handle_message_set_attitude_target``):
+    THROTTLE_IGNORE, body rates given for some axes but not all, or a quaternion in use whose norm is
+    off 1 by more than 1e-3 are ill-defined: REJECTED (ArduCopter re-initialises guided and stops);
+    otherwise as PX4 reads it."""
+    mask = m.type_mask
+    if mask & mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE:
+        return REJECTED
+    if (mask & RATE_IGNORE_BITS) not in (0, RATE_IGNORE_BITS):
+        return REJECTED
+    if not mask & mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE:
+        q = list(m.q)
+        if not all(math.isfinite(c) for c in q) or abs(math.sqrt(sum(c * c for c in q)) - 1.0) > 1e-3:
+            return REJECTED
+    return attitude_target(m, t)

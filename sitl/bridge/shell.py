@@ -254,6 +254,9 @@ class Bridge:
         if mid in (mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, mavlink.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET):
             if self._for_us(m):
                 self._on_setpoint(m)
+        elif (mid == mavlink.MAVLINK_MSG_ID_MANUAL_CONTROL and self.personality.name == "px4"
+              and m.target in (0, self.sysid)):
+            self.core.manual_control(self.t)  # sticks over MAVLink: PX4's manual control (COM_RC_IN_MODE 1)
         elif mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT and self.personality.name == "ardupilot":
             if m.get_srcSystem() == int(self.params.get("SYSID_MYGCS")):
                 self.core.gcs_seen(self.t)  # what ArduPilot's GCS failsafe watches
@@ -284,7 +287,9 @@ class Bridge:
     def _on_setpoint(self, m: Any) -> None:
         """A companion setpoint (offboard_input.py) into the core; its stamp may answer the lockstep."""
         if m.get_msgId() == mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
-            sp, stamp_us = offboard_input.attitude_target(m, self.t), m.time_boot_ms * 1000
+            read = (offboard_input.ardupilot_attitude_target if self.personality.name == "ardupilot"
+                    else offboard_input.attitude_target)
+            sp, stamp_us = read(m, self.t), m.time_boot_ms * 1000
         else:
             if not self.personality.accepts_torque:
                 return  # ArduPilot ignores SET_ACTUATOR_CONTROL_TARGET
@@ -296,6 +301,9 @@ class Bridge:
             sp, stamp_us = offboard_input.actuator_control(m, self.t), m.time_usec
         if sp == offboard_input.INVALID:
             self.invalid_setpoints += 1
+        if sp == offboard_input.REJECTED:
+            self.invalid_setpoints += 1
+            self.core.reject_setpoint(self.t)
         if isinstance(sp, str):
             return
         self.core.offboard_setpoint(sp)
