@@ -15,6 +15,7 @@ from companion.jit import law
 Quat = tuple[float, float, float, float]
 
 
+@law
 def quat_to_matrix(q: Sequence[float]) -> tuple[tuple[float, float, float], ...]:
     w, x, y, z = q[0], q[1], q[2], q[3]
     return (

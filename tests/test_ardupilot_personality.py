@@ -100,7 +100,9 @@ def test_parameters_travel_cast_to_float_and_a_parm_file_loads_in_either_format(
         assert struct.unpack("<i", struct.pack("<f", pv.param_value))[0] != 8
 
 
-def test_guid_timeout_levels_the_vehicle_and_holds_altitude_without_a_mode_change(vehicle: VehicleModel) -> None:
+def _guided_nogps_at_5_m(vehicle: VehicleModel) -> tuple[Any, Any, Any, Any]:
+    """The ArduCopter-like core flying at 5 m in GUIDED_NOGPS with the companion's parameter files,
+    over a plant without ground: (core, plant, state, params)."""
     p = ardupilot()
     params = p.make_params(vehicle, AP_FILES)
     core = p.make_core(vehicle, params)
@@ -108,6 +110,11 @@ def test_guid_timeout_levels_the_vehicle_and_holds_altitude_without_a_mode_chang
     s = plant.initial_state(position_m=(0.0, 0.0, 5.0))
     core.start_airborne(0.0, s, 1e-3)
     core.set_mode(0.0, 20)
+    return core, plant, s, params
+
+
+def test_guid_timeout_levels_the_vehicle_and_holds_altitude_without_a_mode_change(vehicle: VehicleModel) -> None:
+    core, plant, s, params = _guided_nogps_at_5_m(vehicle)
     hover = params.get("MOT_THST_HOVER")
     rolls, vz = [], []
     for k in range(3000):  # 0.4 rad/s of roll for 0.5 s (11 deg), then the companion falls silent
@@ -273,13 +280,7 @@ def test_guid_timeout_levels_at_the_yaw_it_has_not_north(vehicle: VehicleModel) 
     at 0.5 rad/s for 1 s, then falls silent (GUID_TIMEOUT 0.5 s): the yaw held is the 0.36 rad it had at
     the timeout, and the heading swings about it (the swinging arm; measured mean over the last 5 s
     0.35 rad). Asserted: the held yaw more than 0.15 rad from north, the mean within 3 deg of it."""
-    p = ardupilot()
-    params = p.make_params(vehicle, AP_FILES)
-    core = p.make_core(vehicle, params)
-    plant = make_plant("native", vehicle, ground_z_m=None)
-    s = plant.initial_state(position_m=(0.0, 0.0, 5.0))
-    core.start_airborne(0.0, s, 1e-3)
-    core.set_mode(0.0, 20)
+    core, plant, s, params = _guided_nogps_at_5_m(vehicle)
     hover = params.get("MOT_THST_HOVER")
     yaws = []
     for k in range(10000):
@@ -316,13 +317,7 @@ def test_a_rejected_setpoint_levels_the_vehicle_in_guided_nogps(vehicle: Vehicle
     """After an ill-defined message the vehicle levels at once: without it, the last rate setpoint
     (0.4 rad/s of roll) would hold until GUID_TIMEOUT (0.5 s). Roll 0.4 s after the message, measured:
     1.0 deg with the rejection, 15.6 deg without it. Asserted: under 2 deg."""
-    p = ardupilot()
-    params = p.make_params(vehicle, AP_FILES)
-    core = p.make_core(vehicle, params)
-    plant = make_plant("native", vehicle, ground_z_m=None)
-    s = plant.initial_state(position_m=(0.0, 0.0, 5.0))
-    core.start_airborne(0.0, s, 1e-3)
-    core.set_mode(0.0, 20)
+    core, plant, s, params = _guided_nogps_at_5_m(vehicle)
     hover = params.get("MOT_THST_HOVER")
     for k in range(700):  # rolling at 0.4 rad/s for 0.3 s, then an ill-defined message
         t = k * 1e-3

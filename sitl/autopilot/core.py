@@ -197,9 +197,6 @@ class AutopilotCore:
     def offboard_signal(self, t: float) -> bool:
         return t - self.offboard_t < self.of_loss_t
 
-    def reject_setpoint(self, t: float) -> None:
-        """PX4 has no rejection that stops the vehicle: an unusable message is simply not a setpoint."""
-
     def manual_control(self, t: float) -> None:
         """A MANUAL_CONTROL message (a joystick over MAVLink) arrived at ``t``."""
         self.manual_t = t

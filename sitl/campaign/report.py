@@ -115,22 +115,16 @@ def _frontier(plt: Any, feas: list[dict[str, Any]], names: list[str], d: Path) -
     """Survival (with its 95 % Wilson interval) against the median RMSE norm of the runs survived,
     one point per controller: a tuning search's candidates flown beside the FTC draw the baselines'
     accuracy/survival frontier with the FTC on it. The first controller is drawn apart."""
-    import math
-
     from sitl.campaign.stats import wilson_interval
+    from sitl.campaign.tune import score
 
     pts = []
     for n in names:
-        recs = [r for r in feas if r["controller"] == n]
-        alive = [r for r in recs if r["survived"] and all(x is not None for x in r["rmse_m"])]
-        if not recs or not alive:
+        sc = score(feas, n)  # the search's objective: survival, then the median RMSE norm
+        ci = wilson_interval(round(sc["survival"] * sc["runs"]), sc["runs"])
+        if ci is None or sc["rmse_norm_p50_m"] is None:
             continue
-        norms = sorted(math.sqrt(sum(x * x for x in r["rmse_m"])) for r in alive)
-        ci = wilson_interval(sum(1 for r in recs if r["survived"]), len(recs))
-        if ci is None:
-            continue
-        lo, hi = ci
-        pts.append((n, 1000 * norms[len(norms) // 2], sum(1 for r in recs if r["survived"]) / len(recs), lo, hi))
+        pts.append((n, 1000 * sc["rmse_norm_p50_m"], sc["survival"], ci[0], ci[1]))
     if len(pts) < 2:
         return None
     fig, ax = plt.subplots(figsize=(7, 5))

@@ -27,6 +27,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from companion.rotation import quat_to_matrix
 from companion.vehicle import VehicleModel
 from sitl.plant.arm import (
     ArmParams,
@@ -39,7 +40,7 @@ from sitl.plant.arm import (
 )
 from sitl.plant.faults import FaultSchedule
 from sitl.plant.rigid_body import derivative_planar, derivative_planar_lumped, general_stage, rk4_step
-from sitl.plant.rotors import add_world_force, lagged_signals, rotation_matrix, rotor_thrusts, rotor_wrench
+from sitl.plant.rotors import add_world_force, lagged_signals, rotor_thrusts, rotor_wrench
 from sitl.plant.wind import Wind
 
 V3 = tuple[float, float, float]
@@ -438,7 +439,7 @@ class Plant:
         """Equivalent external wrench (spec Eq. 2's F_ext, tau_ext) against the controller's
         model m*a = f*R*b3 - m*g*b3 + F_ext, J*w_dot + w x J w = tau + tau_ext."""
         m = self.mass_kg
-        R = rotation_matrix(x[6:10])
+        R = quat_to_matrix(x[6:10])
         wx, wy, wz = x[10], x[11], x[12]
         Fb = (P0[0], P0[1], P0[2])
         Fw = [R[i][0] * Fb[0] + R[i][1] * Fb[1] + R[i][2] * Fb[2] for i in range(3)]

@@ -7,6 +7,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from companion.jit import law
+from companion.rotation import quat_to_matrix
 
 V3 = tuple[float, float, float]
 V4 = tuple[float, float, float, float]
@@ -65,20 +66,10 @@ def lagged_signals(c0: float, c1: float, c2: float, c3: float, u0: Sequence[floa
 
 
 @law
-def rotation_matrix(q: Sequence[float]) -> tuple[tuple[float, float, float], ...]:
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    return (
-        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
-        (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
-        (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
-    )
-
-
-@law
 def add_world_force(
     f: Sequence[float], fw: Sequence[float], q: Sequence[float]
 ) -> tuple[float, float, float, float, float, float]:
-    R = rotation_matrix(q)
+    R = quat_to_matrix(q)
     fb0 = R[0][0] * fw[0] + R[1][0] * fw[1] + R[2][0] * fw[2]
     fb1 = R[0][1] * fw[0] + R[1][1] * fw[1] + R[2][1] * fw[2]
     fb2 = R[0][2] * fw[0] + R[1][2] * fw[1] + R[2][2] * fw[2]
