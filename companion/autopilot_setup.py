@@ -37,6 +37,8 @@ RATE_MAX = ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX")
 ATC_RATE_MAX = ("ATC_RATE_R_MAX", "ATC_RATE_P_MAX", "ATC_RATE_Y_MAX")
 # ArduPilot's rate-loop P gains (AC_AttitudeControl_Multi.h), in its motors' units (factors up to 0.5)
 ATC_RAT_P = ("ATC_RAT_RLL_P", "ATC_RAT_PIT_P", "ATC_RAT_YAW_P")
+# ArduPilot's attitude P gains [1/s]: its target hold the rates sent must cancel (control/autopilot_target.py)
+ATC_ANG_P = ("ATC_ANG_RLL_P", "ATC_ANG_PIT_P", "ATC_ANG_YAW_P")
 
 
 class AutopilotSetup:
@@ -48,6 +50,7 @@ class AutopilotSetup:
         self.rate_params: dict[str, float] = {}  # the autopilot's MC_*RATE_P / _K, for the rates stage's c1
         self.guid_options_ok = False
         self.version: tuple[int, int, int] | None = None  # AUTOPILOT_VERSION's flight software version
+        self.angle_p = [4.5, 4.5, 4.5]  # ArduPilot's ATC_ANG_*_P as read (its defaults until then)
 
     def detect_profile(self, link: Any, m: Any, now: float) -> int | None:
         """PX4 or ArduPilot from the first HEARTBEAT (``--profile`` overrides), and the parameters read
@@ -70,7 +73,7 @@ class AutopilotSetup:
         outputs = self.outputs.set_profile(link.profile)
         link.request_message(AUTOPILOT_VERSION_ID)
         if link.profile == "ardupilot":
-            for pid in ("GUID_OPTIONS", *ATC_RATE_MAX, *ATC_RAT_P, *outputs):
+            for pid in ("GUID_OPTIONS", *ATC_RATE_MAX, *ATC_RAT_P, *ATC_ANG_P, *outputs):
                 link.params.read(pid, now)
             return None
         for pid in ("MAV_FWDEXTSP", *RATE_MAX, *(f"{n}_{g}" for n in RATE_AXES for g in ("P", "K")), *outputs):
@@ -106,6 +109,9 @@ class AutopilotSetup:
                 axis = RATE_MAX.index(name) if name in RATE_MAX else ATC_RATE_MAX.index(name)
                 rm[axis] = min(rm[axis], math.radians(value)) if name in ATC_RATE_MAX else math.radians(value)
                 self.cascade.gains = dataclasses.replace(g, rate_max_rad_s=(rm[0], rm[1], rm[2]))
+        elif name in ATC_ANG_P:
+            if math.isfinite(value) and value > 0:
+                self.angle_p[ATC_ANG_P.index(name)] = float(value)
         elif (name[:-2] in RATE_AXES and name[-2:] in ("_P", "_K")) or name in ATC_RAT_P:
             if math.isfinite(value) and value > 0:
                 self.rate_params[name] = float(value)

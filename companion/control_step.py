@@ -11,12 +11,15 @@ import math
 from typing import Any
 
 from companion.control.allocation import normalized_torque_scale_nm
+from companion.control.autopilot_target import rates_cancelling_target_hold
 from companion.control.common import measure
 from companion.control.factory import make_controller
 from companion.control.gains import Gains
 from companion.control.rates import RatesCascade, rates_stage_for
 from companion.trajectory import Reference
 from companion.vehicle import VehicleModel
+
+TARGET_MAX_AGE_S = 0.05  # an ATTITUDE_TARGET older than this (autopilot time) is not steered on
 
 
 def take_collective_estimate(ctrl: Any, estimator: Any) -> None:
@@ -39,6 +42,22 @@ class ControlStep:
         self.max_total_thrust_n = len(vehicle.rotors.rotors) * vehicle.rotors.max_thrust_n
         # the per-rotor estimate scales the FTC's collective thrust (PID: the baseline, without it)
         self.use_estimate = gains.kind != "pid"
+        # ArduPilot: its attitude target (ATTITUDE_TARGET: autopilot time [s], quaternion) and ATC_ANG_*_P
+        self.autopilot_target: tuple[float, tuple[float, float, float, float]] | None = None
+        self.autopilot_angle_p: tuple[float, float, float] = (4.5, 4.5, 4.5)
+
+    def note_autopilot_target(self, t_s: float, q: tuple[float, float, float, float]) -> None:
+        """The autopilot's attitude target at autopilot time ``t_s`` (internal frames)."""
+        self.autopilot_target = (t_s, q)
+
+    def ardupilot_rates(self, t_s: float, rates: tuple[float, float, float], q_measured: tuple[float, ...]
+                        ) -> tuple[float, float, float]:
+        """The rates to send ArduCopter so that its target hold cancels (``autopilot_target.py``); as they
+        are without a target from the last 50 ms of autopilot time."""
+        tgt = self.autopilot_target
+        if tgt is None or abs(t_s - tgt[0]) > TARGET_MAX_AGE_S:
+            return rates
+        return rates_cancelling_target_hold(rates, q_measured, tgt[1], self.autopilot_angle_p)
 
     def _actuator_model(self) -> None:
         if self.torque_ctrl is not None and hasattr(self.torque_ctrl, "set_actuator_model"):
@@ -71,11 +90,13 @@ class ControlStep:
         out = self.cascade.step(meas, ref, dt)
         if out is None:
             return False
-        thrust = out.thrust_norm
+        thrust, rates = out.thrust_norm, out.body_rates_rad_s
         if link.profile == "ardupilot":
-            # ArduPilot boosts the throttle by 1 / (cos(roll) cos(pitch)) (angle boost)
+            # ArduPilot boosts the throttle by 1 / (cos(roll) cos(pitch)) (angle boost), and holds the
+            # integral of the rates sent
             thrust *= max(0.0, meas.body_z[2])
-        link.send_rates(t, out.body_rates_rad_s, thrust)
+            rates = self.ardupilot_rates(st.t_s, rates, st.attitude_q)
+        link.send_rates(t, rates, thrust)
         return True
 
     def _send_torque(self, link: Any, t: float, meas: Any, ref: Reference, dt: float) -> bool:

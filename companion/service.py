@@ -43,6 +43,7 @@ from companion.control_step import ControlStep
 from companion.estimation.factory import make_estimator
 from companion.estimator_feed import EstimatorFeed
 from companion.link.autopilot import PX4_MAIN_OFFBOARD, AutopilotLink, decode_odometry, decode_raw_imu
+from companion.link.frames import quat_ned_to_internal
 from companion.link.motor_outputs import MotorOutputReader
 from companion.link.pose import PoseAssembler
 from companion.link.stream_manager import StreamManager
@@ -186,6 +187,14 @@ class CompanionService:
             return self._on_odometry(link, m)
         if typ in ("LOCAL_POSITION_NED", "ATTITUDE_QUATERNION") and link.profile == "ardupilot":
             return self._on_ardupilot_pose(link, typ, m)
+        if typ == "ATTITUDE_TARGET" and link.profile == "ardupilot":
+            # the attitude target ArduPilot holds the rates sent to (control/autopilot_target.py)
+            q = quat_ned_to_internal(m.q)
+            if all(math.isfinite(x) for x in q) and abs(sum(x * x for x in q) - 1.0) < 1e-2:
+                p = self.setup.angle_p
+                self.control.autopilot_angle_p = (p[0], p[1], p[2])
+                self.control.note_autopilot_target(m.time_boot_ms * 1e-3, q)
+            return None
         if typ == "COMMAND_ACK":
             # matched by command id (a lost ACK no longer shifts every later one onto the wrong request)
             link.commands.on_ack(m.command, m.result, time.monotonic(), getattr(m, "progress", None))

@@ -127,6 +127,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         lockstep_lag=args.lockstep_lag, tlog=args.tlog,
         summary_json=args.summary_json, signing_key=args.signing_key, engine=args.engine,
         start=args.start, hold_s=args.hold, autopilot=args.autopilot, ardupilot_version=args.ardupilot_version,
+        px4_version=args.px4_version,
     )
     try:
         bridge = Bridge(cfg)
@@ -241,8 +242,11 @@ def _add_run(sub: Any) -> None:
                         "Planner) or .params for --autopilot ardupilot")
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
                    help="what the SITL is toward its peers: PX4 (default) or ArduCopter")
-    p.add_argument("--ardupilot-version", choices=("4.6", "4.5"), default="4.6",
-                   help="with --autopilot ardupilot: the ArduCopter version it reports (4.5: no HIGHRES_IMU)")
+    p.add_argument("--ardupilot-version", choices=("4.6", "4.5", "4.5.1"), default="4.6",
+                   help="with --autopilot ardupilot: the ArduCopter release it behaves as (4.5: no HIGHRES_IMU; "
+                        "4.5.1: also levels at north on GUID_TIMEOUT)")
+    p.add_argument("--px4-version", choices=("1.16", "1.15"), default="1.16",
+                   help="the PX4 release it behaves as (1.15: no MC_YAW_TQ_CUTOFF yaw torque low-pass)")
     p.add_argument("--scenario", type=Path, default=None, help="scenario TOML (faults, arm motion, wind)")
     p.add_argument("--tlog", type=Path, default=None, help="record every packet both ways")
     p.add_argument("--summary-json", type=Path, default=None, help="write what happened, at exit")

@@ -224,8 +224,9 @@ def test_rates_path_finds_the_rotor() -> None:
     ftc, = run_task(_task("rates", ("rates/ftc_world_eso.toml",), 7.0, **{"fault.kind": "loe", "fault.rotor": 2,
                                                                 "fault.effectiveness": 0.7, "fault.onset_s": 3.5}))
     # measured (box_ls_track, the default): alarm on rotor 2 about 1 s after the onset, rotor 2 at
-    # 0.673 three seconds after it (truth 0.7; box_ls: 0.685)
-    assert ftc["survived"] and max(ftc["rmse_m"]) < 0.0225
+    # 0.673 three seconds after it (truth 0.7; box_ls: 0.685); RMSE 25.9/26.9/25.6 mm over PX4's
+    # filtered gyro and 333 Hz rate loop (18-20 mm on true rates at 1 kHz): bound +15 %
+    assert ftc["survived"] and max(ftc["rmse_m"]) < 0.031
     assert ftc["alarms"][0]["rotor"] == 2 and 3.5 < ftc["alarms"][0]["t_s"] < 4.8
     assert ftc["rho_hat_after_onset"] == pytest.approx(0.7, abs=0.035)
 
@@ -445,24 +446,26 @@ def test_on_the_rates_path_the_soft_heading_loop_about_the_measured_yaw_keeps_ve
     """The shipped vehicles campaign on the rates path: each rates file against a copy with the
     heading loop as it was before its search (c1_yaw 2.8 1/s, roll/pitch extracted about the
     reference yaw). The stiff loop's yaw demand takes collective in PX4's yaw desaturation (up to 15 %
-    of the range) when a heavy arm and a weak rotor leave none. Measured (with the yaw yield, which
-    both copies keep): ftc_rates_tuned 198 against 195, pid_rates_tuned 197 against 186 (before the
-    yield: 197 against 194, 195 against 184). Asserted: >= 197 against <= 196, >= 196 against <= 188."""
+    of the range) when a heavy arm and a weak rotor leave none. Measured over PX4 v1.16's core (the
+    filtered gyro, the 333 Hz rate loop, the 2 Hz yaw torque low-pass; with the yaw yield, which both
+    copies keep): ftc_rates_tuned 198 against 188, pid_rates_tuned 194 against 187 (on true rates at
+    1 kHz: 198 against 195, 197 against 186). Asserted: >= 196 against <= 190, >= 192 against <= 189."""
     edits = (("c1_yaw = 0.5", "c1_yaw = 2.8"), ('extraction_yaw = "measured"', 'extraction_yaw = "reference"'))
     spec = _with_variants(tmp_path, RATES_PAIR, "vehicles", "rates", edits, "stiff")
     s = run_campaign(spec, tmp_path / "v", CampaignOptions(200, 4, "rates", quiet=True))
-    assert _survived(s, "ftc_rates_tuned") >= 197 and _survived(s, "ftc_rates_tuned_stiff") <= 196
-    assert _survived(s, "pid_rates_tuned") >= 196 and _survived(s, "pid_rates_tuned_stiff") <= 188
+    assert _survived(s, "ftc_rates_tuned") >= 196 and _survived(s, "ftc_rates_tuned_stiff") <= 190
+    assert _survived(s, "pid_rates_tuned") >= 192 and _survived(s, "pid_rates_tuned_stiff") <= 189
 
 
 def test_the_yaw_yield_keeps_low_thrust_heavy_arm_vehicles_runs_that_px4s_yaw_step_loses(tmp_path: Path) -> None:
     """rates.yaw_yield_from 0.9 against the same files with it off (1.0). The kind of run it matters
     for was found on the tuning seed 100: a thrust-to-weight margin below 1.3 after the fault and links
     over twice the shipped mass, where PX4's mixYaw cuts the collective to hold the heading against the
-    fault's yaw moment (there, of 15 such runs in the first 1,000, the FTC keeps 12 with the yield and 6
-    without). Asserted on the reporting seed 1004, the same rule picking its runs: 15 of the first
-    1,000; measured ftc_rates_tuned 13 with the yield against 10 without, pid_rates_tuned 12 against 8;
-    asserted: each keeps at least 2 more with it, and the FTC at least 12."""
+    fault's yaw moment (there, of 15 such runs in the first 1,000, the FTC keeps 11 with the yield and 5
+    without over PX4 v1.16's core; 12 and 6 on true rates at 1 kHz). Asserted on the reporting seed
+    1004, the same rule picking its runs: 15 of the first 1,000; measured ftc_rates_tuned 10 with the
+    yield against 8 without, pid_rates_tuned 9 against 6 (13/10 and 12/8 on true rates); asserted: each
+    keeps at least 2 more with it, and the FTC at least 9."""
     from sitl.campaign.execute import tasks_to_fly
 
     files = []
@@ -483,7 +486,7 @@ def test_the_yaw_yield_keeps_low_thrust_heavy_arm_vehicles_runs_that_px4s_yaw_st
         for r in run_task(dataclasses.replace(t, controllers=tuple(files))):
             assert r["feasible"] and "error" not in r
             kept[r["controller"]] = kept.get(r["controller"], 0) + bool(r["survived"])
-    assert kept["ftc_rates_tuned"] >= 12 and kept["ftc_rates_tuned"] >= kept["ftc_rates_tuned_noyield"] + 2
+    assert kept["ftc_rates_tuned"] >= 9 and kept["ftc_rates_tuned"] >= kept["ftc_rates_tuned_noyield"] + 2
     assert kept["pid_rates_tuned"] >= kept["pid_rates_tuned_noyield"] + 2
 
 

@@ -320,12 +320,13 @@ def test_the_rates_kernels_core_step_stops_where_the_commander_would_auto_disarm
     out = np.full(11, -1.0)
     CS = np.array([0.0] * 6 + [0.5, 1.0, 0.5, 0.0, 2.0, 10.0])  # taken off, landed since 0.5 s
     L = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
+    G, GP = np.zeros(18), np.array([1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 3.0, 0.0])  # filters off, a run every 3rd sample
     args = (np.array([0.5, 0.08, 0.5, 1.5, 0.35, 0.33]), np.zeros(3), np.zeros(6, dtype=bool), gains, mix, 0.0, s)
-    assert not core_offboard_step(CS, L, *args, 2.5, 1e-3, 0.6, (0.0, 0.0, 0.0), out)
+    assert not core_offboard_step(CS, G, GP, L, *args, 2.5, 1e-3, 0.6, (0.0, 0.0, 0.0), out)
     assert (out == -1.0).all()
     CS[7], CS[8] = 0.0, math.nan
     L[:] = 0.0
-    assert core_offboard_step(CS, L, *args, 2.5, 1e-3, 0.6, (0.0, 0.0, 0.0), out)
+    assert core_offboard_step(CS, G, GP, L, *args, 2.5, 1e-3, 0.6, (0.0, 0.0, 0.0), out)
     assert CS[7] == 1.0 and out[7:] == pytest.approx([0.6] * 4)
 
 

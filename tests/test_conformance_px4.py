@@ -154,3 +154,126 @@ def test_attitude_control_converges_for_every_pair_of_the_upstream_quaternions(s
         norm = n
     assert steps < 100
     assert qcanonical(q) == pytest.approx(qcanonical(q_goal), abs=1e-4)
+
+
+# -- the gyro path, loop rate and v1.16's yaw torque filter (no upstream vectors: from the formulas) --------
+
+
+def test_gyro_lowpass_is_a_unit_gain_butterworth_3_db_down_at_imu_gyro_cutoff() -> None:
+    """LowPassFilter2p's biquad at 1 kHz, 40 Hz: |H(1)| = 1 and |H(e^{j 2 pi 40/1000})| = 1/sqrt(2) (the
+    pre-warped bilinear transform puts the cutoff exactly); a cutoff at or above Nyquist passes the input."""
+    from sitl.autopilot.control import butterworth_lowpass
+
+    b0, b1, b2, a1, a2 = butterworth_lowpass(1000.0, 40.0)
+    assert (b0 + b1 + b2) / (1.0 + a1 + a2) == pytest.approx(1.0, abs=1e-12)
+    z = np.exp(-1j * 2.0 * math.pi * 40.0 / 1000.0)
+    h = (b0 + b1 * z + b2 * z * z) / (1.0 + a1 * z + a2 * z * z)
+    assert abs(h) == pytest.approx(1.0 / math.sqrt(2.0), abs=1e-9)
+    assert butterworth_lowpass(1000.0, 500.0) == (1.0, 0.0, 0.0, 0.0, 0.0)
+    assert butterworth_lowpass(1000.0, 0.0) == (1.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def test_gyro_path_filters_the_rate_and_differentiates_the_filtered_rate() -> None:
+    """gyro_filter_step: a constant rate passes unchanged from the first sample (the filters reset to it);
+    a ramp of 2 rad/s/s gives, once settled, the angular acceleration 2 through the D-term AlphaFilter,
+    and a rate lagging the ramp by the Butterworth's group delay at DC (sqrt(2) / (2 pi 40 Hz) = 5.6 ms)."""
+    from sitl.autopilot.control import GYRO_STATE, gyro_filter_step, gyro_path_params
+    from sitl.autopilot.params import ParamStore
+
+    GP = gyro_path_params(ParamStore(), 1e-3)
+    assert GP[5] == pytest.approx(1e-3 / (1.0 / (2.0 * math.pi * 20.0) + 1e-3))  # IMU_DGYRO_CUTOFF 20 Hz
+    G = np.zeros(GYRO_STATE)
+    for _ in range(10):
+        gyro_filter_step(G, GP, (0.3, -0.2, 0.1), 1e-3)
+        assert G[6:9] == pytest.approx([0.3, -0.2, 0.1], abs=1e-12) and G[12:15] == pytest.approx([0.0] * 3, abs=1e-9)
+    G = np.zeros(GYRO_STATE)
+    for k in range(2000):
+        gyro_filter_step(G, GP, (2.0 * k * 1e-3, 0.0, 0.0), 1e-3)
+    assert G[12] == pytest.approx(2.0, rel=1e-6)
+    delay_s = (2.0 * 1999e-3 - G[6]) / 2.0
+    assert delay_s == pytest.approx(math.sqrt(2.0) / (2.0 * math.pi * 40.0), rel=0.02)
+
+
+def test_the_rate_loop_runs_on_every_third_1_khz_gyro_sample_and_holds_the_outputs_between() -> None:
+    """VehicleAngularVelocity publishes every roundf(2500 us / 1000 us) = 3 samples at IMU_GYRO_RATEMAX
+    400 Hz (5 at 2 kHz): the controllers and mixer run then, with dt = 3 ms, and the motor signals hold."""
+    from companion.vehicle import load_vehicle
+    from sitl.autopilot.control import rate_loop_period_steps
+    from sitl.autopilot.core import AutopilotCore, Setpoint
+    from sitl.campaign.flight import px4_params
+    from sitl.plant.jsbsim_engine import make_plant
+
+    assert rate_loop_period_steps(400.0, 1e-3) == 3 and rate_loop_period_steps(400.0, 5e-4) == 5
+    assert rate_loop_period_steps(1000.0, 1e-3) == 1
+    veh = load_vehicle()
+    core = AutopilotCore(veh, px4_params(veh), compiled=False)
+    core.armed, core.nav_state = True, "OFFBOARD"
+    s = make_plant("native", veh, ground_z_m=None).initial_state(position_m=(0.0, 0.0, 5.0))
+    changed = []
+    last = None
+    for k in range(30):
+        core.offboard_setpoint(Setpoint(k * 1e-3, "rates", 0.5, rates=(0.2 * k, 0.0, 0.0)))
+        u = list(core.step(k * 1e-3, s, 1e-3))
+        changed.append(u != last)
+        last = u
+    assert core.rate_loop_steps == 3
+    assert [k for k, c in enumerate(changed) if c] == list(range(0, 30, 3))
+
+
+@pytest.mark.parametrize("version, filtered", [("1.16", True), ("1.15", False)])
+def test_v1_16_low_passes_the_yaw_torque_at_mc_yaw_tq_cutoff_and_v1_15_does_not(version: str, filtered: bool) -> None:
+    """MulticopterRateControl (v1.16, PR #24173): torque_setpoint(2) through an AlphaFilter at
+    MC_YAW_TQ_CUTOFF 2 Hz (time constant 79.6 ms), run at the loop's dt. A constant yaw torque demand:
+    after one time constant the filtered torque is 1 - 1/e of it (63.2 %, within the discretisation);
+    v1.15 has no such parameter and passes the torque."""
+    from sitl.autopilot.control import GYRO_STATE, yaw_torque_lowpass
+    from sitl.autopilot.params import ParamStore, px4_definitions
+
+    store = ParamStore(px4_definitions(version))
+    assert ("MC_YAW_TQ_CUTOFF" in store) is filtered
+    from sitl.autopilot.control import gyro_path_params
+
+    tc = gyro_path_params(store, 1e-3)[7]
+    G = np.zeros(GYRO_STATE)
+    dt = 3e-3
+    out = [yaw_torque_lowpass(G, 0.1, dt, tc) for _ in range(round(1.0 / (2.0 * math.pi * 2.0) / dt))]
+    if filtered:
+        assert tc == pytest.approx(1.0 / (2.0 * math.pi * 2.0))
+        assert out[-1] / 0.1 == pytest.approx(1.0 - math.exp(-1.0), abs=0.01)
+    else:
+        assert tc == 0.0 and out[0] == 0.1
+
+
+def test_a_nan_rate_setpoint_axis_takes_the_rate_measured_when_it_arrives_and_holds_it() -> None:
+    """MulticopterRateControl::Run copies the setpoint on arrival, a NaN axis replaced by the rate then;
+    until the next setpoint that value is held (not the rate of each later step)."""
+    from companion.vehicle import load_vehicle
+    from sitl.autopilot.core import AutopilotCore, Setpoint
+    from sitl.campaign.flight import px4_params
+    from sitl.plant.jsbsim_engine import make_plant
+
+    veh = load_vehicle()
+    core = AutopilotCore(veh, px4_params(veh), compiled=False)
+    core.armed, core.nav_state = True, "OFFBOARD"
+    s = make_plant("native", veh, ground_z_m=None).initial_state(position_m=(0.0, 0.0, 5.0),
+                                                                 body_rates_rad_s=(0.0, 0.0, 0.4))
+    core.offboard_setpoint(Setpoint(0.0, "rates", 0.5, rates=(0.0, 0.0, math.nan)))
+    core.step(0.0, s, 1e-3)
+    assert core.rates_sp[2] == pytest.approx(0.4)
+    s2 = s._replace(body_rates_rad_s=(0.0, 0.0, -0.3))
+    for k in range(1, 7):
+        core.step(k * 1e-3, s2, 1e-3)
+    assert core.rates_sp[2] == pytest.approx(0.4)
+
+
+def test_no_axis_is_saturated_while_the_unallocated_torque_is_under_px4s_threshold() -> None:
+    """publish_control_allocator_status: torque_setpoint_achieved while |unallocated|^2 < 1e-6, and then
+    no saturation flag, even for an axis beyond FLT_EPSILON; past it, each axis by its sign."""
+    from companion.vehicle import load_vehicle
+    from sitl.autopilot.control import Mixer
+
+    m = Mixer(load_vehicle())
+    _, pos, neg = m.allocate((0.0, 0.0, 0.0), 0.5)
+    assert not any(pos) and not any(neg)
+    _, pos, neg = m.allocate((0.0, 0.0, 0.9), 0.5)  # yaw far beyond what the motors can give
+    assert pos[2] and not neg[2]

@@ -508,8 +508,10 @@ def test_ardupilot_profile_checks_guid_options_and_asks_for_guided_nogps(guid_op
         # only streams ArduPilot has are asked for
         asked = {int(m.param1) for m in seen if m.get_type() == "COMMAND_LONG"
                  and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and m.param2 > 0}
+        # ... and ATTITUDE_TARGET, the target ArduPilot holds the rates sent to (control/autopilot_target.py)
         assert asked == {mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
-                         mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW}, asked
+                         mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
+                         mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET}, asked
         assert res.summary["samples"]["ATTITUDE_QUATERNION"]["taken"] > 100
         # the estimator reads SERVO_OUTPUT_RAW through ArduPilot's own motor parameters (servo_outputs.py)
         mo = res.summary["motor_outputs"]

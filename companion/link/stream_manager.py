@@ -34,6 +34,9 @@ POSE_STREAMS = {"px4": (("ODOMETRY", ODOMETRY_ID),),
 # the estimator's inputs: ArduPilot has no ACTUATOR_OUTPUT_STATUS, SERVO_OUTPUT_RAW instead (servo_outputs.py)
 ESTIMATOR_STREAMS = {"px4": (("HIGHRES_IMU", HIGHRES_IMU_ID), ("ACTUATOR_OUTPUT_STATUS", ACTUATOR_OUTPUT_STATUS_ID)),
                      "ardupilot": (("HIGHRES_IMU", HIGHRES_IMU_ID), ("SERVO_OUTPUT_RAW", SERVO_OUTPUT_RAW_ID))}
+# ArduPilot's attitude target: the rates sent cancel its hold of their integral (control/autopilot_target.py)
+ATTITUDE_TARGET_ID = 83
+TARGET_STREAMS = {"px4": (), "ardupilot": (("ATTITUDE_TARGET", ATTITUDE_TARGET_ID),)}
 # onboard default streams the loop does not read, switched off
 UNUSED_STREAMS = {"px4": (("ATTITUDE", ATTITUDE_ID), ("ATTITUDE_QUATERNION", ATTITUDE_QUATERNION_ID),
                           ("LOCAL_POSITION_NED", LOCAL_POSITION_NED_ID)),
@@ -77,7 +80,8 @@ class StreamManager:
         self.pose_streams = tuple(n for n, _ in POSE_STREAMS[profile])
         self.estimator_streams = tuple(n for n, _ in ESTIMATOR_STREAMS[profile])
         esc = ESC_STREAMS[profile] if self.with_esc_status else ()
-        for name, mid, rate in (*((n, i, hz) for n, i in (*POSE_STREAMS[profile], *ESTIMATOR_STREAMS[profile], *esc)),
+        own = (*POSE_STREAMS[profile], *ESTIMATOR_STREAMS[profile], *TARGET_STREAMS[profile], *esc)
+        for name, mid, rate in (*((n, i, hz) for n, i in own),
                                 *((n, i, 0.0) for n, i in UNUSED_STREAMS[profile])):
             link.request_interval(mid, rate, on_done=self._answer(name, rate))
             self._pending += 1

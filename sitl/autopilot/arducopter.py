@@ -6,18 +6,27 @@ sim time, ``step(t, state, dt)`` returns the plant's motor signals. The same int
 
 Sources (ArduPilot, ArduCopter 4.6): mode numbers ``ArduCopter/mode.h`` (``Mode::Number``); which
 modes arm ``Mode::allows_arming`` (LAND and RTL do not; GUIDED and GUIDED_NOGPS from a GCS only);
-``ArduCopter/mode_guided.cpp`` ``angle_control_run``: with GUID_OPTIONS bit 3 the thrust goes to
-``set_throttle_out(thrust, true, ...)`` (angle boost on), without it the field is a climb rate
-(0.5 = hold); after GUID_TIMEOUT without a setpoint the attitude target becomes level (the identity
-quaternion: yaw north too) with zero rates and a zero climb rate on the vertical controller, no mode
-change and no horizontal hold; ``mode_land.cpp`` disarms once landed; ``AP_Arming`` pre-arm: with
-ARMING_CHECK on and no RC, FS_THR_ENABLE != 0 fails ("RC not found"); ``motors.cpp``
+``ArduCopter/mode_guided.cpp`` ``angle_control_run``: body rates go to the attitude controller's
+``input_rate_bf_roll_pitch_yaw`` (integrated into the attitude target it holds:
+``ardupilot_attitude.py``), a quaternion to ``input_quaternion``; with GUID_OPTIONS bit 3 the thrust
+goes to ``set_throttle_out(thrust, true, ...)`` (angle boost on), without it the field is a climb rate
+(0.5 = hold, up to WPNAV_SPEED_UP above, WPNAV_SPEED_DN below: ``handle_message_set_attitude_target``);
+after GUID_TIMEOUT without a setpoint the attitude target becomes level at the yaw the vehicle has (4.5.2
+on, PR #26407; north before) with zero rates and a zero climb rate on the vertical controller, no mode
+change and no horizontal hold; ``Copter::update_throttle_mix``: ATC_THR_MIX_MAX in flight,
+ATC_THR_MIX_MIN landed, ATC_THR_MIX_MAN with a manual throttle; ``mode_land.cpp`` disarms once
+landed; ``AP_Arming`` pre-arm: with ARMING_CHECK on and no RC, FS_THR_ENABLE != 0 fails ("RC not found"); ``motors.cpp``
 ``auto_disarm_check`` after DISARM_DELAY on the ground. Angle boost ``get_throttle_boosted``:
 1 / cos(tilt) clamped at 0.1, faded out between 84 and 90 deg (10 cos(tilt)).
 
-Simplified, and said so: the loops run at the physics rate (1 kHz) instead of SCHED_LOOP_RATE; the
-angle controller is a P law on the reduced attitude error (PX4's form, ATC_ANG_*_P) rather than
-ArduPilot's sqrt controller; LOITER/LAND use ground-truth position (the SITL's EKF is perfect).
+The loop runs at SCHED_LOOP_RATE (400 Hz: every 2 or 3 ms of a 1 kHz physics step, 400 Hz on average)
+on the gyro through INS_GYRO_FILTER's 2nd-order low-pass at the sample rate. The vertical controller is
+``AC_PosControl``'s cascade (PSC_POSZ_P, PSC_VELZ_P, the PSC_ACCZ PID around the hover throttle).
+
+Simplified, and said so (docs/design/conformance.md): no jerk-limited kinematic shaping of the
+vertical and horizontal targets; LOITER's horizontal loop is a P-P cascade; LOITER/LAND use
+ground-truth position (the SITL's EKF is perfect); the spool state machine and the land detector are
+reduced (``ardupilot_control.py``).
 """
 
 from __future__ import annotations
@@ -26,10 +35,13 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from companion.rotation import euler_to_quat, quat_to_euler
 from companion.vehicle import VehicleModel
-from sitl.autopilot.ardupilot_control import AcPid, LandDetector, MotorsMatrix, shape_rate
-from sitl.autopilot.control import attitude_rates
+from sitl.autopilot.ardupilot_attitude import AttitudeControl
+from sitl.autopilot.ardupilot_control import AcPid, LandDetector, MotorsMatrix, slew_throttle_mix, throttle_avg_max
+from sitl.autopilot.control import GYRO_STATE, butterworth_lowpass, gyro_filter_step
 from sitl.autopilot.core import MAV_SEVERITY_CRITICAL, MAV_SEVERITY_INFO, MAV_SEVERITY_WARNING, Event, Setpoint
 from sitl.autopilot.params import ParamStore
 
@@ -80,10 +92,18 @@ class ArduCopterCore:
     events: list[Event] = field(default_factory=list)
     outbox: list[tuple[int, str]] = field(default_factory=list)
 
+    # the ArduCopter release: (4, 5, 1) and earlier level at north on GUID_TIMEOUT (PR #26407 came in 4.5.2)
+    version: tuple[int, int, int] = (4, 6, 0)
+
     def __post_init__(self) -> None:
         self.rate = _RatePids()
         self.motors = MotorsMatrix(self.vehicle)
         self.land = LandDetector()
+        self.att = AttitudeControl()
+        self.accel_z_pid = AcPid()
+        self.gyro = np.zeros(GYRO_STATE)  # INS_GYRO_FILTER's state (control.gyro_filter_step)
+        self._gyro_p: list[float] = []
+        self._gyro_dt = 0.0
         self.apply_params()
         self.offboard_t = -math.inf  # last GUIDED setpoint
         self.setpoint: Setpoint | None = None
@@ -98,9 +118,14 @@ class ArduCopterCore:
         self._timed_out = False
         self.level_yaw_rad = 0.0  # the yaw GUIDED_NOGPS levels at after a timeout [rad]
         self.gcs_last_t: float | None = None  # the last HEARTBEAT from SYSID_MYGCS (None: never seen)
-        self._vz_int = 0.0  # the vertical velocity loop's integral [m/s/s]
         self._dt = 1e-3
         self._last_v: tuple[float, float, float] | None = None  # the velocity a step ago (acceleration)
+        self._loop_vz: float | None = None  # the climb rate at the last loop run (AC_PosControl's accel)
+        self.pos_z_target: float | None = None  # AC_PosControl's altitude target [m] (None: capture)
+        self.throttle_mix = 0.1  # _throttle_rpy_mix
+        self.throttle_in = 0.0
+        self._next_loop_t = 0.0
+        self._last_loop_t: float | None = None
         self.failsafe_gcs = False
 
     def apply_params(self) -> None:
@@ -112,6 +137,11 @@ class ArduCopterCore:
         self.rate_cap = tuple(math.radians(p.get(n)) for n in ("ATC_RATE_R_MAX", "ATC_RATE_P_MAX", "ATC_RATE_Y_MAX"))
         self.angle_p = (p.get("ATC_ANG_RLL_P"), p.get("ATC_ANG_PIT_P"), p.get("ATC_ANG_YAW_P"))
         self.hover = p.get("MOT_THST_HOVER")
+        self.att.set_params(p.get)
+        self.accel_z_pid.set_gains(p.get("PSC_ACCZ_P"), p.get("PSC_ACCZ_I"), 0.0, 0.0, p.get("PSC_ACCZ_IMAX"), 0.0,
+                                   p.get("PSC_ACCZ_FLTE"), 0.0)
+        self.loop_period_s = 1.0 / p.get("SCHED_LOOP_RATE")
+        self._gyro_p = []
 
     # -- messages ---------------------------------------------------------------------------
 
@@ -148,7 +178,7 @@ class ArduCopterCore:
         if self.nav_state != "LAND":
             self._event("mode", f"{self.nav_state} -> LAND (GCS failsafe)")
             self.nav_state = self.user_mode = "LAND"
-            self._vz_int = 0.0
+            self._vertical_reset()
             if self._state is not None:
                 self.hold_pos = self._state.position_m
 
@@ -180,7 +210,7 @@ class ArduCopterCore:
         if name != self.nav_state:
             self._event("mode", f"{self.nav_state} -> {name} (user request)")
             self.nav_state = self.user_mode = name
-            self._vz_int = 0.0
+            self._vertical_reset()
             if self._state is not None:
                 self.hold_pos = self._state.position_m
             if name == "GUIDED_NOGPS":
@@ -230,39 +260,102 @@ class ArduCopterCore:
 
     # -- the loop -------------------------------------------------------------------------------
 
+    def release_from_stand(self) -> None:
+        """The test stand lets go (``sitl run --start reference``): the rate integrators and the
+        attitude target restart from the vehicle as it is, the main loop's phase from the release."""
+        self.rate.reset()
+        if self._state is not None:
+            self.att.reset(self._state.attitude_q)
+        self._next_loop_t = self.t
+        self._last_loop_t = None
+
+    def _vertical_reset(self) -> None:
+        """A mode change: AC_PosControl re-initialises at the vehicle's altitude."""
+        self.pos_z_target = None
+        self.accel_z_pid.reset()
+
+    def _ins_gyro(self, w: Any, dt: float) -> tuple[float, float, float]:
+        """The gyro through INS_GYRO_FILTER (``LowPassFilter2pVector3f`` at the sample rate)."""
+        if dt != self._gyro_dt or not self._gyro_p:
+            b = butterworth_lowpass(1.0 / dt, self.params.get("INS_GYRO_FILTER"))
+            self._gyro_p, self._gyro_dt = [*b, 1.0, 1.0, 0.0], dt
+        G = self.gyro
+        gyro_filter_step(G, self._gyro_p, w, dt)
+        return (float(G[6]), float(G[7]), float(G[8]))
+
+    def _loop_due(self, t: float) -> float:
+        """The time since the last main-loop run when the scheduler runs it at ``t`` (SCHED_LOOP_RATE
+        on the physics clock: every 2 or 3 ms of 1 ms steps for 400 Hz), else 0."""
+        if t + 1e-9 < self._next_loop_t:
+            return 0.0
+        last = self._last_loop_t
+        self._last_loop_t = t
+        self._next_loop_t = max(self._next_loop_t + self.loop_period_s, t + 0.5 * self.loop_period_s)
+        return self.loop_period_s if last is None else t - last
+
     def step(self, t: float, state: Any, dt: float) -> list[float]:
-        """One loop at sim time t with the (true) vehicle state; returns the plant's motor signals."""
-        self.t, self._state, self._dt = t, state, dt
+        """One physics step at sim time t with the (true) vehicle state; returns the plant's motor
+        signals (held between main-loop runs)."""
+        self.t, self._state = t, state
         if self.params.changed:
             self.params.drain_changes()
             self.apply_params()
+        gyro = self._ins_gyro(state.body_rates_rad_s, dt)
         self._gcs_failsafe(t)
         self._land_and_disarm(t, state, dt)
         if not self.armed:
             self.rate.reset()
+            self.att.reset(state.attitude_q)
             self.thrust_sp = 0.0
             self.motor_signal = self.motors.output(False, 0.0, 0.0, 0.0, 0.0, dt)
             return self.motor_signal
+        dt_loop = self._loop_due(t)
+        if dt_loop <= 0.0:
+            return self.motor_signal
+        self._dt = dt_loop
+        self._run_loop(t, state, gyro, dt_loop)
+        return self.motor_signal
+
+    def _run_loop(self, t: float, state: Any, gyro: tuple[float, float, float], dt: float) -> None:
+        """One main loop: the mode's targets, the attitude controller, the rate PIDs, the mixer."""
         tgt = self._mode_target(t, state)
-        w = state.body_rates_rad_s
-        if tgt.rates is None:
-            tgt.rates = attitude_rates(state.attitude_q, tgt.q, self.angle_p, 1.0, (10.0, 10.0, 10.0))
-        sp = tuple(shape_rate(self.rates_sp[i], tgt.rates[i], self.accel_max[i], self.rate_cap[i], dt)
-                   for i in range(3))
-        self.rates_sp = (sp[0], sp[1], sp[2])
-        self.q_sp = tgt.q
+        if self.land.landed:  # make_safe_ground_handling: the targets follow the vehicle on the ground
+            self.att.reset(state.attitude_q)
+        elif tgt.rates is not None:
+            self.att.input_rate_bf(tgt.rates, dt)
+        else:
+            self.att.input_quaternion(tgt.q, dt)
+        sp = self.att.run_quat(state.attitude_q, gyro, dt)
+        self.rates_sp = sp
+        self.q_sp = self.att.q_target
         m = self.motors
         # FLU -> FRD: roll as is, pitch and yaw change sign
-        limit_rp, limit_y = m.limit_rp, m.limit_yaw
-        roll = self.rate.axes[0].update(sp[0], w[0], dt, limit_rp)
-        pitch = self.rate.axes[1].update(-sp[1], -w[1], dt, limit_rp)
-        yaw = self.rate.axes[2].update(-sp[2], -w[2], dt, limit_y)
+        roll = self.rate.axes[0].update(sp[0], gyro[0], dt, m.limit_rp)
+        pitch = self.rate.axes[1].update(-sp[1], -gyro[1], dt, m.limit_rp)
+        yaw = self.rate.axes[2].update(-sp[2], -gyro[2], dt, m.limit_yaw)
         throttle = tgt.throttle
         if tgt.boost and self.params.get("ATC_ANGLE_BOOST"):
             throttle = _boosted(throttle, state.attitude_q)
         self.thrust_sp = throttle
-        self.motor_signal = m.output(True, roll, pitch, yaw, throttle, dt)
-        return self.motor_signal
+        self._update_throttle_mix(dt, tgt.throttle)
+        avg_max = throttle_avg_max(max(tgt.throttle, throttle), self.throttle_mix, self.hover)
+        self.motor_signal = m.output(True, roll, pitch, yaw, throttle, dt, avg_max)
+
+    def _update_throttle_mix(self, dt: float, throttle_in: float) -> None:
+        """``Copter::update_throttle_mix`` and the slew of ``update_throttle_rpy_mix``: attitude over
+        throttle in flight (ATC_THR_MIX_MAX; the vertical controller taken as healthy), throttle first
+        on the ground (MIN), ATC_THR_MIX_MAN where the throttle is manual (STABILIZE)."""
+        p = self.params
+        if self.land.landed:
+            desired = p.get("ATC_THR_MIX_MIN")
+        elif self.nav_state == "STABILIZE":
+            desired = p.get("ATC_THR_MIX_MAN")
+        elif self.nav_state == "LAND":
+            desired = p.get("ATC_THR_MIX_MIN")  # landing with a descent demanded: throttle first
+        else:
+            desired = p.get("ATC_THR_MIX_MAX")
+        self.throttle_mix = slew_throttle_mix(self.throttle_mix, desired, dt, throttle_in, self.motors.throttle_out,
+                                              self.hover)
 
     def _mode_target(self, t: float, s: Any) -> _Target:
         mode = self.nav_state
@@ -282,15 +375,18 @@ class ArduCopterCore:
                 self._say(MAV_SEVERITY_WARNING, "Guided: setpoint timeout, levelling")
                 self._event("failsafe", "GUID_TIMEOUT: level, zero climb rate")
             if not self._timed_out:
-                # ModeGuided::angle_control_run (4.5.2 on, PR #26407): level at the yaw it has, not north
-                self.level_yaw_rad = quat_to_euler(s.attitude_q)[2]
+                # 4.5.2 on (PR #26407): level at the yaw it has; before it, attitude_quat.initialise() (north)
+                self.level_yaw_rad = quat_to_euler(s.attitude_q)[2] if self.version >= (4, 5, 2) else 0.0
             self._timed_out = sp is not None
             return self._position_hold(s, climb_m_s=0.0, horizontal=False, hold_yaw_rad=self.level_yaw_rad)
         use_thrust = int(self.params.get("GUID_OPTIONS")) & GUID_OPTION_SET_ATTITUDE_TARGET_THRUST
-        if not use_thrust:  # the field is a climb rate: 0.5 holds, 0 / 1 = full descent / climb
-            climb = (sp.thrust - 0.5) * 2.0 * (self.params.get("PILOT_SPEED_UP") / 100.0)
-            tgt = self._position_hold(s, climb_m_s=climb, horizontal=False)
-            throttle = tgt.throttle
+        if not use_thrust:  # the field is a climb rate: 0.5 holds, up to WPNAV_SPEED_UP / _DN either side
+            thr = min(1.0, max(0.0, sp.thrust))
+            if thr >= 0.5:
+                climb = (thr - 0.5) * 2.0 * self.params.get("WPNAV_SPEED_UP") / 100.0
+            else:
+                climb = (thr - 0.5) * 2.0 * self.params.get("WPNAV_SPEED_DN") / 100.0
+            throttle = self._position_hold(s, climb_m_s=climb, horizontal=False).throttle
         else:
             throttle = sp.thrust
         if sp.kind == "rates":
@@ -300,33 +396,46 @@ class ArduCopterCore:
 
     def _position_hold(self, s: Any, climb_m_s: float | None, horizontal: bool,
                        hold_yaw_rad: float | None = None) -> _Target:
-        """Altitude (and position) hold by a P-P cascade on ground truth; ``climb_m_s`` None holds the
-        altitude captured at the mode change."""
+        """AC_PosControl's vertical cascade (the altitude target held, or moved by ``climb_m_s``) and,
+        with ``horizontal``, a P-P horizontal hold on ground truth; the throttle carries angle boost."""
         g = self.vehicle.gravity_m_s2
         pos, vel = s.position_m, s.velocity_m_s
+        throttle = self._vertical(pos[2], vel[2], climb_m_s)
         ax = ay = 0.0
         if horizontal:
             ax = 1.0 * (max(-2.0, min(2.0, 1.0 * (self.hold_pos[0] - pos[0]))) - vel[0])
             ay = 1.0 * (max(-2.0, min(2.0, 1.0 * (self.hold_pos[1] - pos[1]))) - vel[1])
-        vz_sp = climb_m_s if climb_m_s is not None else max(-1.0, min(1.0, self.hold_pos[2] - pos[2]))
-        # PI on the climb rate (AC_PosControl's vertical velocity loop has an I term): on the ground the
-        # descent demand winds the throttle down, which the land detector needs (motors at their low limit)
-        ev = vz_sp - vel[2]
-        self._vz_int = min(0.5 * g, max(-g, self._vz_int + 2.0 * ev * self._dt))
-        az = 3.0 * ev + self._vz_int
-        fz = max(0.2 * g, az + g)
         tilt = math.radians(30.0)
         nxy = math.hypot(ax, ay)
-        if nxy > fz * math.tan(tilt):
-            ax, ay = ax * fz * math.tan(tilt) / nxy, ay * fz * math.tan(tilt) / nxy
+        if nxy > g * math.tan(tilt):
+            ax, ay = ax * g * math.tan(tilt) / nxy, ay * g * math.tan(tilt) / nxy
         yaw = quat_to_euler(s.attitude_q)[2] if hold_yaw_rad is None else hold_yaw_rad
-        n = math.sqrt(ax * ax + ay * ay + fz * fz)
+        n = math.sqrt(ax * ax + ay * ay + g * g)
         cy, sy = math.cos(yaw), math.sin(yaw)
         phi = math.asin(max(-1.0, min(1.0, (ax * sy - ay * cy) / n)))
-        theta = math.atan2(ax * cy + ay * sy, fz)
+        theta = math.atan2(ax * cy + ay * sy, g)
         landed_idle = self.land.landed and (climb_m_s is not None and climb_m_s <= 0.0)
-        throttle = 0.0 if landed_idle else min(1.0, self.hover * n / g)
-        return _Target(q=euler_to_quat(phi, theta, yaw), throttle=throttle, boost=False)
+        return _Target(q=euler_to_quat(phi, theta, yaw), throttle=0.0 if landed_idle else throttle, boost=True)
+
+    def _vertical(self, z: float, vz: float, climb_m_s: float | None) -> float:
+        """``AC_PosControl::update_z_controller`` in SI units where ArduPilot works in cm: the altitude
+        target (moved by the climb rate), PSC_POSZ_P to a climb rate (plus the demanded one), PSC_VELZ_P
+        to an acceleration, the PSC_ACCZ PID on the measured acceleration in cm/s/s, x 0.001, around
+        MOT_THST_HOVER. Without kinematic (jerk-limited) shaping of the target."""
+        p, dt = self.params, self._dt
+        if self.pos_z_target is None:
+            self.pos_z_target = z
+        climb = 0.0 if climb_m_s is None else climb_m_s
+        self.pos_z_target += climb * dt
+        vel_target = climb + p.get("PSC_POSZ_P") * (self.pos_z_target - z)
+        vel_target = max(-p.get("WPNAV_SPEED_DN") / 100.0, min(p.get("WPNAV_SPEED_UP") / 100.0, vel_target))
+        accel_target = p.get("PSC_VELZ_P") * (vel_target - vz)
+        accel_meas = 0.0 if self._loop_vz is None or dt <= 0.0 else (vz - self._loop_vz) / dt
+        self._loop_vz = vz
+        m = self.motors
+        limited = m.throttle_lower or m.throttle_upper
+        out = self.accel_z_pid.update(100.0 * accel_target, 100.0 * accel_meas, dt, limited)
+        return min(1.0, max(0.0, out * 0.001 + self.hover))
 
     def _land_and_disarm(self, t: float, s: Any, dt: float) -> None:
         m = self.motors

@@ -5,9 +5,9 @@ frames (body FLU; ArduPilot's FRD signs are applied where its factors are built)
   target (FLTT), the error (FLTE) and the derivative (FLTD) with alpha = dt / (dt + 1 / (2 pi f)),
   P on the filtered error, D on its derivative, the integrator only grown while the output is not
   limited or when it shrinks (``update_i``), clamped to IMAX; FF on the target.
-* :func:`shape_rate` follows ``AC_AttitudeControl::input_shaping_ang_vel``: the rate target slews
-  toward the demand by at most ATC_ACCEL_*_MAX dt (ATC_INPUT_TC's sqrt shaping is not modelled);
-  ``ATC_RATE_*_MAX`` caps it (``ang_vel_limit``).
+* :func:`throttle_avg_max` and :func:`slew_throttle_mix` follow ``AC_AttitudeControl_Multi``'s
+  ``get_throttle_avg_max`` and ``update_throttle_rpy_mix`` (ATC_THR_MIX_*): the collective the mixer
+  may raise to keep attitude authority.
 * :class:`MotorsMatrix` follows ``libraries/AP_Motors/AP_MotorsMatrix.cpp``
   ``output_armed_stabilizing`` (roll/pitch first, yaw into the room left with MOT_YAW_HEADROOM,
   rpy scaling, throttle adjust) with factors normalised to +-0.5 (``normalise_rpy_factors``), then
@@ -136,16 +136,27 @@ class AcPid:
         return self.error * self.kp + self.integrator + self.derivative * self.kd + self.target * self.ff
 
 
-def shape_rate(current: float, demand: float, accel_max: float, rate_max: float, dt: float) -> float:
-    """The next rate target [rad/s]: ``input_shaping_ang_vel`` (accel_max [rad/s/s], 0: none) and the
-    ATC_RATE_*_MAX cap (rate_max [rad/s], 0: none)."""
-    out = demand
-    if accel_max > 0.0:
-        d = accel_max * dt
-        out = min(current + d, max(current - d, out))
-    if rate_max > 0.0:
-        out = min(rate_max, max(-rate_max, out))
-    return out
+def throttle_avg_max(throttle_in: float, mix: float, hover: float) -> float:
+    """``AC_AttitudeControl_Multi::get_throttle_avg_max``: max(thr, thr (1 - mix) + hover mix)."""
+    t = min(1.0, max(0.0, throttle_in))
+    return max(t, t * max(0.0, 1.0 - mix) + hover * mix)
+
+
+def slew_throttle_mix(mix: float, desired: float, dt: float, throttle_in: float, throttle_out: float,
+                      hover: float) -> float:
+    """``AC_AttitudeControl_Multi::update_throttle_rpy_mix``: up at 2/s, down at 0.5/s and at once to
+    the mix the mixer used, kept in [0.1, 5]."""
+    if mix < desired:
+        mix += min(2.0 * dt, desired - mix)
+    elif mix > desired:
+        mix -= min(0.5 * dt, mix - desired)
+        out = max(throttle_out, throttle_in)
+        if out < hover:
+            used = (out - throttle_in) / (hover - throttle_in) if hover > throttle_in else 0.0
+        else:
+            used = out / hover if hover > 0.0 else 0.0
+        mix = min(mix, max(used, desired))
+    return min(5.0, max(0.1, mix))
 
 
 class MotorsMatrix:
@@ -179,9 +190,12 @@ class MotorsMatrix:
         self.pwm_max = pmax if pmax > 0 else g("RC3_MAX")
         self.yaw_headroom, self.spool_time = g("MOT_YAW_HEADROOM"), g("MOT_SPOOL_TIME")
 
-    def output(self, armed: bool, roll: float, pitch: float, yaw: float, throttle: float, dt: float) -> list[float]:
+    def output(self, armed: bool, roll: float, pitch: float, yaw: float, throttle: float, dt: float,
+               throttle_avg_max: float = 0.0) -> list[float]:
         """The plant's motor signals (throttle ratios 0..1) for roll/pitch/yaw (FRD, -1..1) and the
-        throttle (thrust 0..1); ``self.actuator`` holds the actuator values (for SERVO_OUTPUT_RAW)."""
+        throttle (thrust 0..1); ``throttle_avg_max`` the collective the mixer may rise to for attitude
+        authority (``set_throttle_avg_max``, ATC_THR_MIX). ``self.actuator`` holds the actuator values
+        (for SERVO_OUTPUT_RAW)."""
         if not armed:
             self.spool = 0.0
             self.actuator = [0.0] * self.n
@@ -189,21 +203,23 @@ class MotorsMatrix:
             self.throttle_out = 0.0
             return [0.0] * self.n
         self.spool = min(1.0, self.spool + dt / max(self.spool_time, 1e-3))
-        thrust = self._stabilize(roll, pitch, yaw, throttle, self.spool)
+        thrust = self._stabilize(roll, pitch, yaw, throttle, self.spool, throttle_avg_max)
         self.thrust_out = thrust
         self.actuator = [self._to_actuator(t) for t in thrust] if self.spool >= 1.0 or throttle > 0.0 \
             else [self.spin_arm] * self.n
         span = self.spin_max - self.spin_min
         return [min(1.0, max(0.0, (a - self.spin_min) / span)) for a in self.actuator]
 
-    def _stabilize(self, roll: float, pitch: float, yaw: float, throttle: float, thr_max: float) -> list[float]:
+    def _stabilize(self, roll: float, pitch: float, yaw: float, throttle: float, thr_max: float,
+                   throttle_avg_max: float) -> list[float]:
         """``output_armed_stabilizing`` (no thrust boost: a quad cannot use it)."""
         self.throttle_lower = self.throttle_upper = self.limit_rp = self.limit_yaw = False
         if throttle <= 0.0:
             throttle, self.throttle_lower = 0.0, True
         if throttle >= thr_max:
             throttle, self.throttle_upper = thr_max, True
-        avg_max = throttle  # throttle_avg_max: the throttle (no ATC_THR_MIX boost), already <= thr_max
+        # throttle_avg_max = constrain(_throttle_avg_max, throttle_thrust, _throttle_thrust_max)
+        avg_max = min(max(throttle_avg_max, throttle), thr_max)
         best = min(0.5, avg_max)
         n, rf, pf, yf = self.n, self.roll_f, self.pitch_f, self.yaw_f
         rp = [roll * rf[i] + pitch * pf[i] for i in range(n)]

@@ -11,7 +11,11 @@ cap); ``libraries/AP_Motors/AP_MotorsMulticopter.cpp`` (MOT_SPIN_ARM 0.10, MOT_S
 MOT_SPIN_MAX 0.95, MOT_THST_EXPO 0.65, MOT_THST_HOVER 0.35, MOT_YAW_HEADROOM 200, MOT_SPOOL_TIME
 0.5 s); ``ArduCopter/Parameters.cpp`` (GUID_OPTIONS 0, GUID_TIMEOUT 3 s, DISARM_DELAY 10 s,
 LAND_SPEED 50 cm/s, FS_THR_ENABLE 1); ``libraries/SRV_Channel`` (SERVO1..4_FUNCTION 33..36 on a
-quad); ``libraries/AP_Scheduler`` (SCHED_LOOP_RATE 400 Hz).
+quad); ``libraries/AP_Scheduler`` (SCHED_LOOP_RATE 400 Hz); ``AC_AttitudeControl.cpp`` /
+``AC_AttitudeControl_Multi.cpp`` (ATC_INPUT_TC 0.15 s, ATC_RATE_FF_ENAB 1, ATC_THR_MIX_MIN 0.1 / MAX 0.5 /
+MAN 0.1); ``AP_InertialSensor`` (INS_GYRO_FILTER 20 Hz); ``AC_PosControl.cpp`` (PSC_POSZ_P 1,
+PSC_VELZ_P 5, PSC_ACCZ_P 0.5 / I 1 / IMAX 800 / FLTE 20 Hz); ``AC_WPNav.cpp`` (WPNAV_SPEED_UP 250,
+WPNAV_SPEED_DN 150 cm/s).
 """
 
 from __future__ import annotations
@@ -47,6 +51,20 @@ _DEFS: list[tuple[str, int, float, float, float, str]] = [
     ("ATC_RATE_P_MAX", REAL32, 0.0, 0.0, 1080.0, "pitch rate cap [deg/s] (0: none)"),
     ("ATC_RATE_Y_MAX", REAL32, 0.0, 0.0, 1080.0, "yaw rate cap [deg/s] (0: none)"),
     ("ATC_ANGLE_BOOST", INT8, 1, 0, 1, "angle boost of the throttle"),
+    ("ATC_INPUT_TC", REAL32, 0.15, 0.0, 1.0, "attitude input time constant [s] (sqrt shaping of angle inputs)"),
+    ("ATC_RATE_FF_ENAB", INT8, 1, 0, 1, "body-rate feed-forward (1: the attitude target moves with the shaped rate)"),
+    ("ATC_THR_MIX_MIN", REAL32, 0.1, 0.1, 0.25, "throttle vs attitude priority, landed or descending"),
+    ("ATC_THR_MIX_MAX", REAL32, 0.5, 0.5, 0.9, "throttle vs attitude priority in flight (higher: attitude)"),
+    ("ATC_THR_MIX_MAN", REAL32, 0.1, 0.1, 0.9, "throttle vs attitude priority with a manual throttle"),
+    ("INS_GYRO_FILTER", REAL32, 20.0, 0.0, 256.0, "gyro low-pass (2nd order) cutoff [Hz] (0 disables)"),
+    ("PSC_POSZ_P", REAL32, 1.0, 1.0, 3.0, "vertical position P [1/s]"),
+    ("PSC_VELZ_P", REAL32, 5.0, 1.0, 8.0, "vertical velocity P [1/s]"),
+    ("PSC_ACCZ_P", REAL32, 0.5, 0.2, 1.5, "vertical acceleration P [throttle per 1000 cm/s/s]"),
+    ("PSC_ACCZ_I", REAL32, 1.0, 0.0, 3.0, "vertical acceleration I"),
+    ("PSC_ACCZ_IMAX", REAL32, 800.0, 0.0, 1000.0, "vertical acceleration I limit [thousandths of throttle]"),
+    ("PSC_ACCZ_FLTE", REAL32, 20.0, 1.0, 100.0, "vertical acceleration error filter [Hz]"),
+    ("WPNAV_SPEED_UP", REAL32, 250.0, 10.0, 1000.0, "climb speed in auto and guided modes [cm/s]"),
+    ("WPNAV_SPEED_DN", REAL32, 150.0, 10.0, 500.0, "descent speed in auto and guided modes [cm/s]"),
     ("MOT_SPIN_ARM", REAL32, 0.10, 0.0, 0.2, "actuator while armed at zero throttle"),
     ("MOT_SPIN_MIN", REAL32, 0.15, 0.0, 0.3, "actuator at zero thrust in flight"),
     ("MOT_SPIN_MAX", REAL32, 0.95, 0.9, 1.0, "actuator at full thrust"),

@@ -258,22 +258,120 @@ def mix_allocate(tr: float, tp: float, ty: float, thrust: float, c_r: Sequence[f
     for i in range(n):
         x = out[i]
         out[i] = 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
+    # ControlAllocator::publish_control_allocator_status: no axis is saturated while the unallocated
+    # torque's squared norm is under 1e-6; past it, the sign of each axis' part beyond FLT_EPSILON
+    u0 = u1 = u2 = 0.0
     for r in range(3):
         want = tr if r == 0 else (tp if r == 1 else ty)
         row = Bn[r]
         un = want - (row[0] * out[0] + row[1] * out[1] + row[2] * out[2] + row[3] * out[3])
-        sat_pos[r] = un > 1e-6
-        sat_neg[r] = un < -1e-6
+        if r == 0:
+            u0 = un
+        elif r == 1:
+            u1 = un
+        else:
+            u2 = un
+    achieved = u0 * u0 + u1 * u1 + u2 * u2 < 1e-6
+    for r in range(3):
+        un = u0 if r == 0 else (u1 if r == 1 else u2)
+        sat_pos[r] = not achieved and un > FLT_EPSILON
+        sat_neg[r] = not achieved and un < -FLT_EPSILON
+
+
+GYRO_STATE = 18  # gyro_filter_step's state: see its docstring
+
+
+def butterworth_lowpass(sample_hz: float, cutoff_hz: float) -> tuple[float, float, float, float, float]:
+    """(b0, b1, b2, a1, a2) of PX4's ``math::LowPassFilter2p::set_cutoff_frequency``
+    (src/lib/mathlib/math/filter/LowPassFilter2p.hpp): a 2nd-order Butterworth by the bilinear transform
+    with pre-warping; a cutoff <= 0 or at or above half the sample rate disables it (passes the input)."""
+    if not (sample_hz > 0.0 and cutoff_hz > 0.0 and cutoff_hz < sample_hz / 2.0):
+        return (1.0, 0.0, 0.0, 0.0, 0.0)
+    fc = max(cutoff_hz, sample_hz * 0.001)
+    ohm = math.tan(math.pi / (sample_hz / fc))
+    c = 1.0 + 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm
+    b0 = ohm * ohm / c
+    return (b0, 2.0 * b0, b0, 2.0 * (ohm * ohm - 1.0) / c, (1.0 - 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm) / c)
+
+
+def alpha_lowpass(sample_hz: float, cutoff_hz: float) -> float:
+    """The per-sample gain of PX4's ``AlphaFilter::setCutoffFreq`` (alpha = dt / (tau + dt), tau =
+    1 / (2 pi f_c)); 1 (no filtering) where PX4's ResetFilters calls ``setAlpha(1)``."""
+    if not (sample_hz > 0.0 and cutoff_hz > 0.0 and cutoff_hz < sample_hz / 2.0):
+        return 1.0
+    dt = 1.0 / sample_hz
+    return dt / (1.0 / (2.0 * math.pi * cutoff_hz) + dt)
+
+
+def rate_loop_period_steps(gyro_ratemax_hz: float, dt: float) -> int:
+    """Gyro samples per rate-loop run: PX4's ``VehicleAngularVelocity::UpdateSampleRate`` takes
+    roundf(configured interval / sample interval) samples per publication (IMU_GYRO_RATEMAX 400 Hz on
+    a 1 kHz gyro: 3, so the loop runs at 333 Hz, as PX4 would on that gyro)."""
+    if gyro_ratemax_hz <= 0.0 or dt <= 0.0:
+        return 1
+    return max(1, math.floor(1.0 / (gyro_ratemax_hz * dt) + 0.5))
+
+
+def gyro_path_params(params: Any, dt: float) -> list[float]:
+    """``gyro_filter_step``'s parameters for a gyro sampled every ``dt`` [s]: the Butterworth's five
+    coefficients (IMU_GYRO_CUTOFF), the D-term filter's alpha (IMU_DGYRO_CUTOFF), the samples per
+    rate-loop run (IMU_GYRO_RATEMAX) and the yaw torque low-pass time constant [s] (MC_YAW_TQ_CUTOFF,
+    v1.16; 0: none, as in v1.15, which has no such parameter)."""
+    fs = 1.0 / dt
+    b = butterworth_lowpass(fs, params.get("IMU_GYRO_CUTOFF"))
+    alpha = alpha_lowpass(fs, params.get("IMU_DGYRO_CUTOFF"))
+    n = rate_loop_period_steps(params.get("IMU_GYRO_RATEMAX"), dt)
+    fc_yaw = params.get("MC_YAW_TQ_CUTOFF") if "MC_YAW_TQ_CUTOFF" in params else 0.0
+    yaw_tc = 1.0 / (2.0 * math.pi * fc_yaw) if fc_yaw > 0.0 else 0.0
+    return [b[0], b[1], b[2], b[3], b[4], alpha, float(n), yaw_tc]
 
 
 @law
-def rate_derivative_filter(accel: Any, last: Any, w: Any, dt: float) -> None:
-    """The rate controller's D-term input: the body rates' derivative through a first-order low-pass
-    (0.1 per step: about 20 Hz at 1 kHz), ``accel`` and the ``last`` rates updated in place."""
+def gyro_filter_step(G: Any, GP: Any, w: Any, dt: float) -> None:
+    """One raw gyro sample through PX4's ``VehicleAngularVelocity`` (FilterAngularVelocity,
+    FilterAngularAcceleration): the 2nd-order Butterworth low-pass (direct form II, as
+    ``LowPassFilter2p::apply``), then the derivative of the filtered rate through the first-order
+    ``AlphaFilter`` of IMU_DGYRO_CUTOFF (the parameter text says Butterworth; the code, v1.14 on, is an
+    AlphaFilter). ``G``: delay elements 1 (0:3) and 2 (3:6), filtered rate (6:9), previous filtered rate
+    (9:12), filtered angular acceleration (12:15), initialised (15), rate-loop phase (16), yaw torque
+    low-pass output (17). The first sample resets the filters to it (``ResetFilters``)."""
+    b0, b1, b2, a1, a2, alpha = GP[0], GP[1], GP[2], GP[3], GP[4], GP[5]
+    if G[15] == 0.0:
+        for i in range(3):
+            d = w[i] / (1.0 + a1 + a2)
+            G[i], G[3 + i], G[6 + i], G[9 + i], G[12 + i] = d, d, w[i], w[i], 0.0
+        G[15] = 1.0
+        return
     for i in range(3):
-        raw = (w[i] - last[i]) / dt if dt > 0 else 0.0
-        accel[i] += 0.1 * (raw - accel[i])
-        last[i] = w[i]
+        d0 = w[i] - G[i] * a1 - G[3 + i] * a2
+        if not math.isfinite(d0):
+            d0 = w[i]
+        y = d0 * b0 + G[i] * b1 + G[3 + i] * b2
+        G[3 + i], G[i] = G[i], d0
+        raw = (y - G[9 + i]) / dt if dt > 0.0 else 0.0
+        G[9 + i], G[6 + i] = y, y
+        G[12 + i] += alpha * (raw - G[12 + i])
+
+
+@law
+def rate_loop_due(G: Any, GP: Any) -> bool:
+    """True on the gyro samples that publish (every GP[6]-th, from the first): the rate loop runs then."""
+    k = G[16]
+    due = k == 0.0
+    k += 1.0
+    G[16] = 0.0 if k >= GP[6] else k
+    return due
+
+
+@law
+def yaw_torque_lowpass(G: Any, yaw_torque: float, dt: float, tc: float) -> float:
+    """v1.16's ``_output_lpf_yaw.update(torque_setpoint(2), dt)`` in ``MulticopterRateControl::Run``
+    (MC_YAW_TQ_CUTOFF, an AlphaFilter with alpha = dt / (tc + dt)); ``tc`` 0 passes it (v1.15)."""
+    if tc <= 0.0:
+        G[17] = yaw_torque
+        return yaw_torque
+    G[17] += dt / (tc + dt) * (yaw_torque - G[17])
+    return G[17]
 
 
 class LandDetector:
@@ -335,8 +433,9 @@ def land_detector_update(L: Any, P: Any, armed: bool, vz: float, vxy: float, rat
         L[3], L[4], L[5] = 0.0, 0.0, 0.0  # what the full update would do here
         return  # flying: nothing else to update (the common case)
     ml_thr = thrust <= (tmin + (hover - tmin) * 0.1 if climb_ctrl else 0.08 + 0.01)
-    ml = gc and ml_thr and rate_xy <= rot_max * widen
     hysteresis(L, gc, 2, 3, stage, dt)
+    # MulticopterLandDetector::_get_maybe_landed_state: the ground contact's hysteresis state, not the raw test
+    ml = L[2] != 0.0 and ml_thr and rate_xy <= rot_max * widen
     hysteresis(L, ml, 1, 4, stage, dt)
     hysteresis(L, L[1] != 0.0, 0, 5, stage, dt)
 

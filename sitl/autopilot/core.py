@@ -23,10 +23,22 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from companion.jit import law
 from companion.rotation import euler_to_quat, quat_to_euler
 from companion.vehicle import VehicleModel
-from sitl.autopilot.control import LandDetector, Mixer, RateControl, attitude_rates, rate_derivative_filter
+from sitl.autopilot.control import (
+    GYRO_STATE,
+    LandDetector,
+    Mixer,
+    RateControl,
+    attitude_rates,
+    gyro_filter_step,
+    gyro_path_params,
+    rate_loop_due,
+    yaw_torque_lowpass,
+)
 from sitl.autopilot.params import ParamStore
 
 # PX4 main modes and AUTO sub modes
@@ -153,8 +165,10 @@ class AutopilotCore:
         self.torque = (0.0, 0.0, 0.0)
         self.motor_rel = [0.0, 0.0, 0.0, 0.0]
         self.motor_signal = [0.0, 0.0, 0.0, 0.0]
-        self._last_rate = [0.0, 0.0, 0.0]
-        self._accel = [0.0, 0.0, 0.0]
+        self.gyro = np.zeros(GYRO_STATE)  # the gyro path's state (control.gyro_filter_step)
+        self._gyro_p: list[float] = []
+        self._gyro_dt = 0.0
+        self._sp_seen: Setpoint | None = None
         self._state: Any = None
         self.t = 0.0
 
@@ -338,15 +352,38 @@ class AutopilotCore:
             if due:
                 self._disarm("auto-disarm after landing" if taken_off else "auto-disarm: no take-off")
 
+    def release_from_stand(self) -> None:
+        """The test stand lets go (``sitl run --start reference``): the rate integrator and the yaw
+        torque low-pass, wound up against a plant that could not move, restart from zero, and the rate
+        loop's phase from the release, as a flight in process starts."""
+        self.rate.reset()
+        self.gyro[16] = self.gyro[17] = 0.0
+
+    def gyro_params(self, dt: float) -> list[float]:
+        """The gyro path's parameters for a gyro sampled every ``dt`` (cached per dt and parameter set)."""
+        if dt != self._gyro_dt or not self._gyro_p:
+            self._gyro_p, self._gyro_dt = gyro_path_params(self.params, dt), dt
+        return self._gyro_p
+
+    @property
+    def rate_loop_steps(self) -> int:
+        """Gyro samples (physics steps) per rate-loop run."""
+        return int(self._gyro_p[6]) if self._gyro_p else 1
+
     def step(self, t: float, state: Any, dt: float) -> list[float]:
-        """One control period at sim time t with the (true) vehicle state; returns motor signals."""
+        """One gyro sample at sim time t with the (true) vehicle state; returns the motor signals.
+
+        The gyro goes through PX4's filters every sample; the controllers and the mixer run when the
+        gyro publishes (every ``rate_loop_steps`` samples: IMU_GYRO_RATEMAX), the outputs held between."""
         self.t = t
         self._state = state
         if self.params.changed:
             self.params.drain_changes()
             self.apply_params()
-        w = state.body_rates_rad_s
-        rate_derivative_filter(self._accel, self._last_rate, w, dt)
+            self._gyro_p = []
+        G, GP = self.gyro, self.gyro_params(dt)
+        gyro_filter_step(G, GP, state.body_rates_rad_s, dt)
+        w = (float(G[6]), float(G[7]), float(G[8]))
         self._commander(t)
         vz = state.velocity_m_s[2]
         vxy = math.hypot(state.velocity_m_s[0], state.velocity_m_s[1])
@@ -354,16 +391,29 @@ class AutopilotCore:
                          self.nav_state not in ("OFFBOARD", "STAB", "TERMINATION"), dt)
         if not self.armed or self.nav_state == "TERMINATION":
             self.rate.reset()
+            G[16] = G[17] = 0.0
             self.thrust_sp = 0.0
             self.motor_rel = [0.0, 0.0, 0.0, 0.0]
             self.motor_signal = [0.0, 0.0, 0.0, 0.0]
             return self.motor_signal
+        if not rate_loop_due(G, GP):
+            return self.motor_signal
+        self._control(state, w, (float(G[12]), float(G[13]), float(G[14])), GP[6] * dt, GP[7])
+        return self.motor_signal
+
+    def _control(self, state: Any, w: tuple[float, float, float], accel: tuple[float, float, float], dt: float,
+                 yaw_tc: float) -> None:
+        """One rate-loop run (``MulticopterRateControl::Run`` and what feeds it), ``dt`` since the last."""
         torque_direct = None
         if self.nav_state == "OFFBOARD" and self.setpoint is not None:
             sp = self.setpoint
             self.thrust_sp = sp.thrust
             if sp.kind == "rates":
-                self.rates_sp = sp.rates
+                if sp is not self._sp_seen:  # a new setpoint: a NaN axis takes the rate measured now
+                    self._sp_seen = sp
+                    r = sp.rates
+                    self.rates_sp = (r[0] if math.isfinite(r[0]) else w[0], r[1] if math.isfinite(r[1]) else w[1],
+                                     r[2] if math.isfinite(r[2]) else w[2])
             elif sp.kind == "attitude":
                 self.q_sp = sp.q
                 self.rates_sp = attitude_rates(state.attitude_q, sp.q, self.att_gains,
@@ -377,19 +427,19 @@ class AutopilotCore:
         landed = self.land.maybe_landed or self.land.landed
         if self._inner is not None:  # the same laws, compiled
             self.torque, self.motor_rel, self.motor_signal = self._inner.step(
-                w, self.rates_sp, self._accel, dt, landed, torque_direct, self.thrust_sp)
-            return self.motor_signal
+                w, self.rates_sp, accel, dt, landed, torque_direct, self.thrust_sp, self.gyro, yaw_tc)
+            return
         if torque_direct is None:
-            tau = self.rate.update(w, self.rates_sp, self._accel, dt, landed)
+            r = self.rate.update(w, self.rates_sp, accel, dt, landed)
+            tau: tuple[float, float, float] = (r[0], r[1], yaw_torque_lowpass(self.gyro, r[2], dt, yaw_tc))
         else:
-            tau = torque_direct
+            tau = (torque_direct[0], torque_direct[1], torque_direct[2])
             self.rate.reset()
         self.torque = tau
         rel, sat_pos, sat_neg = self.mixer.allocate(tau, self.thrust_sp)
         self.rate.set_saturation(sat_pos, sat_neg)
         self.motor_rel = rel
         self.motor_signal = [self.mixer.signal(x) for x in rel]
-        return self.motor_signal
 
     def _rtl_step(self, pos: Any, vel: Any) -> str:
         """PX4's RTL for a multicopter (``rtl_direct.cpp``): climb where it is to the return altitude

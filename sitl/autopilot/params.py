@@ -59,6 +59,11 @@ _DEFS: list[tuple[str, int, float, float, float, str]] = [
     ("MC_YAWRATE_FF", REAL32, 0.0, 0.0, 10.0, "yaw rate feed-forward"),
     ("MC_YAWRATE_K", REAL32, 1.0, 0.01, 5.0, "yaw rate controller gain"),
     ("MC_YR_INT_LIM", REAL32, 0.3, 0.0, 1.0, "yaw rate integrator limit"),
+    ("MC_YAW_TQ_CUTOFF", REAL32, 2.0, 0.0, 10.0, "yaw torque low-pass cutoff [Hz] (0 disables; from v1.16)"),
+    # gyro to the controllers: src/modules/sensors/vehicle_angular_velocity/imu_gyro_parameters.yaml
+    ("IMU_GYRO_CUTOFF", REAL32, 40.0, 0.0, 1000.0, "gyro low-pass (2nd-order Butterworth) cutoff [Hz] (0 disables)"),
+    ("IMU_DGYRO_CUTOFF", REAL32, 20.0, 0.0, 1000.0, "angular acceleration (D-term) low-pass cutoff [Hz] (0 disables)"),
+    ("IMU_GYRO_RATEMAX", INT32, 400, 100, 2000, "gyro publication rate: the rate loop's rate [Hz] (reboot)"),
     # attitude controller: src/modules/mc_att_control/mc_att_control_params.c
     ("MC_ROLL_P", REAL32, 6.5, 0.0, 12.0, "roll P gain"),
     ("MC_PITCH_P", REAL32, 6.5, 0.0, 12.0, "pitch P gain"),
@@ -126,6 +131,19 @@ _DEFS: list[tuple[str, int, float, float, float, str]] = [
 
 DEFINITIONS: dict[str, ParamDef] = {d[0]: ParamDef(*d) for d in _DEFS}
 
+# What each PX4 release the SITL can be differs by in its parameters (the core behaves by which exist):
+# MC_YAW_TQ_CUTOFF came with v1.16 (PR #24173, the yaw torque low-pass in MulticopterRateControl).
+PX4_VERSIONS: dict[str, tuple[int, int, int]] = {"1.16": (1, 16, 0), "1.15": (1, 15, 4)}
+NOT_IN_VERSION: dict[str, tuple[str, ...]] = {"1.15": ("MC_YAW_TQ_CUTOFF",), "1.16": ()}
+DEFAULT_PX4_VERSION = "1.16"
+
+
+def px4_definitions(version: str = DEFAULT_PX4_VERSION) -> dict[str, ParamDef]:
+    """The parameter set of PX4 ``version`` ("1.15" or "1.16")."""
+    if version not in PX4_VERSIONS:
+        raise ValueError(f"PX4 version must be one of {sorted(PX4_VERSIONS)}, got {version!r}")
+    return {n: d for n, d in DEFINITIONS.items() if n not in NOT_IN_VERSION[version]}
+
 
 class ParamError(ValueError):
     pass
@@ -139,6 +157,9 @@ class ParamStore:
         self.names = list(self.defs)
         self.values: dict[str, float] = {n: self._coerce(d, d.default) for n, d in self.defs.items()}
         self.changed: list[str] = []  # names set since the last drain (the core applies them)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self.defs
 
     def __len__(self) -> int:
         return len(self.names)

@@ -43,3 +43,4 @@ class BridgeConfig:
     # the personality toward the peers (sitl/bridge/personality.py): "px4" or "ardupilot"
     autopilot: str = "px4"
     ardupilot_version: str = "4.6"
+    px4_version: str = "1.16"

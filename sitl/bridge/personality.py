@@ -17,6 +17,7 @@ byte-wise; arming is forced with param2 = 2989 (``AP_Arming::MAGIC_FORCE_ARM_VAL
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +27,14 @@ from companion.vehicle import VehicleModel
 from sitl.autopilot import ardupilot_params
 from sitl.autopilot.arducopter import ArduCopterCore
 from sitl.autopilot.core import AutopilotCore
-from sitl.autopilot.params import ParamStore, load_qgc_params, vehicle_params
+from sitl.autopilot.params import (
+    DEFAULT_PX4_VERSION,
+    PX4_VERSIONS,
+    ParamStore,
+    load_qgc_params,
+    px4_definitions,
+    vehicle_params,
+)
 from sitl.mavlink_io import mavlink
 
 PX4_ONBOARD = {"ATTITUDE": 100.0, "HIGHRES_IMU": 50.0, "ATTITUDE_QUATERNION": 50.0, "LOCAL_POSITION_NED": 30.0,
@@ -42,7 +50,8 @@ AP_ONBOARD = {"ATTITUDE": 4.0, "SYS_STATUS": 2.0, "EXTENDED_SYS_STATE": 2.0}
 AP_GCS = {"ATTITUDE": 4.0, "LOCAL_POSITION_NED": 4.0, "SYS_STATUS": 2.0, "EXTENDED_SYS_STATE": 2.0}
 AP_STREAMS_46 = ("ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "HIGHRES_IMU", "RAW_IMU",
                  "SERVO_OUTPUT_RAW", "SYS_STATUS", "EXTENDED_SYS_STATE", "ATTITUDE_TARGET", "ESC_TELEMETRY_1_TO_4")
-ARDUPILOT_VERSIONS = {"4.6": (4, 6, 0), "4.5": (4, 5, 7)}
+# "4.5.1": the 4.5 line before PR #26407 (4.5.2: GUIDED_NOGPS levels at the current yaw, not north)
+ARDUPILOT_VERSIONS = {"4.6": (4, 6, 0), "4.5": (4, 5, 7), "4.5.1": (4, 5, 1)}
 
 
 @dataclass(frozen=True)
@@ -68,12 +77,17 @@ class Personality:
         return physics_hz
 
 
-def _px4_params(vehicle: VehicleModel, files: list[Path]) -> ParamStore:
-    store = ParamStore()
-    vehicle_params(store, vehicle)
-    for f in files:
-        load_qgc_params(store, f)
-    return store
+def _px4_param_maker(version: str) -> Callable[[VehicleModel, list[Path]], ParamStore]:
+    defs = px4_definitions(version)
+
+    def make(vehicle: VehicleModel, files: list[Path]) -> ParamStore:
+        store = ParamStore(defs)
+        vehicle_params(store, vehicle)
+        for f in files:
+            load_qgc_params(store, f)
+        return store
+
+    return make
 
 
 def _ap_params(vehicle: VehicleModel, files: list[Path]) -> ParamStore:
@@ -87,23 +101,33 @@ def _ap_params(vehicle: VehicleModel, files: list[Path]) -> ParamStore:
     return store
 
 
-PX4 = Personality("px4", mavlink.MAV_AUTOPILOT_PX4, PX4_ONBOARD, PX4_GCS, PX4_STREAMS, 3, "ODOMETRY", "MAV_SYS_ID",
-                  21196, True, True, (1, 15, 0), AutopilotCore, _px4_params)
+def px4(version: str = DEFAULT_PX4_VERSION) -> Personality:
+    """PX4 ``version`` ("1.16" or "1.15": v1.15 has no MC_YAW_TQ_CUTOFF, so no yaw torque low-pass)."""
+    if version not in PX4_VERSIONS:
+        raise ValueError(f"PX4 version must be one of {sorted(PX4_VERSIONS)}, got {version!r}")
+    return Personality("px4", mavlink.MAV_AUTOPILOT_PX4, PX4_ONBOARD, PX4_GCS, PX4_STREAMS, 3, "ODOMETRY",
+                       "MAV_SYS_ID", 21196, True, True, PX4_VERSIONS[version], AutopilotCore, _px4_param_maker(version))
+
+
+PX4 = px4()
 
 
 def ardupilot(version: str = "4.6") -> Personality:
-    """ArduCopter ``version`` ("4.6" or "4.5": no HIGHRES_IMU before 4.6)."""
+    """ArduCopter ``version`` ("4.6"; "4.5": no HIGHRES_IMU before 4.6; "4.5.1": also levels at north on
+    GUID_TIMEOUT, before PR #26407)."""
     if version not in ARDUPILOT_VERSIONS:
         raise ValueError(f"ArduPilot version must be one of {sorted(ARDUPILOT_VERSIONS)}, got {version!r}")
     streams = AP_STREAMS_46 if version == "4.6" else tuple(s for s in AP_STREAMS_46 if s != "HIGHRES_IMU")
+    release = ARDUPILOT_VERSIONS[version]
     return Personality("ardupilot", mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, AP_ONBOARD, AP_GCS, streams,
                        mavlink.MAV_RESULT_DENIED, "ATTITUDE_QUATERNION", "SYSID_THISMAV", 2989, False, False,
-                       ARDUPILOT_VERSIONS[version], ArduCopterCore, _ap_params)
+                       release, functools.partial(ArduCopterCore, version=release), _ap_params)
 
 
-def personality_for(autopilot: str, ardupilot_version: str = "4.6") -> Personality:
+def personality_for(autopilot: str, ardupilot_version: str = "4.6",
+                    px4_version: str = DEFAULT_PX4_VERSION) -> Personality:
     if autopilot == "px4":
-        return PX4
+        return px4(px4_version)
     if autopilot == "ardupilot":
         return ardupilot(ardupilot_version)
     raise ValueError(f"autopilot must be 'px4' or 'ardupilot', got {autopilot!r}")

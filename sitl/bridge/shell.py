@@ -51,7 +51,7 @@ class Bridge:
     def __init__(self, cfg: BridgeConfig) -> None:
         self.cfg = cfg
         self.vehicle: VehicleModel = load_vehicle(cfg.vehicle)
-        self.personality = personality_for(cfg.autopilot, cfg.ardupilot_version)
+        self.personality = personality_for(cfg.autopilot, cfg.ardupilot_version, cfg.px4_version)
         self.params = self.personality.make_params(self.vehicle, list(cfg.params))
         self.params.drain_changes()
         self.scenario = None
@@ -211,7 +211,7 @@ class Bridge:
                 self.t = self.pinned_steps * self.dt
                 if self.t >= self.t_release - 1e-9:
                     self.nav_at_release = self.core.nav_state
-                    self.core.rate.reset()  # the rate integrator wound up while the plant could not move
+                    self.core.release_from_stand()  # what wound up while the plant could not move
                 continue
             v0 = self.state.velocity_m_s
             self.state = self.plant.step_rotor(self.state, u, self.dt)

@@ -30,7 +30,8 @@ def cmd_campaign_run(args: argparse.Namespace) -> int:
     opts = CampaignOptions(runs=args.runs or spec.runs, seed=spec.seed if args.seed is None else args.seed,
                            path=path, transport=args.transport, workers=workers, dask=args.dask, quiet=args.quiet,
                            estimator=args.estimator, engine=args.engine,
-                           controllers=tuple(args.controllers.split(",")) if args.controllers else None)
+                           controllers=tuple(args.controllers.split(",")) if args.controllers else None,
+                           autopilot=args.autopilot, autopilot_version=args.autopilot_version)
     try:
         summary = run_campaign(spec, args.out, opts)
     except CampaignError as exc:
@@ -199,6 +200,12 @@ def _add_run(csub: Any, engine_arg: Callable[[argparse.ArgumentParser], None]) -
     p.add_argument("--controllers", default=None, metavar="NAME,...",
                    help="fly only these of the spec's controllers (their gain files' names); the others can "
                         "be added later into the same directory")
+    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default=None,
+                   help="the rates path's core: PX4 in OFFBOARD or ArduCopter in GUIDED_NOGPS (default: the spec's "
+                        "[campaign] autopilot, else px4; ardupilot: in process, scalar engine)")
+    p.add_argument("--autopilot-version", default=None, metavar="VERSION",
+                   help="its release, as sitl run --px4-version / --ardupilot-version (default: the spec's "
+                        "[campaign] autopilot_version, else the newest: 1.16, 4.6)")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no table")
     p.set_defaults(func=cmd_campaign_run)
 

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from sitl.campaign.executors import Progress, execute, executor_name, raise_interrupt
-from sitl.campaign.options import CampaignError, CampaignOptions
+from sitl.campaign.options import CampaignError, CampaignOptions, autopilot_for
 from sitl.campaign.records import SPEED_KEYS, identity, open_dir, read_records, write_summary
 from sitl.campaign.run import RunTask, cached_gains, run_task
 from sitl.campaign.spec import CampaignSpec
@@ -50,6 +50,10 @@ def check_options(spec: CampaignSpec, opts: CampaignOptions) -> None:
                             "output runs at 250 Hz, not at the in-process torque path's 1 kHz")
     if opts.engine not in ("scalar", "fast", "auto"):
         raise CampaignError(f"engine must be scalar, fast or auto, got {opts.engine!r}")
+    autopilot, _ = autopilot_for(spec, opts)
+    if autopilot == "ardupilot" and (opts.path != "rates" or opts.transport != "inprocess"):
+        raise CampaignError("the ArduCopter core flies the rates path in process (--path rates, --transport "
+                            "inprocess): ArduPilot has no torque input, and the MAVLink transport starts PX4")
     engine_for(spec, opts)
     selected_controllers(spec, opts)
 
@@ -62,6 +66,8 @@ def engine_for(spec: CampaignSpec, opts: CampaignOptions) -> str:
     reason = None
     if spec.fault_model != "rotor":
         reason = "the paper's fault model (Eq. 8 on U1..U4) flies on the scalar engine only"
+    elif autopilot_for(spec, opts)[0] != "px4":
+        reason = "the ArduCopter core flies on the scalar engine only"
     elif opts.transport != "inprocess":
         reason = "--transport mavlink flies the real processes"
     elif opts.path not in FAST_PATHS:
@@ -103,7 +109,8 @@ def tasks_to_fly(spec: CampaignSpec, opts: CampaignOptions, done: set[tuple[int,
         cond = sample_spec.sample(run)
         tasks.append(RunTask(run, cond, str(spec.scenario_path(cond)), str(spec.vehicle), missing, spec.fault_model,
                              opts.path, spec.duration_s, spec.ground_clearance_m, spec.controller_vehicle,
-                             opts.seed, opts.estimator or spec.estimator, engine, spec.survival_error_m))
+                             opts.seed, opts.estimator or spec.estimator, engine, spec.survival_error_m,
+                             *autopilot_for(spec, opts)))
     return tasks
 
 

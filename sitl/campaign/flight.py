@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+from companion.control.autopilot_target import rates_cancelling_target_hold
 from companion.control.common import measure
 from companion.control.factory import make_controller
 from companion.control.gains import Gains
@@ -73,24 +74,31 @@ class EstimatorTap:
 
 
 def fly_rates(g: Gains, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleModel, scen: Scenario,
-              limits: Limits, est: EstimatorTap | None) -> RunResult:
-    """The rates cascade at 250 Hz over the PX4-like core and the plant at 1 kHz (no sockets)."""
-    from sitl.autopilot.core import AutopilotCore, Setpoint
+              limits: Limits, est: EstimatorTap | None, autopilot: str = "px4",
+              autopilot_version: str | None = None) -> RunResult:
+    """The rates cascade at 250 Hz over the PX4-like core in OFFBOARD (or, ``autopilot`` "ardupilot",
+    the ArduCopter-like core in GUIDED_NOGPS with ``companion_guided.parm``) and the plant at 1 kHz
+    (no sockets); ``autopilot_version`` as ``sitl run --px4-version`` / ``--ardupilot-version``."""
+    from sitl.autopilot.core import Setpoint
     from sitl.plant.jsbsim_engine import make_plant
 
     veh = scen.vehicle_for(plant_vehicle)
     plant = make_plant("native", veh, faults=scen.faults("rotor"), wind=scen.wind, ground_z_m=None,
                        coupling=veh.arm.coupling)
-    core = AutopilotCore(veh, px4_params(veh))
-    core.armed = True
-    core.nav_state = core.user_mode = "OFFBOARD"
+    core, rm = offboard_core(veh, autopilot, autopilot_version)
     stage = rates_stage_for(g, ctrl_vehicle)
-    rm = core.rate_max
-    stage = dataclasses.replace(stage, rate_max_rad_s=(rm[0], rm[1], rm[2]))  # as the service reads MC_*RATE_MAX
+    if autopilot == "ardupilot":  # ATC_RATE_*_MAX caps the companion's own limits (0: none)
+        rm = tuple(min(a, b) for a, b in zip(stage.rate_max_rad_s, rm, strict=True))
+    stage = dataclasses.replace(stage, rate_max_rad_s=(rm[0], rm[1], rm[2]))  # as the service reads them
     cascade = RatesCascade(make_controller(g, ctrl_vehicle), ctrl_vehicle, stage)
     use_estimate = g.kind != "pid" and est is not None
     state = start_state(plant, veh, scen, "rotor")
     core.motor_signal = list(state.motor_signal)
+    angle_p = (0.0, 0.0, 0.0)
+    if autopilot == "ardupilot":  # the attitude target where the vehicle is, the timeout from now
+        core.att.reset(state.attitude_q)
+        core.offboard_t = 0.0
+        angle_p = core.att.angle_p  # what the companion reads as ATC_ANG_*_P
     dt = scen.dt_s
     per_frame = max(1, round(1.0 / (TELEMETRY_HZ * dt)))
     frame_dt = per_frame * dt
@@ -109,7 +117,11 @@ def fly_rates(g: Gains, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleModel,
         if out is None:
             track.stop(t, "non-finite")
             break
-        core.offboard_setpoint(Setpoint(t, "rates", out.thrust_norm, rates=out.body_rates_rad_s))
+        thrust, rates = out.thrust_norm, out.body_rates_rad_s
+        if autopilot == "ardupilot":  # as ControlStep.closed_loop sends them to ArduPilot
+            thrust *= max(0.0, meas.body_z[2])
+            rates = rates_cancelling_target_hold(rates, state.attitude_q, core.att.q_target, angle_p)
+        core.offboard_setpoint(Setpoint(t, "rates", thrust, rates=rates))
         prev = state
         for _ in range(per_frame):
             tk = k * dt
@@ -129,12 +141,42 @@ def fly_rates(g: Gains, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleModel,
                      *track.heading_deg())
 
 
-def px4_params(vehicle: VehicleModel) -> Any:
+def offboard_core(veh: VehicleModel, autopilot: str, version: str | None) -> tuple[Any, tuple[float, ...]]:
+    """A core armed in the air in its companion mode (PX4 OFFBOARD, ArduCopter GUIDED_NOGPS) with the
+    parameters ``sitl run`` starts with, and the rate limits the companion reads from it [rad/s]."""
+    import math
+
+    from sitl.autopilot.core import AutopilotCore
+    from sitl.bridge.personality import personality_for
+
+    if autopilot == "px4":
+        core = AutopilotCore(veh, px4_params(veh, version or "1.16"))
+        core.armed = True
+        core.nav_state = core.user_mode = "OFFBOARD"
+        return core, core.rate_max
+    if autopilot != "ardupilot":
+        raise ValueError(f"autopilot must be 'px4' or 'ardupilot', got {autopilot!r}")
+    pers = personality_for("ardupilot", version or "4.6")
+    files = [FIRMWARE_PARAMS / "ardupilot" / "companion_guided.parm", FIRMWARE_PARAMS / "ardupilot" / "sitl_no_rc.parm"]
+    params = pers.make_params(veh, files)
+    params.drain_changes()
+    core = pers.make_core(veh, params)
+    core.armed = True
+    core.land.landed = core.land.maybe_landed = False
+    core.nav_state = core.user_mode = "GUIDED_NOGPS"
+    core.motors.spool = 1.0
+    # ATC_RATE_*_MAX 0 is no limit: the companion keeps its own (autopilot_setup.py)
+    rm = tuple(math.radians(params.get(n)) if params.get(n) > 0 else math.inf
+               for n in ("ATC_RATE_R_MAX", "ATC_RATE_P_MAX", "ATC_RATE_Y_MAX"))
+    return core, rm
+
+
+def px4_params(vehicle: VehicleModel, version: str = "1.16") -> Any:
     """The parameters ``sitl run`` starts with (vehicle-derived THR_MDL_FAC and MPC_THR_HOVER, then the
     companion's .params file), so the in-process core is the one the MAVLink transport flies."""
-    from sitl.autopilot.params import ParamStore, load_qgc_params, vehicle_params
+    from sitl.autopilot.params import ParamStore, load_qgc_params, px4_definitions, vehicle_params
 
-    ps = ParamStore()
+    ps = ParamStore(px4_definitions(version))
     vehicle_params(ps, vehicle)
     load_qgc_params(ps, FIRMWARE_PARAMS / "px4" / "companion_offboard.params")
     ps.drain_changes()

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from companion.vehicle import FIRMWARE_PARAMS
-from sitl.campaign.options import CampaignError, CampaignOptions
+from sitl.campaign.options import CampaignError, CampaignOptions, autopilot_for
 from sitl.campaign.spec import CampaignSpec
 
 PACKAGES = tuple(Path(__file__).resolve().parents[2] / p for p in ("companion", "sitl"))
@@ -47,7 +47,8 @@ def code_sha256() -> str:
 def input_files(spec: CampaignSpec, opts: CampaignOptions) -> dict[str, str]:
     """{file: sha256} of every input a run of this campaign reads."""
     files = [*spec.controllers_for(opts.path), Path(spec.vehicle), *spec.scenarios,
-             FIRMWARE_PARAMS / "px4" / "companion_offboard.params"]
+             FIRMWARE_PARAMS / "px4" / "companion_offboard.params",
+             FIRMWARE_PARAMS / "ardupilot" / "companion_guided.parm", FIRMWARE_PARAMS / "ardupilot" / "sitl_no_rc.parm"]
     return {str(f): file_sha256(f) for f in files}
 
 
@@ -55,6 +56,7 @@ def identity(spec: CampaignSpec, opts: CampaignOptions) -> dict[str, Any]:
     ident = {"campaign": spec.name, "spec": spec.source, "spec_sha256": spec.sha256, "seed": opts.seed,
              "path": opts.path, "transport": opts.transport, "fault_model": spec.fault_model,
              "estimator": opts.estimator or spec.estimator, "seed_use": spec.seed_use(opts.seed),
+             "autopilot": " ".join(autopilot_for(spec, opts)),
              "code_sha256": code_sha256(),
              "files": input_files(spec, opts)}
     if spec.fault_model == "paper":  # what the report's "paper's targets" measure against

@@ -48,7 +48,8 @@ def _seed_line(s: dict[str, Any]) -> str:
 
 def summary_table(s: dict[str, Any]) -> str:
     w = max([12, *(len(n) for n in s["controllers"])])
-    lines = [f"campaign {s['campaign']} ({s['fault_model']} fault model, {s['path']} path, {s['transport']}): "
+    over = f", {s['autopilot']}" if s.get("autopilot") and s.get("path") == "rates" else ""
+    lines = [f"campaign {s['campaign']} ({s['fault_model']} fault model, {s['path']} path{over}, {s['transport']}): "
              f"{s['runs']} runs, {s['feasible_runs']} feasible ({s['infeasible_runs']} that no controller can fly "
              f"are left out), {s['errors']} errors",
              _seed_line(s),

@@ -65,6 +65,8 @@ class RunTask:
     estimator: str = "box_ls_track"  # companion/estimation: ESTIMATORS
     engine: str = "scalar"  # "fast": the compiled kernels of sitl.fast
     survival_error_m: float = 0.5  # a run is lost past this position error [m] (the spec's survival_error_m)
+    autopilot: str = "px4"  # the rates path's core: "px4" or "ardupilot"
+    autopilot_version: str = "1.16"
 
 
 @functools.lru_cache(maxsize=32)
@@ -97,7 +99,7 @@ class Prepared:
         """The part of a record that does not depend on the flight (``kind``: the gain file's
         controller type, "pid", "ntsm" or "ftc")."""
         return {"run": task.run, "controller": controller, "controller_kind": kind, "path": task.path,
-                "conditions": task.conditions,
+                "autopilot": f"{task.autopilot} {task.autopilot_version}", "conditions": task.conditions,
                 "feasible": self.hold_range[0] <= 1.0 + 1e-9 and self.hold_range[1] >= 1.0 - 1e-9,
                 "hold_min_thrust_to_weight": _rounded(self.hold_range[0]),
                 "hold_max_thrust_to_weight": _rounded(self.hold_range[1]),
@@ -160,9 +162,10 @@ def fly(g: Gains, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleModel, scen:
         if task.engine == "fast":
             from sitl.fast.rates_run import fast_fly_rates
 
-            res = fast_fly_rates(g, plant_vehicle, ctrl_vehicle, scen, limits, est)
+            res = fast_fly_rates(g, plant_vehicle, ctrl_vehicle, scen, limits, est, task.autopilot_version)
         else:
-            res = fly_rates(g, plant_vehicle, ctrl_vehicle, scen, limits, est)
+            res = fly_rates(g, plant_vehicle, ctrl_vehicle, scen, limits, est, task.autopilot,
+                            task.autopilot_version)
     else:
         ctrl = make_controller(g, ctrl_vehicle)
         if task.engine == "fast":

@@ -142,6 +142,10 @@ class CampaignSpec:
     survival_error_m: float  # a run is lost once its position error passes this [m]
     estimator: str  # the companion's per-rotor estimator the runs carry (companion/estimation: ESTIMATORS)
     distributions: dict[str, Distribution] = field(default_factory=dict)
+    # the autopilot core the rates path flies: "px4" (OFFBOARD) or "ardupilot" (GUIDED_NOGPS), and its
+    # release (sitl run --px4-version / --ardupilot-version)
+    autopilot: str = "px4"
+    autopilot_version: str = "1.16"
     # the seed register: {"tuning": (...), "gate": (...), "reporting": (...)}; empty when undeclared
     seeds: dict[str, tuple[int, ...]] = field(default_factory=dict)
 
@@ -313,6 +317,18 @@ def _seed_register(ct: Table) -> dict[str, tuple[int, ...]]:
     return out
 
 
+def _autopilot(ct: Table) -> dict[str, str]:
+    """``[campaign] autopilot`` and ``autopilot_version`` (the release's default: the newest)."""
+    from sitl.autopilot.params import PX4_VERSIONS
+    from sitl.bridge.personality import ARDUPILOT_VERSIONS
+
+    autopilot = ct.string("autopilot", "px4", choices=("px4", "ardupilot"))
+    versions = PX4_VERSIONS if autopilot == "px4" else ARDUPILOT_VERSIONS
+    default = "1.16" if autopilot == "px4" else "4.6"
+    return {"autopilot": autopilot,
+            "autopilot_version": ct.string("autopilot_version", default, choices=tuple(versions))}
+
+
 def load_spec(path: str | Path) -> CampaignSpec:
     """Load and validate a campaign spec; raises ConfigError naming the file, the key, the rule."""
     p = Path(path).resolve()
@@ -321,7 +337,7 @@ def load_spec(path: str | Path) -> CampaignSpec:
     ct = root.table("campaign")
     ct.unknown_keys(["name", "description", "runs", "seed", "fault_model", "path", "duration_s", "scenario",
                      "vehicle", "controllers", "controllers_rates", "controller_vehicle", "ground_clearance_m",
-                     "survival_error_m", "estimator", "seeds"])
+                     "survival_error_m", "estimator", "seeds", "autopilot", "autopilot_version"])
     base = p.parent
     fault_model = ct.string("fault_model", "rotor", choices=("rotor", "paper"))
     scenarios, weights = _scenarios(ct, base)
@@ -355,7 +371,7 @@ def load_spec(path: str | Path) -> CampaignSpec:
         ground_clearance_m=ct.number("ground_clearance_m", 1.0, positive=True),
         survival_error_m=ct.number("survival_error_m", 0.5, positive=True, hi=100.0),
         estimator=ct.string("estimator", "box_ls_track", choices=ESTIMATORS),
-        distributions=dists, seeds=seeds,
+        distributions=dists, seeds=seeds, **_autopilot(ct),
     )
     _check_spec(spec, root)
     return spec

@@ -1,6 +1,6 @@
 """A whole rates-path run in one compiled kernel: what ``sitl.campaign.run.fly_rates`` flies,
 the companion's rates cascade (``companion/control/rates.py``) at the telemetry rate over the PX4-like
-core in OFFBOARD (``sitl/autopilot/core.py``: the D-term filter, auto-disarm, the land detector, the
+core in OFFBOARD (``sitl/autopilot/core.py``: the gyro filters, auto-disarm, the land detector, the
 rate controller, the mixer and the output curve) and the plant at 1 kHz, with the per-rotor estimator
 fed as ``EstimatorTap.feed`` feeds it and its alarm handing the FTC its collective rho_hat1. Every
 equation is a law the CPython classes call (``companion.jit.law``); this file strings them together.
@@ -27,7 +27,7 @@ from companion.rotation import euler_rates_from_body, quat_to_euler
 from companion.trajectory import helix_reference
 from companion.vehicle import VehicleModel
 from sitl.autopilot.compiled import inner_loop
-from sitl.autopilot.control import land_detector_update, rate_derivative_filter
+from sitl.autopilot.control import GYRO_STATE, gyro_filter_step, land_detector_update, rate_loop_due
 from sitl.autopilot.core import AutopilotCore, auto_disarm_due
 from sitl.fast.torque_run import (
     HEADING,
@@ -87,24 +87,27 @@ def pid_note_thrust(S: Any, thrust_n: float) -> None:
 
 
 @jit.law
-def core_offboard_step(CS: Any, L: Any, LP: Any, integ: Any, sat: Any, gains: Any, mix: Any, k_thr: float, s: Any,
-                       t: float, dt: float, sp_thrust: float, sp_rates: Any, inner_out: Any) -> bool:
-    """``AutopilotCore.step`` armed in OFFBOARD with a fresh rates setpoint: the D-term filter, the
-    commander's auto-disarm (False: it would disarm, see FALLBACK), the land detector on the last
-    thrust setpoint, then the rate loop and mixer into ``inner_out``. ``CS``: the D-term filter
-    (accel 3, last rates 3), thrust_sp, taken off, landed since (NaN: no), armed at, COM_DISARM_LAND,
-    COM_DISARM_PRFLT."""
-    w = (s[10], s[11], s[12])
-    rate_derivative_filter(CS[0:3], CS[3:6], w, dt)
+def core_offboard_step(CS: Any, G: Any, GP: Any, L: Any, LP: Any, integ: Any, sat: Any, gains: Any, mix: Any,
+                       k_thr: float, s: Any, t: float, dt: float, sp_thrust: float, sp_rates: Any,
+                       inner_out: Any) -> bool:
+    """``AutopilotCore.step`` armed in OFFBOARD with a fresh rates setpoint: the gyro path (``G``,
+    ``GP``: control.gyro_filter_step), the commander's auto-disarm (False: it would disarm, see
+    FALLBACK), the land detector on the last thrust setpoint, then, when the gyro publishes, the rate
+    loop and mixer into ``inner_out`` (held otherwise). ``CS``: unused (6), thrust_sp, taken off,
+    landed since (NaN: no), armed at, COM_DISARM_LAND, COM_DISARM_PRFLT."""
+    gyro_filter_step(G, GP, (s[10], s[11], s[12]), dt)
+    w = (G[6], G[7], G[8])
     taken_off, since, due = auto_disarm_due(L[0] != 0.0, CS[7] != 0.0, CS[8], t, CS[9], CS[10], CS[11])
     CS[7], CS[8] = 1.0 if taken_off else 0.0, since
     if due:
         return False
     land_detector_update(L, LP, True, s[5], math.hypot(s[3], s[4]), math.hypot(w[0], w[1]), CS[6], False, dt)
+    if not rate_loop_due(G, GP):
+        return True
     CS[6] = sp_thrust
     landed = L[1] != 0.0 or L[0] != 0.0
-    inner_loop(w[0], w[1], w[2], sp_rates[0], sp_rates[1], sp_rates[2], CS[0], CS[1], CS[2], dt, landed, True, 0.0,
-               0.0, 0.0, sp_thrust, k_thr, gains, mix, integ, sat, inner_out)
+    inner_loop(w[0], w[1], w[2], sp_rates[0], sp_rates[1], sp_rates[2], G[12], G[13], G[14], GP[6] * dt, landed,
+               True, 0.0, 0.0, 0.0, sp_thrust, k_thr, gains, mix, integ, sat, inner_out, G, GP[7])
     return True
 
 
@@ -140,15 +143,16 @@ def cascade_frame(pos_step: Any, note_thrust: Any, take_estimate: Any, K: Any, S
 
 @jit.law
 def run_rates(deriv: Any, terms_at: Any, pos_step: Any, note_thrust: Any, take_estimate: Any, K: Any, S: Any, Z: Any,
-              st: Any, use_est: bool, CS: Any, LP: Any, gains: Any, mix: Any, k_thr: float, H: Any, yaw_ref: float,
-              prm: Any, faults: Any, wind_on: bool, wind_f: Any, wind_terms: Any, s: Any, n: int, dt: float,
-              per_frame: int, t_from: float, lim: Any, EP: Any, E: Any, tap: Any, metrics: Any) -> None:
+              st: Any, use_est: bool, CS: Any, GP: Any, LP: Any, gains: Any, mix: Any, k_thr: float, H: Any,
+              yaw_ref: float, prm: Any, faults: Any, wind_on: bool, wind_f: Any, wind_terms: Any, s: Any, n: int,
+              dt: float, per_frame: int, t_from: float, lim: Any, EP: Any, E: Any, tap: Any, metrics: Any) -> None:
     """``fly_rates`` for ``n`` steps of ``dt`` (a cascade frame every ``per_frame``); ``metrics`` as
     torque_run.run_torque's, FALLBACK in the lost-code slot when the scalar engine must fly it."""
     po = np.zeros(N_OUT)
     inner_out = np.zeros(11)
     integ = np.zeros(3)
     sat = np.zeros(6, dtype=np.bool_)
+    G = np.zeros(GYRO_STATE)
     L = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
     A = np.zeros(N_ATT)
     frame_dt = per_frame * dt
@@ -168,7 +172,7 @@ def run_rates(deriv: Any, terms_at: Any, pos_step: Any, note_thrust: Any, take_e
             break
         for _ in range(per_frame):
             tk = k * dt
-            if not core_offboard_step(CS, L, LP, integ, sat, gains, mix, k_thr, s, tk, dt, sp_thrust, sp_rates,
+            if not core_offboard_step(CS, G, GP, L, LP, integ, sat, gains, mix, k_thr, s, tk, dt, sp_thrust, sp_rates,
                                       inner_out):
                 at, reason = tk, FALLBACK
                 break
@@ -228,9 +232,10 @@ def kernel_for(kind: str, coupling: str) -> Any:
     return _KERNELS[key]
 
 
-def core_arrays(core: AutopilotCore, frame_dt: float) -> tuple[Any, Any, Any, Any, float]:
-    """A freshly armed OFFBOARD core as the kernel takes it: CS, land-detector parameters, rate gains,
-    mix, THR_MDL_FAC; refused when its offboard timeout would not outlast a frame."""
+def core_arrays(core: AutopilotCore, frame_dt: float, dt: float) -> tuple[Any, Any, Any, Any, Any, float]:
+    """A freshly armed OFFBOARD core as the kernel takes it: CS, the gyro path's parameters for a
+    ``dt`` gyro, land-detector parameters, rate gains, mix, THR_MDL_FAC; refused when its offboard
+    timeout would not outlast a frame."""
     if not core.of_loss_t > frame_dt:
         raise ValueError(f"COM_OF_LOSS_T {core.of_loss_t} s is not longer than a {frame_dt} s frame")
     inner = core._inner
@@ -240,7 +245,8 @@ def core_arrays(core: AutopilotCore, frame_dt: float) -> tuple[Any, Any, Any, An
     CS[6] = core.thrust_sp
     CS[8] = math.nan
     CS[9], CS[10], CS[11] = core.armed_t, core.disarm_land, core.disarm_prflt
-    return CS, np.array(core.land.P, dtype=float), inner.gains, inner.mix, core.mixer.thr_fac
+    return (CS, np.array(core.gyro_params(dt), dtype=float), np.array(core.land.P, dtype=float), inner.gains,
+            inner.mix, core.mixer.thr_fac)
 
 
 def stage_array(stage: RatesStageGains, vehicle: VehicleModel) -> tuple[float, ...]:
@@ -250,7 +256,7 @@ def stage_array(stage: RatesStageGains, vehicle: VehicleModel) -> tuple[float, .
 
 
 def fast_fly_rates(g: Any, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleModel, scen: Scenario, limits: Limits,
-                   est: Any) -> RunResult:
+                   est: Any, px4_version: str = "1.16") -> RunResult:
     """``sitl.campaign.run.fly_rates`` on the compiled kernel (same arguments, same result; ``est``
     holds the estimator's state and alarms afterwards). A flight the kernel leaves (FALLBACK) is
     flown again on the scalar engine from the start."""
@@ -261,18 +267,18 @@ def fast_fly_rates(g: Any, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleMod
     f = flight_set_up(plant_vehicle, scen)
     dt = scen.dt_s
     per_frame = max(1, round(1.0 / (TELEMETRY_HZ * dt)))
-    core = AutopilotCore(f.veh, px4_params(f.veh))
-    CS, LP, gains, mix, k_thr = core_arrays(core, per_frame * dt)
+    core = AutopilotCore(f.veh, px4_params(f.veh, px4_version))
+    CS, GP, LP, gains, mix, k_thr = core_arrays(core, per_frame * dt, dt)
     rm = core.rate_max
     stage = dataclasses.replace(rates_stage_for(g, ctrl_vehicle), rate_max_rad_s=(rm[0], rm[1], rm[2]))
     ctrl = make_controller(g, ctrl_vehicle)
     kind, K, S, Z, adaptive = controller_arrays(ctrl, None)  # no motor model: the cascade's controller has none
     EP, E, tap_c = tap_arrays(est, ctrl_vehicle)
     kernel_for(kind, f.coupling)(K, S, Z, stage_array(stage, ctrl_vehicle), g.kind != "pid" and est is not None, CS,
-                                 LP, gains, mix, k_thr, f.H, scen.trajectory.yaw_rad, f.plant.prm, f.rows,
+                                 GP, LP, gains, mix, k_thr, f.H, scen.trajectory.yaw_rad, f.plant.prm, f.rows,
                                  *f.wind_args, f.s, round(scen.duration_s / dt), dt, per_frame,
                                  scen.metrics_from_s, limits_tuple(limits), EP, E, tap_c, f.metrics)
     if int(f.metrics[10]) == FALLBACK:  # the kernel worked on copies: the tap is as it was
-        return fly_rates(g, plant_vehicle, ctrl_vehicle, scen, limits, est)
+        return fly_rates(g, plant_vehicle, ctrl_vehicle, scen, limits, est, "px4", px4_version)
     tap_results(est, E, f.metrics)
     return kernel_result(g.name, scen, f.metrics, S, adaptive)

@@ -12,6 +12,7 @@ from companion.control.common import measure
 from companion.control.factory import make_controller
 from companion.control.gains import CONTROLLERS_DIR
 from companion.control.rates import PID_RATES, RatesCascade
+from companion.estimation.factory import DEFAULT_ESTIMATOR, make_estimator
 from companion.estimation.rotor_fault import EstimatorConfig, RotorFaultEstimator
 from companion.rotation import world_to_body
 from companion.trajectory import Helix
@@ -32,7 +33,9 @@ class StudyResult:
 
 def run_trial(vehicle: VehicleModel, rotor: int, effectiveness: float = 0.7, onset_s: float = 3.0,
               duration_s: float = 10.0, cfg: EstimatorConfig | None = None, arm_seed_phase: float = 0.0,
-              ) -> StudyResult:
+              estimator: str = DEFAULT_ESTIMATOR) -> StudyResult:
+    """One trial with the companion's ``estimator`` (``companion.estimation.factory``; ``cfg`` configures
+    the "rls" one)."""
     ps = ParamStore()
     load_qgc_params(ps, FIRMWARE_PARAMS / "px4" / "companion_offboard.params")
     core = AutopilotCore(vehicle, ps)
@@ -45,7 +48,8 @@ def run_trial(vehicle: VehicleModel, rotor: int, effectiveness: float = 0.7, ons
     r0 = traj(0.0)
     s = plant.initial_state(position_m=r0.position_m, velocity_m_s=r0.velocity_m_s, t_s=arm_seed_phase)
     cascade = RatesCascade(make_controller(CONTROLLERS_DIR / "paper/pid.toml", vehicle), vehicle, PID_RATES)
-    est = RotorFaultEstimator(vehicle, cfg or EstimatorConfig())
+    est = RotorFaultEstimator(vehicle, cfg or EstimatorConfig()) if estimator == "rls" or cfg is not None \
+        else make_estimator(estimator, vehicle)
     g = vehicle.gravity_m_s2
     t0 = s.t_s
     for k in range(round(duration_s * 1000)):
