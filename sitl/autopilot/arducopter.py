@@ -35,8 +35,6 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from companion.rotation import euler_to_quat, quat_to_euler
 from companion.vehicle import VehicleModel
 from sitl.autopilot.ardupilot_attitude import AttitudeControl
@@ -101,7 +99,7 @@ class ArduCopterCore:
         self.land = LandDetector()
         self.att = AttitudeControl()
         self.accel_z_pid = AcPid()
-        self.gyro = np.zeros(GYRO_STATE)  # INS_GYRO_FILTER's state (control.gyro_filter_step)
+        self.gyro = [0.0] * GYRO_STATE  # INS_GYRO_FILTER's state (control.gyro_filter_step)
         self._gyro_p: list[float] = []
         self._gyro_dt = 0.0
         self.apply_params()
@@ -281,7 +279,7 @@ class ArduCopterCore:
             self._gyro_p, self._gyro_dt = [*b, 1.0, 1.0, 0.0], dt
         G = self.gyro
         gyro_filter_step(G, self._gyro_p, w, dt)
-        return (float(G[6]), float(G[7]), float(G[8]))
+        return (G[6], G[7], G[8])
 
     def _loop_due(self, t: float) -> float:
         """The time since the last main-loop run when the scheduler runs it at ``t`` (SCHED_LOOP_RATE

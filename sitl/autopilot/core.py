@@ -165,7 +165,10 @@ class AutopilotCore:
         self.torque = (0.0, 0.0, 0.0)
         self.motor_rel = [0.0, 0.0, 0.0, 0.0]
         self.motor_signal = [0.0, 0.0, 0.0, 0.0]
-        self.gyro = np.zeros(GYRO_STATE)  # the gyro path's state (control.gyro_filter_step)
+        # the gyro path's state (control.gyro_filter_step): a list, which CPython indexes 3x faster than
+        # an array; the compiled inner loop gets its yaw low-pass slot through _inner_g
+        self.gyro = [0.0] * GYRO_STATE
+        self._inner_g = np.zeros(GYRO_STATE)
         self._gyro_p: list[float] = []
         self._gyro_dt = 0.0
         self._sp_seen: Setpoint | None = None
@@ -383,7 +386,7 @@ class AutopilotCore:
             self._gyro_p = []
         G, GP = self.gyro, self.gyro_params(dt)
         gyro_filter_step(G, GP, state.body_rates_rad_s, dt)
-        w = (float(G[6]), float(G[7]), float(G[8]))
+        w = (G[6], G[7], G[8])
         self._commander(t)
         vz = state.velocity_m_s[2]
         vxy = math.hypot(state.velocity_m_s[0], state.velocity_m_s[1])
@@ -398,7 +401,7 @@ class AutopilotCore:
             return self.motor_signal
         if not rate_loop_due(G, GP):
             return self.motor_signal
-        self._control(state, w, (float(G[12]), float(G[13]), float(G[14])), GP[6] * dt, GP[7])
+        self._control(state, w, (G[12], G[13], G[14]), GP[6] * dt, GP[7])
         return self.motor_signal
 
     def _control(self, state: Any, w: tuple[float, float, float], accel: tuple[float, float, float], dt: float,
@@ -412,8 +415,9 @@ class AutopilotCore:
                 if sp is not self._sp_seen:  # a new setpoint: a NaN axis takes the rate measured now
                     self._sp_seen = sp
                     r = sp.rates
-                    self.rates_sp = (r[0] if math.isfinite(r[0]) else w[0], r[1] if math.isfinite(r[1]) else w[1],
-                                     r[2] if math.isfinite(r[2]) else w[2])
+                    self.rates_sp = (float(r[0]) if math.isfinite(r[0]) else w[0],
+                                     float(r[1]) if math.isfinite(r[1]) else w[1],
+                                     float(r[2]) if math.isfinite(r[2]) else w[2])
             elif sp.kind == "attitude":
                 self.q_sp = sp.q
                 self.rates_sp = attitude_rates(state.attitude_q, sp.q, self.att_gains,
@@ -426,8 +430,11 @@ class AutopilotCore:
                                            self.yaw_weight, self.rate_max)
         landed = self.land.maybe_landed or self.land.landed
         if self._inner is not None:  # the same laws, compiled
+            g = self._inner_g
+            g[17] = self.gyro[17]
             self.torque, self.motor_rel, self.motor_signal = self._inner.step(
-                w, self.rates_sp, accel, dt, landed, torque_direct, self.thrust_sp, self.gyro, yaw_tc)
+                w, self.rates_sp, accel, dt, landed, torque_direct, self.thrust_sp, g, yaw_tc)
+            self.gyro[17] = float(g[17])
             return
         if torque_direct is None:
             r = self.rate.update(w, self.rates_sp, accel, dt, landed)
