@@ -41,6 +41,9 @@ LIFTOFF_TIMEOUT_S = 5.0
 MAV_LANDED_STATES_AIRBORNE = (2, 3, 4)  # IN_AIR, TAKEOFF, LANDING
 
 WAIT_TELEMETRY, PRESTREAM, ARMING, LIFTOFF = "wait_telemetry", "prestream", "arming", "liftoff"
+# armed, without EXTENDED_SYS_STATE this long after the first HEARTBEAT [s, autopilot time]: it is not
+# streamed, and the rule of FlightMachine.airborne decides (PX4 streams it at 5 Hz, ArduPilot 2 Hz)
+LANDED_STATE_WAIT_S = 1.0
 MISSION, LANDING, DONE, LOST, HANDED_BACK = "mission", "landing", "done", "lost", "handed_back"
 FLYING = (MISSION, ARMING, LIFTOFF)  # the phases a stop request lands from
 
@@ -145,6 +148,9 @@ class FlightMachine:
         self._stop_reason: str | None = None
         self._stop_deadline: float | None = None  # wall
         self._end_override: str | None = None  # "land" after a stop request
+        self._heartbeat_t: float | None = None  # autopilot time of the first HEARTBEAT (None: none yet)
+        self._waited_logged = False
+        self._prestream_waiting = False
 
     # ---- queries -------------------------------------------------------------------------------
 
@@ -173,6 +179,8 @@ class FlightMachine:
         it in the log) and arming state."""
         was_offboard = self.offboard is True
         self.offboard, self.armed = offboard, armed
+        if self._heartbeat_t is None:
+            self._heartbeat_t = self.t_last if self.t_last is not None else 0.0
         if not was_offboard and offboard and self.phase == PRESTREAM:
             # our setpoints act from now on: until now the integrators and the ESOs saw a
             # vehicle flown by someone else (a hold after a link loss, a pilot's take-off)
@@ -270,9 +278,29 @@ class FlightMachine:
             return Setpoint(None, 0.0)
         return Setpoint(Reference(self.hold_point, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0))
 
+    def vehicle_state_known(self, t: float) -> bool:
+        """Whether the prestream may decide between zero thrust and a hold: a HEARTBEAT has said armed
+        or not and, when armed, EXTENDED_SYS_STATE has said whether in the air (or LANDED_STATE_WAIT_S
+        passed without it). A vehicle whose user mode is OFFBOARD returns to it as soon as setpoints
+        flow (PX4's mode fallback clears with the offboard signal): zero thrust sent to a vehicle in
+        the air before its state is known drops it (a companion restarted mid-flight did)."""
+        if self._heartbeat_t is None:
+            return False
+        if not self.armed or self.landed_state is not None or self.resumed:
+            return True
+        return t - self._heartbeat_t >= LANDED_STATE_WAIT_S
+
     def _prestream(self, t: float, position_m: tuple[float, float, float]) -> list[Action]:
         if self.resumed and self._armed_at_loss and not self.armed:
             return [Log(t, "the vehicle was disarmed during the link loss: not re-arming, done"), Exit(3)]
+        if not self.vehicle_state_known(t):
+            self._prestream_waiting = True
+            if self._waited_logged:
+                return []
+            self._waited_logged = True
+            return [Log(t, "waiting for the autopilot's HEARTBEAT and landed state before streaming")]
+        if self._prestream_waiting:  # the prestream's time counts from its first setpoint
+            self._prestream_waiting, self._prestream_from = False, t
         if t - self._prestream_from < self.prestream_s:
             return [self._hold_setpoint()]
         if not self.streams_ok:

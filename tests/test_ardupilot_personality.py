@@ -332,3 +332,52 @@ def test_a_rejected_setpoint_levels_the_vehicle_in_guided_nogps(vehicle: Vehicle
         s = plant.step_rotor(s, core.step(t, s, 1e-3), 1e-3)
     assert core.setpoint is None and any("ill-defined" in e.text for e in core.events)
     assert abs(math.degrees(quat_to_euler(s.attitude_q)[0])) < 2.0
+
+
+def test_over_mavlink_zero_rate_targets_hold_the_attitude_through_a_step_disturbance(tmp_path) -> None:
+    """What a companion meets: GUIDED_NOGPS over MAVLink, SET_ATTITUDE_TARGET with zero body rates and
+    the hover thrust at 50 Hz, then a 0.8 N thrust bias on rotor 1 set by a ground station (SIM_MOT1_BIAS,
+    a roll and pitch torque step), the arm held. ArduCopter holds the attitude it integrated: the mean
+    tilt over the last second is within 1 deg of the tilt before the step (in process, the same
+    disturbance: 0.43 against 0.52 deg, tests/test_conformance_ardupilot.py; a loop on rates alone is
+    left 4.5 deg off)."""
+    import dataclasses
+    import time
+
+    from sitl.campaign.files import scenario_toml
+    from sitl.scenario import load_scenario
+
+    scen = load_scenario(FIRMWARE_PARAMS / "scenarios" / "nofault.toml")  # a hover at 5 m: a helix of radius 0
+    hover_ref = dataclasses.replace(scen.trajectory, radius_m=0.0, climb_m_s=0.0, origin_m=(0.0, 0.0, 5.0))
+    scen = dataclasses.replace(scen, trajectory=hover_ref, initial_position_m=(0.0, 0.0, 5.0), duration_s=30.0)
+    (tmp_path / "s.toml").write_text(scenario_toml(scen))
+    (tmp_path / "arm.parm").write_text("SIM_ARM_EN 0\n")
+    vehicle = load_vehicle()
+    hover = ardupilot().make_params(vehicle, AP_FILES).get("MOT_THST_HOVER")
+    with RunningBridge(autopilot="ardupilot", lockstep=False, params=[*AP_FILES, tmp_path / "arm.parm"],
+                       scenario=tmp_path / "s.toml", start="reference", hold_s=0.2) as rb, \
+            rb.client("offboard") as c, rb.client("gcs") as g:
+        c.wait(lambda m: m.get_type() == "HEARTBEAT")
+        c.mav.command_long_send(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mavlink.MAVLINK_MSG_ID_ATTITUDE,
+                                20000, 0, 0, 0, 0, 0)  # ATTITUDE at 50 Hz (4 Hz by default)
+        assert _ack(c, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL).result == mavlink.MAV_RESULT_ACCEPTED
+        c.mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 20, 0, 0, 0, 0, 0)
+        assert _ack(c, mavlink.MAV_CMD_DO_SET_MODE).result == mavlink.MAV_RESULT_ACCEPTED
+        tilts: list[tuple[float, float]] = []
+        t0 = time.monotonic()
+        biased = False
+        while time.monotonic() - t0 < 4.0:
+            c.mav.set_attitude_target_send(0, 1, 1, 128, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, hover)
+            if not biased and time.monotonic() - t0 > 1.5:
+                g.mav.param_set_send(1, 1, b"SIM_MOT1_BIAS", 0.8, mavlink.MAV_PARAM_TYPE_REAL32)
+                biased = True
+            c.pump()
+            while c.inbox:
+                m = c.inbox.pop(0)
+                if m.get_type() == "ATTITUDE":
+                    tilts.append((time.monotonic() - t0, math.degrees(math.hypot(m.roll, m.pitch))))
+            time.sleep(0.02)
+    before = [x for t, x in tilts if 1.0 < t < 1.5]
+    after = [x for t, x in tilts if t > 3.0]
+    assert before and after
+    assert abs(sum(after) / len(after) - sum(before) / len(before)) < 1.0, (before, after)

@@ -14,8 +14,13 @@ GROUND = (0.0, 0.0, 0.0)
 HELIX = load_mission(MISSIONS_DIR / "helix.toml")
 
 
-def machine(arm: bool = True, resume_s: float = 10.0, mission=HELIX) -> fl.FlightMachine:
-    return fl.FlightMachine(mission, arm_allowed=arm, prestream_s=1.0, resume_s=resume_s, hover_norm=HOVER)
+def machine(arm: bool = True, resume_s: float = 10.0, mission=HELIX, heartbeat: bool = True) -> fl.FlightMachine:
+    """A machine that has seen the autopilot's first HEARTBEAT (disarmed, not offboard) unless not
+    ``heartbeat``."""
+    m = fl.FlightMachine(mission, arm_allowed=arm, prestream_s=1.0, resume_s=resume_s, hover_norm=HOVER)
+    if heartbeat:
+        m.on_heartbeat(False, False)
+    return m
 
 
 def kinds(actions: list) -> list[type]:
@@ -53,6 +58,33 @@ def test_first_sample_starts_the_prestream_with_zero_thrust_on_the_ground() -> N
     acts = m.on_sample(0.0, (1.0, 2.0, 0.0))
     assert m.phase == fl.PRESTREAM and m.hold_point == (1.0, 2.0, 0.0)
     assert acts[-1] == fl.Setpoint(None, 0.0)
+
+
+def test_nothing_is_streamed_before_the_autopilot_has_said_whether_it_is_armed_and_in_the_air() -> None:
+    """A companion restarted while its vehicle flies in OFFBOARD's fallback: its first samples come
+    before a HEARTBEAT (1 Hz). Zero thrust then would drop the vehicle, which returns to OFFBOARD as soon
+    as setpoints flow; the machine streams nothing until the HEARTBEAT and, armed, EXTENDED_SYS_STATE,
+    then a hold where the vehicle is."""
+    m = machine(heartbeat=False)
+    acts = m.on_sample(0.0, (0.0, 0.0, 2.0))
+    assert kinds(acts) == [fl.Log, fl.Log] and "waiting for the autopilot" in acts[1].text
+    assert m.on_sample(0.004, (0.0, 0.0, 2.0)) == []
+    m.on_heartbeat(False, True)  # armed, in AUTO.LAND: landed state not yet known
+    assert m.on_sample(0.5, (0.0, 0.0, 1.9)) == []
+    m.on_landed_state(2)  # MAV_LANDED_STATE_IN_AIR
+    hold = m.on_sample(0.6, (0.0, 0.0, 1.8))
+    assert kinds(hold) == [fl.Setpoint] and hold[0].ref is not None and hold[0].ref.position_m == (0.0, 0.0, 2.0)
+    # and the prestream's length counts from there
+    assert kinds(m.on_sample(1.596, (0.0, 0.0, 1.8))) == [fl.Setpoint]
+    assert kinds(m.on_sample(1.6, (0.0, 0.0, 1.8))) == [fl.CheckStreams]
+
+
+def test_armed_without_extended_sys_state_the_rule_decides_after_a_second() -> None:
+    m = machine(heartbeat=False)
+    m.on_sample(0.0, GROUND)
+    m.on_heartbeat(False, True)
+    assert m.on_sample(0.996, GROUND) == []
+    assert m.on_sample(1.0, GROUND) == [fl.Setpoint(None, 0.0)]  # armed, no landed state, not resumed: ground
 
 
 def test_prestream_asks_for_the_stream_check_only_after_its_length() -> None:
