@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import struct
+import time
 from typing import Any
 
 import pytest
@@ -334,50 +335,124 @@ def test_a_rejected_setpoint_levels_the_vehicle_in_guided_nogps(vehicle: Vehicle
     assert abs(math.degrees(quat_to_euler(s.attitude_q)[0])) < 2.0
 
 
+class _HoverOverMavlink:
+    """The ArduPilot personality hovering at 5 m (a helix of radius 0, the arm held) in real time,
+    switched to GUIDED_NOGPS by the offboard client, ATTITUDE and SERVO_OUTPUT_RAW at 50 Hz."""
+
+    def __init__(self, tmp_path: Any) -> None:
+        import contextlib
+        import dataclasses
+
+        from sitl.campaign.files import scenario_toml
+        from sitl.scenario import load_scenario
+
+        scen = load_scenario(FIRMWARE_PARAMS / "scenarios" / "nofault.toml")
+        hover_ref = dataclasses.replace(scen.trajectory, radius_m=0.0, climb_m_s=0.0, origin_m=(0.0, 0.0, 5.0))
+        scen = dataclasses.replace(scen, trajectory=hover_ref, initial_position_m=(0.0, 0.0, 5.0), duration_s=30.0)
+        (tmp_path / "s.toml").write_text(scenario_toml(scen))
+        (tmp_path / "arm.parm").write_text("SIM_ARM_EN 0\n")
+        self.hover = ardupilot().make_params(load_vehicle(), AP_FILES).get("MOT_THST_HOVER")
+        self.stack = contextlib.ExitStack()
+        self.rb = self.stack.enter_context(RunningBridge(
+            autopilot="ardupilot", lockstep=False, params=[*AP_FILES, tmp_path / "arm.parm"],
+            scenario=tmp_path / "s.toml", start="reference", hold_s=0.2))
+        self.c = self.stack.enter_context(self.rb.client("offboard"))
+        self.g = self.stack.enter_context(self.rb.client("gcs"))
+        c = self.c
+        c.wait(lambda m: m.get_type() == "HEARTBEAT")
+        for mid in (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW):
+            c.mav.command_long_send(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mid, 20000, 0, 0, 0, 0, 0)
+            assert _ack(c, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL).result == mavlink.MAV_RESULT_ACCEPTED
+        c.mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 20, 0, 0, 0, 0, 0)
+        assert _ack(c, mavlink.MAV_CMD_DO_SET_MODE).result == mavlink.MAV_RESULT_ACCEPTED
+        self.t0 = time.monotonic()
+        self.seen: list[tuple[float, Any]] = []
+
+    def t(self) -> float:
+        return time.monotonic() - self.t0
+
+    def step(self, rates: tuple[float, float, float] | None, thrust: float) -> None:
+        """One 20 ms cycle: a setpoint (None: silence), and what came in."""
+        if rates is not None:
+            self.c.mav.set_attitude_target_send(0, 1, 1, 128, [1.0, 0.0, 0.0, 0.0], *rates, thrust)
+        self.c.pump()
+        while self.c.inbox:
+            self.seen.append((self.t(), self.c.inbox.pop(0)))
+        time.sleep(0.02)
+
+    def close(self) -> None:
+        self.stack.close()
+
+
 def test_over_mavlink_zero_rate_targets_hold_the_attitude_through_a_step_disturbance(tmp_path) -> None:
     """What a companion meets: GUIDED_NOGPS over MAVLink, SET_ATTITUDE_TARGET with zero body rates and
     the hover thrust at 50 Hz, then a 0.8 N thrust bias on rotor 1 set by a ground station (SIM_MOT1_BIAS,
-    a roll and pitch torque step), the arm held. ArduCopter holds the attitude it integrated: the mean
-    tilt over the last second is within 1 deg of the tilt before the step (in process, the same
-    disturbance: 0.43 against 0.52 deg, tests/test_conformance_ardupilot.py; a loop on rates alone is
-    left 4.5 deg off)."""
-    import dataclasses
-    import time
-
-    from sitl.campaign.files import scenario_toml
-    from sitl.scenario import load_scenario
-
-    scen = load_scenario(FIRMWARE_PARAMS / "scenarios" / "nofault.toml")  # a hover at 5 m: a helix of radius 0
-    hover_ref = dataclasses.replace(scen.trajectory, radius_m=0.0, climb_m_s=0.0, origin_m=(0.0, 0.0, 5.0))
-    scen = dataclasses.replace(scen, trajectory=hover_ref, initial_position_m=(0.0, 0.0, 5.0), duration_s=30.0)
-    (tmp_path / "s.toml").write_text(scenario_toml(scen))
-    (tmp_path / "arm.parm").write_text("SIM_ARM_EN 0\n")
-    vehicle = load_vehicle()
-    hover = ardupilot().make_params(vehicle, AP_FILES).get("MOT_THST_HOVER")
-    with RunningBridge(autopilot="ardupilot", lockstep=False, params=[*AP_FILES, tmp_path / "arm.parm"],
-                       scenario=tmp_path / "s.toml", start="reference", hold_s=0.2) as rb, \
-            rb.client("offboard") as c, rb.client("gcs") as g:
-        c.wait(lambda m: m.get_type() == "HEARTBEAT")
-        c.mav.command_long_send(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mavlink.MAVLINK_MSG_ID_ATTITUDE,
-                                20000, 0, 0, 0, 0, 0)  # ATTITUDE at 50 Hz (4 Hz by default)
-        assert _ack(c, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL).result == mavlink.MAV_RESULT_ACCEPTED
-        c.mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 20, 0, 0, 0, 0, 0)
-        assert _ack(c, mavlink.MAV_CMD_DO_SET_MODE).result == mavlink.MAV_RESULT_ACCEPTED
-        tilts: list[tuple[float, float]] = []
-        t0 = time.monotonic()
+    a roll and pitch torque step), the arm held. ArduCopter holds the attitude it integrated. Measured:
+    mean tilt 0.48 deg before the step, 0.43 deg over the last second (in process 0.52 and 0.43,
+    tests/test_conformance_ardupilot.py; a loop on rates alone is left 4.5 deg off). Bound: within 1 deg
+    (the run is in real time on a shared machine)."""
+    h = _HoverOverMavlink(tmp_path)
+    try:
         biased = False
-        while time.monotonic() - t0 < 4.0:
-            c.mav.set_attitude_target_send(0, 1, 1, 128, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, hover)
-            if not biased and time.monotonic() - t0 > 1.5:
-                g.mav.param_set_send(1, 1, b"SIM_MOT1_BIAS", 0.8, mavlink.MAV_PARAM_TYPE_REAL32)
+        while h.t() < 4.0:
+            h.step((0.0, 0.0, 0.0), h.hover)
+            if not biased and h.t() > 1.5:
+                h.g.mav.param_set_send(1, 1, b"SIM_MOT1_BIAS", 0.8, mavlink.MAV_PARAM_TYPE_REAL32)
                 biased = True
-            c.pump()
-            while c.inbox:
-                m = c.inbox.pop(0)
-                if m.get_type() == "ATTITUDE":
-                    tilts.append((time.monotonic() - t0, math.degrees(math.hypot(m.roll, m.pitch))))
-            time.sleep(0.02)
+    finally:
+        h.close()
+    tilts = [(t, math.degrees(math.hypot(m.roll, m.pitch))) for t, m in h.seen if m.get_type() == "ATTITUDE"]
     before = [x for t, x in tilts if 1.0 < t < 1.5]
     after = [x for t, x in tilts if t > 3.0]
     assert before and after
     assert abs(sum(after) / len(after) - sum(before) / len(before)) < 1.0, (before, after)
+
+
+def test_over_mavlink_guid_timeout_levels_at_the_yaw_it_has(tmp_path) -> None:
+    """0.5 rad/s of yaw for 1 s over MAVLink, then silence: ArduCopter keeps the last rates until
+    GUID_TIMEOUT (0.5 s), then levels at the yaw the vehicle had (4.6, PR #26407), not north. The slow
+    yaw loop of this vehicle overshoots it and settles over seconds. Measured: 47.7 deg at the timeout,
+    a mean of 42.8 deg from 4 to 7 s (in process: the mean over 5 s within 3 deg of it). Asserted: within
+    8 deg, both more than 15 deg from north."""
+    h = _HoverOverMavlink(tmp_path)
+    try:
+        while h.t() < 7.0:
+            h.step((0.0, 0.0, 0.5) if h.t() < 1.0 else None, h.hover)
+    finally:
+        h.close()
+    yaw = [(t, math.degrees(m.yaw)) for t, m in h.seen if m.get_type() == "ATTITUDE"]
+    at_timeout = [y for t, y in yaw if 1.45 < t < 1.6]
+    late = [y for t, y in yaw if t > 4.0]
+    assert at_timeout and late
+    mean_late = sum(late) / len(late)
+    assert abs(at_timeout[-1]) > 15.0 and abs(mean_late) > 15.0
+    assert abs(mean_late - at_timeout[-1]) < 8.0, (at_timeout, late)
+
+
+def test_over_mavlink_the_collective_rises_under_thr_mix_when_roll_saturates_at_low_throttle(tmp_path) -> None:
+    """ATC_THR_MIX_MAX in flight: at thrust 0.08 with a large roll-rate demand the mixer raises the
+    collective to keep roll authority (without THR_MIX it would scale the roll down and keep the
+    collective at the throttle). Over MAVLink, the mean of the four outputs (SERVO_OUTPUT_RAW) with the
+    demand against without it, each over 0.2 s: measured 1379 against 1214 us; asserted: higher by more
+    than 40 us."""
+    h = _HoverOverMavlink(tmp_path)
+    try:
+        while h.t() < 1.0:  # flying: the mix slews to ATC_THR_MIX_MAX
+            h.step((0.0, 0.0, 0.0), h.hover)
+        quiet_from = h.t()
+        while h.t() < quiet_from + 0.2:
+            h.step((0.0, 0.0, 0.0), 0.08)
+        roll_from = h.t()
+        while h.t() < roll_from + 0.2:
+            h.step((6.0, 0.0, 0.0), 0.08)
+    finally:
+        h.close()
+
+    def mean_pwm(lo: float, hi: float) -> float:
+        rows = [(m.servo1_raw + m.servo2_raw + m.servo3_raw + m.servo4_raw) / 4.0 for t, m in h.seen
+                if m.get_type() == "SERVO_OUTPUT_RAW" and lo + 0.05 < t < hi]
+        assert rows
+        return sum(rows) / len(rows)
+
+    quiet, rolling = mean_pwm(quiet_from, roll_from), mean_pwm(roll_from, roll_from + 0.2)
+    assert rolling > quiet + 40.0, (quiet, rolling)
