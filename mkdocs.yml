@@ -37,6 +37,7 @@ nav:
       - The PX4-like core: design/px4_core.md
       - Conformance: design/conformance.md
       - Estimators: design/estimators.md
+      - Sensing: design/sensing.md
       - The plant: design/plant.md
       - The fast engine: design/fast_engine.md
       - Frames and units: design/frames.md
