@@ -201,10 +201,20 @@ def _estimate_on_the_helix(profile: str, duration_s: float, seed: int) -> tuple[
 def test_the_estimator_on_the_helix_with_mocap_lab_sensing_meets_what_a_lab_expects() -> None:
     """docs/design/sensing.md's expectation for a motion-capture lab [J]: position 1-3 mm, velocity
     1-2 cm/s, attitude 0.2 deg. Measured (seed 1, 15 s of helix): position 1.1/1.1/0.4 mm, velocity
-    8.2/7.9/17.6 mm/s, attitude 0.57 deg, which misses the attitude expectation (the tilt is corrected
-    from the aiding's acceleration residual, noisy at the mocap's rate). Bounds: measured + 30 %."""
+    7.0/6.8/17.7 mm/s, attitude 0.48 deg, which misses the attitude expectation (the tilt is corrected
+    from the aiding's acceleration residual). Bounds: measured + 30 %."""
     pos, vel, att = _estimate_on_the_helix("mocap_lab", 15.0, 1)
-    assert max(pos) < 1.5e-3 and max(vel) < 0.023 and att < 0.75, (pos, vel, att)
+    assert max(pos) < 1.5e-3 and max(vel) < 0.023 and att < 0.65, (pos, vel, att)
+
+
+def test_the_estimator_on_the_helix_with_rtk_sensing_fuses_the_late_fixes_at_their_time() -> None:
+    """RTK fixes 110 ms late at 8 Hz, position and velocity of the same instant: expected [J] position
+    1-3 cm, velocity 3-5 cm/s, attitude 0.5 deg. Measured (seed 1): position 11.1/9.2/19.4 mm, velocity
+    33/36/93 mm/s, attitude 1.05 deg (vertical velocity and attitude miss the expectation). Bounds:
+    measured + 30 %. (Fusing the velocity against the state the position fix had already moved to the
+    present gave 19 cm.)"""
+    pos, vel, att = _estimate_on_the_helix("rtk_outdoor", 15.0, 1)
+    assert max(pos) < 0.026 and max(vel) < 0.121 and att < 1.37, (pos, vel, att)
 
 
 def test_a_delayed_measurement_is_fused_at_its_sample_time_and_brought_to_the_present() -> None:

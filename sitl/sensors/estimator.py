@@ -4,8 +4,9 @@ body rates a companion reads, with the variances of the position and velocity.
 
 * Attitude: the gyro integrated with its bias removed; the tilt corrected toward the direction in which
   the measured specific force, rotated to the world, plus the acceleration the aiding sensors say it
-  misses (their velocity corrections per unit time, low-passed) would point: a tilt error shows as a
-  horizontal acceleration error of g times the angle;
+  missed (their velocity corrections per unit time, taken with the specific force at the fix's own
+  sample time, low-passed) would point: a tilt error shows as a horizontal acceleration error of g
+  times the angle;
   the heading corrected by the heading sensor at the attitude the vehicle had when it was measured;
   the gyro bias estimated from the same corrections (a complementary filter with a bias state).
 * Position and velocity: per world axis a two-state Kalman filter predicting with the accelerometer
@@ -14,10 +15,8 @@ body rates a companion reads, with the variances of the position and velocity.
   through the stored inputs (what EKF2's delayed horizon and output predictor give at the output).
 
 Not EKF2: no joint covariance between attitude and velocity, no magnetometer field model, no
-innovation gating. Known gap (2026-12-24, tests/test_sensors.py): with aiding delayed by 110 ms (GNSS)
-on the helix, the tilt correction acts on an acceleration residual 110 ms old, whose direction has
-turned with the helix, and the position error grows to about 19 cm (9 mm with the same sensor
-undelayed). Pure: state in the object, inputs per call, no clock.
+innovation gating; the tilt's accuracy misses what EKF2 reaches (docs/design/sensing.md gives the
+figures). Pure: state in the object, inputs per call, no clock.
 """
 
 from __future__ import annotations
@@ -49,7 +48,7 @@ class StateEstimator:
         self.x = [[p0[i], v0[i]] for i in range(3)]  # per axis [position, velocity]
         self.P = [[[1e-4, 0.0], [0.0, 1e-4]] for _ in range(3)]
         self.a_world: V3 = (0.0, 0.0, 0.0)
-        self.acc_residual = [0.0, 0.0, 0.0]  # what the aiding says the rotated accelerometer misses [m/s^2]
+        self.tilt_error = [0.0, 0.0, 0.0]  # world-frame tilt error the aiding shows, low-passed [rad]
         # white + vibration of the 200 Hz bins, as the acceleration noise of the prediction
         bin_dt = 1.0 / imu.integration_hz
         self.q_acc = [(imu.accel_density ** 2 / bin_dt + imu.vibration_accel_rms[i] ** 2) for i in range(3)]
@@ -76,17 +75,8 @@ class StateEstimator:
             self.history.popleft()
 
     def _tilt_correction(self, f_world: V3, dt: float) -> None:
-        """Rotate the estimate (about a horizontal world axis) so that the measured specific force
-        points along the filter's own acceleration plus gravity; feed the bias with the same error."""
-        r = self.acc_residual
-        ref = (f_world[0] + r[0], f_world[1] + r[1], f_world[2] + r[2])
-        nf, nr = math.sqrt(sum(x * x for x in f_world)), math.sqrt(sum(x * x for x in ref))
-        if nf < 1e-6 or nr < 1e-6:
-            return
-        u = [x / nf for x in f_world]
-        c = [x / nr for x in ref]
-        e = (u[1] * c[2] - u[2] * c[1], u[2] * c[0] - u[0] * c[2], 0.0)  # the horizontal part of u x ref
-        self._correct_world(e, self.k_tilt, dt)
+        """Rotate the estimate about a horizontal world axis by the tilt error the aiding last showed."""
+        self._correct_world(self.tilt_error, self.k_tilt, dt)
 
     def _correct_world(self, e_world: Sequence[float], gain: float, dt: float) -> None:
         k = gain * dt
@@ -106,21 +96,39 @@ class StateEstimator:
             err = _wrap(value[0] - quat_to_euler(q_then)[2])
             self._correct_world((0.0, 0.0, err), self.k_head, 1.0 / spec.rate_hz)
             return
-        v_before = self.velocity
-        self._fuse_delayed(kind, t_sample, value, spec)
-        # the velocity correction per unit time: the acceleration the rotated accelerometer misses
+        f_then, dv = self._fuse_delayed(kind, t_sample, value, spec)
+        # the velocity correction per unit time is the acceleration the rotated accelerometer missed at
+        # the sample time: the tilt error then, from the specific force then (not now: on the helix the
+        # force has turned by the time a 110 ms-old fix arrives)
+        r = [d * spec.rate_hz for d in dv]
+        ref = (f_then[0] + r[0], f_then[1] + r[1], f_then[2] + r[2])
+        nf, nr = math.sqrt(sum(x * x for x in f_then)), math.sqrt(sum(x * x for x in ref))
+        if nf < 1e-6 or nr < 1e-6:
+            return
+        u = [x / nf for x in f_then]
+        c = [x / nr for x in ref]
+        e = (u[1] * c[2] - u[2] * c[1], u[2] * c[0] - u[0] * c[2], 0.0)  # the horizontal part of u x ref
         a = min(1.0, (1.0 / spec.rate_hz) / RESIDUAL_TAU_S)
         for i in range(3):
-            dv_rate = (self.x[i][1] - v_before[i]) * spec.rate_hz
-            self.acc_residual[i] += a * (dv_rate - self.acc_residual[i])
+            self.tilt_error[i] += a * (e[i] - self.tilt_error[i])
 
-    def _fuse_delayed(self, kind: str, t_sample: float, value: Sequence[float], spec: AidingSpec) -> None:
+    def _fuse_delayed(self, kind: str, t_sample: float, value: Sequence[float], spec: AidingSpec
+                      ) -> tuple[V3, V3]:
+        """Fuse at the sample time and re-propagate; (the specific force then [world], the velocity
+        correction then)."""
         idx = self._history_index(t_sample)
         if idx is None:
+            v0 = self.velocity
             self._fuse_now(kind, value, spec)
-            return
-        _, _, x, P, _ = self.history[idx]
+            a = self.a_world
+            return (a[0], a[1], a[2] + self.g), (self.x[0][1] - v0[0], self.x[1][1] - v0[1], self.x[2][1] - v0[2])
+        t_i, q_i, x_then, P_then, a_then = self.history[idx]
+        x = [list(r) for r in x_then]  # a working copy: the stored states stay each their own time's
+        P = [[list(r) for r in m] for m in P_then]
+        v0 = (x[0][1], x[1][1], x[2][1])
         _fuse_state(kind, x, P, value, spec)
+        dv = (x[0][1] - v0[0], x[1][1] - v0[1], x[2][1] - v0[2])
+        self.history[idx] = (t_i, q_i, [list(r) for r in x], [[list(r) for r in m] for m in P], a_then)
         for j in range(idx + 1, len(self.history)):  # forward through the stored inputs
             t_prev = self.history[j - 1][0]
             tj, qj, _, _, aj = self.history[j]
@@ -128,6 +136,7 @@ class StateEstimator:
                 _kf_predict(x[i], P[i], aj[i], tj - t_prev, self.q_acc[i])
             self.history[j] = (tj, qj, [list(r) for r in x], [[list(r) for r in m] for m in P], aj)
         self.x, self.P = [list(r) for r in x], [[list(r) for r in m] for m in P]
+        return (a_then[0], a_then[1], a_then[2] + self.g), dv
 
     def _fuse_now(self, kind: str, value: Sequence[float], spec: AidingSpec) -> None:
         _fuse_state(kind, self.x, self.P, value, spec)
