@@ -239,3 +239,28 @@ def test_a_delayed_measurement_is_fused_at_its_sample_time_and_brought_to_the_pr
                 ts, v = pending.pop(0)
                 est.fuse("position", ts, v)
         assert abs(est.velocity[0] - 1.0) < 0.05 and abs(est.position[0] - t) < 0.025, (delay, est.velocity)
+
+
+def test_a_campaign_with_a_sensing_profile_records_it_and_the_estimates_error(tmp_path: Path) -> None:
+    """`sitl campaign run --sensing mocap_lab` on the rates path: each record names the profile and
+    carries the estimate's RMS error (the estimator as the companion read it); the torque path and the
+    fast engine refuse a profile until they model it."""
+    from companion.vehicle import FIRMWARE_PARAMS
+    from sitl.campaign.execute import run_campaign
+    from sitl.campaign.options import CampaignError, CampaignOptions
+    from sitl.campaign.records import read_records
+    from sitl.campaign.spec import load_spec
+
+    spec = load_spec(FIRMWARE_PARAMS / "campaigns" / "nofault.toml")
+    opts = CampaignOptions(2, 100, "rates", quiet=True, sensing="mocap_lab", controllers=("ftc_rates_tuned",))
+    run_campaign(spec, tmp_path / "c", opts)
+    recs = read_records(tmp_path / "c" / "runs.jsonl")
+    assert len(recs) == 2 and all(r["sensing"] == "mocap_lab" for r in recs)
+    for r in recs:  # measured 1.0 mm, 25 mm/s, 0.86 deg on the nofault helix
+        e = r["estimate_rms"]
+        assert e["position_m"] < 0.005 and e["velocity_m_s"] < 0.06 and e["attitude_deg"] < 1.5, e
+    with pytest.raises(CampaignError, match="rates path in process"):
+        run_campaign(spec, tmp_path / "t", CampaignOptions(2, 100, "torque", quiet=True, sensing="mocap_lab"))
+    with pytest.raises(CampaignError, match="scalar engine"):
+        run_campaign(spec, tmp_path / "f", CampaignOptions(2, 100, "rates", quiet=True, sensing="mocap_lab",
+                                                           engine="fast"))

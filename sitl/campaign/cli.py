@@ -31,7 +31,8 @@ def cmd_campaign_run(args: argparse.Namespace) -> int:
                            path=path, transport=args.transport, workers=workers, dask=args.dask, quiet=args.quiet,
                            estimator=args.estimator, engine=args.engine,
                            controllers=tuple(args.controllers.split(",")) if args.controllers else None,
-                           autopilot=args.autopilot, autopilot_version=args.autopilot_version)
+                           autopilot=args.autopilot, autopilot_version=args.autopilot_version,
+                           sensing=args.sensing)
     try:
         summary = run_campaign(spec, args.out, opts)
     except CampaignError as exc:
@@ -206,6 +207,10 @@ def _add_run(csub: Any, engine_arg: Callable[[argparse.ArgumentParser], None]) -
     p.add_argument("--autopilot-version", default=None, metavar="VERSION",
                    help="its release, as sitl run --px4-version / --ardupilot-version (default: the spec's "
                         "[campaign] autopilot_version, else the newest: 1.16, 4.6)")
+    p.add_argument("--sensing", default=None, metavar="NAME|FILE",
+                   help="a sensing profile (firmware_params/sensing: ideal, mocap_lab, rtk_outdoor, gps_outdoor, or a "
+                        "file): the companion reads the state estimator, the autopilot the IMU's gyro (rates path, in "
+                        "process, scalar engine; default: the spec's [campaign] sensing, else ideal)")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no table")
     p.set_defaults(func=cmd_campaign_run)
 

@@ -54,6 +54,10 @@ def check_options(spec: CampaignSpec, opts: CampaignOptions) -> None:
     if autopilot == "ardupilot" and (opts.path != "rates" or opts.transport != "inprocess"):
         raise CampaignError("the ArduCopter core flies the rates path in process (--path rates, --transport "
                             "inprocess): ArduPilot has no torque input, and the MAVLink transport starts PX4")
+    if (opts.sensing or spec.sensing) != "ideal" and (opts.path != "rates" or opts.transport != "inprocess"):
+        raise CampaignError("a sensing profile flies the rates path in process only so far (--path rates, --transport "
+                            "inprocess): the torque path, the MAVLink transport and the fast engine still read the "
+                            "true state")
     engine_for(spec, opts)
     selected_controllers(spec, opts)
 
@@ -68,6 +72,8 @@ def engine_for(spec: CampaignSpec, opts: CampaignOptions) -> str:
         reason = "the paper's fault model (Eq. 8 on U1..U4) flies on the scalar engine only"
     elif autopilot_for(spec, opts)[0] != "px4":
         reason = "the ArduCopter core flies on the scalar engine only"
+    elif (opts.sensing or spec.sensing) != "ideal":
+        reason = "a sensing profile flies on the scalar engine only so far"
     elif opts.transport != "inprocess":
         reason = "--transport mavlink flies the real processes"
     elif opts.path not in FAST_PATHS:
@@ -110,7 +116,7 @@ def tasks_to_fly(spec: CampaignSpec, opts: CampaignOptions, done: set[tuple[int,
         tasks.append(RunTask(run, cond, str(spec.scenario_path(cond)), str(spec.vehicle), missing, spec.fault_model,
                              opts.path, spec.duration_s, spec.ground_clearance_m, spec.controller_vehicle,
                              opts.seed, opts.estimator or spec.estimator, engine, spec.survival_error_m,
-                             *autopilot_for(spec, opts)))
+                             *autopilot_for(spec, opts), opts.sensing or spec.sensing))
     return tasks
 
 

@@ -75,10 +75,14 @@ class EstimatorTap:
 
 def fly_rates(g: Gains, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleModel, scen: Scenario,
               limits: Limits, est: EstimatorTap | None, autopilot: str = "px4",
-              autopilot_version: str | None = None) -> RunResult:
+              autopilot_version: str | None = None, sensing: Any = None, sensing_seed: int = 0,
+              sensing_out: dict[str, Any] | None = None) -> RunResult:
     """The rates cascade at 250 Hz over the PX4-like core in OFFBOARD (or, ``autopilot`` "ardupilot",
     the ArduCopter-like core in GUIDED_NOGPS with ``companion_guided.parm``) and the plant at 1 kHz
-    (no sockets); ``autopilot_version`` as ``sitl run --px4-version`` / ``--ardupilot-version``."""
+    (no sockets); ``autopilot_version`` as ``sitl run --px4-version`` / ``--ardupilot-version``. With a
+    ``sensing`` profile (``sitl.sensors.profiles``) that is not ideal, the companion reads the state
+    estimator's output and the autopilot the IMU's gyro (``sitl.sensors.pipeline``; its streams seeded
+    by ``sensing_seed``), and ``sensing_out`` receives the estimate's RMS errors."""
     from sitl.autopilot.core import Setpoint
     from sitl.plant.jsbsim_engine import make_plant
 
@@ -107,10 +111,18 @@ def fly_rates(g: Gains, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleModel,
     n = round(scen.duration_s / dt)
     if est is not None:
         est.start(state)
+    sensed = None
+    if sensing is not None and not sensing.ideal:
+        from sitl.sensors.pipeline import SensingPipeline
+
+        sensed = SensingPipeline(sensing, veh, sensing_seed, state, dt)
     k = 0
     while k < n and track.diverged_at is None:
         t = k * dt
-        meas = measure(t, state.position_m, state.velocity_m_s, state.attitude_q, state.body_rates_rad_s)
+        if sensed is None:
+            meas = measure(t, state.position_m, state.velocity_m_s, state.attitude_q, state.body_rates_rad_s)
+        else:
+            meas = measure(t, *sensed.measured())
         if use_estimate and est is not None:
             take_collective_estimate(cascade.ctrl, est.estimator)
         out = cascade.step(meas, traj(t), frame_dt)
@@ -125,8 +137,10 @@ def fly_rates(g: Gains, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleModel,
         prev = state
         for _ in range(per_frame):
             tk = k * dt
-            u = core.step(tk, state, dt)
+            u = core.step(tk, state if sensed is None else state._replace(body_rates_rad_s=sensed.gyro), dt)
             prev, state = state, plant.step_rotor(state, u, dt)
+            if sensed is not None:
+                sensed.step(prev, state, dt)
             ref = traj(tk)
             e = track.add(tk, prev.position_m, ref.position_m, prev.attitude_q, ref.yaw_rad)
             k += 1
@@ -134,6 +148,8 @@ def fly_rates(g: Gains, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleModel,
                 break
         if est is not None and track.diverged_at is None:
             est.feed(prev, state, core.motor_signal)
+    if sensed is not None and sensing_out is not None:
+        sensing_out.update(sensed.error_rms())
     adaptive = bool(getattr(cascade.ctrl, "adaptive", False))
     return RunResult(g.name, scen.name, "rotor", track.rmse(), track.mx, track.diverged_at is not None,
                      track.diverged_at, k, list(cascade.rho_hat) if adaptive else [],

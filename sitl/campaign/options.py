@@ -24,6 +24,7 @@ class CampaignOptions:
     controllers: tuple[str, ...] | None = None  # a subset of the spec's, by name (None: all)
     autopilot: str | None = None  # "px4" or "ardupilot" (None: the spec's)
     autopilot_version: str | None = None  # None: the spec's (or, with autopilot given, its newest)
+    sensing: str | None = None  # a sensing profile's name or file (None: the spec's)
 
 
 def autopilot_for(spec: Any, opts: CampaignOptions) -> tuple[str, str]:

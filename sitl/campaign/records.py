@@ -56,7 +56,7 @@ def identity(spec: CampaignSpec, opts: CampaignOptions) -> dict[str, Any]:
     ident = {"campaign": spec.name, "spec": spec.source, "spec_sha256": spec.sha256, "seed": opts.seed,
              "path": opts.path, "transport": opts.transport, "fault_model": spec.fault_model,
              "estimator": opts.estimator or spec.estimator, "seed_use": spec.seed_use(opts.seed),
-             "autopilot": " ".join(autopilot_for(spec, opts)),
+             "autopilot": " ".join(autopilot_for(spec, opts)), "sensing": opts.sensing or spec.sensing,
              "code_sha256": code_sha256(),
              "files": input_files(spec, opts)}
     if spec.fault_model == "paper":  # what the report's "paper's targets" measure against

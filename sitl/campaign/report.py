@@ -49,6 +49,8 @@ def _seed_line(s: dict[str, Any]) -> str:
 def summary_table(s: dict[str, Any]) -> str:
     w = max([12, *(len(n) for n in s["controllers"])])
     over = f", {s['autopilot']}" if s.get("autopilot") and s.get("path") == "rates" else ""
+    if s.get("sensing", "ideal") != "ideal":
+        over += f", sensing {Path(str(s['sensing'])).stem}"
     lines = [f"campaign {s['campaign']} ({s['fault_model']} fault model, {s['path']} path{over}, {s['transport']}): "
              f"{s['runs']} runs, {s['feasible_runs']} feasible ({s['infeasible_runs']} that no controller can fly "
              f"are left out), {s['errors']} errors",

@@ -67,6 +67,19 @@ class RunTask:
     survival_error_m: float = 0.5  # a run is lost past this position error [m] (the spec's survival_error_m)
     autopilot: str = "px4"  # the rates path's core: "px4" or "ardupilot"
     autopilot_version: str = "1.16"
+    sensing: str = "ideal"  # a sensing profile's name or file (sitl/sensors/profiles.py)
+
+
+@functools.lru_cache(maxsize=8)
+def cached_profile(name_or_path: str) -> Any:
+    from sitl.sensors.profiles import load_profile
+
+    return load_profile(name_or_path)
+
+
+def sensing_seed(task: RunTask) -> int:
+    """The run's sensor streams' seed: the campaign seed and the run, the same for every controller."""
+    return task.seed * 1_000_003 + task.run
 
 
 @functools.lru_cache(maxsize=32)
@@ -99,7 +112,8 @@ class Prepared:
         """The part of a record that does not depend on the flight (``kind``: the gain file's
         controller type, "pid", "ntsm" or "ftc")."""
         return {"run": task.run, "controller": controller, "controller_kind": kind, "path": task.path,
-                "autopilot": f"{task.autopilot} {task.autopilot_version}", "conditions": task.conditions,
+                "autopilot": f"{task.autopilot} {task.autopilot_version}", "sensing": task.sensing,
+                "conditions": task.conditions,
                 "feasible": self.hold_range[0] <= 1.0 + 1e-9 and self.hold_range[1] >= 1.0 - 1e-9,
                 "hold_min_thrust_to_weight": _rounded(self.hold_range[0]),
                 "hold_max_thrust_to_weight": _rounded(self.hold_range[1]),
@@ -164,8 +178,11 @@ def fly(g: Gains, plant_vehicle: VehicleModel, ctrl_vehicle: VehicleModel, scen:
 
             res = fast_fly_rates(g, plant_vehicle, ctrl_vehicle, scen, limits, est, task.autopilot_version)
         else:
+            sensed: dict[str, Any] = {}
             res = fly_rates(g, plant_vehicle, ctrl_vehicle, scen, limits, est, task.autopilot,
-                            task.autopilot_version)
+                            task.autopilot_version, cached_profile(task.sensing), sensing_seed(task), sensed)
+            if sensed:
+                return {**record(res, est), "estimate_rms": sensed}
     else:
         ctrl = make_controller(g, ctrl_vehicle)
         if task.engine == "fast":

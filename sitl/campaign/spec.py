@@ -146,6 +146,7 @@ class CampaignSpec:
     # release (sitl run --px4-version / --ardupilot-version)
     autopilot: str = "px4"
     autopilot_version: str = "1.16"
+    sensing: str = "ideal"  # a sensing profile's name or file (firmware_params/sensing)
     # the seed register: {"tuning": (...), "gate": (...), "reporting": (...)}; empty when undeclared
     seeds: dict[str, tuple[int, ...]] = field(default_factory=dict)
 
@@ -329,6 +330,19 @@ def _autopilot(ct: Table) -> dict[str, str]:
             "autopilot_version": ct.string("autopilot_version", default, choices=tuple(versions))}
 
 
+def _sensing(ct: Table, base: Path) -> str:
+    """``[campaign] sensing``: a shipped profile's name, or a file relative to the spec; checked now."""
+    from sitl.sensors.profiles import SENSING_DIR, load_profile
+
+    name = ct.string("sensing", "ideal")
+    path = name if (SENSING_DIR / f"{name}.toml").exists() else str((base / name).resolve())
+    try:
+        load_profile(path)
+    except ConfigError as exc:
+        raise ct.error("sensing", f"a sensing profile ({exc})", name) from None
+    return path if path != name else name
+
+
 def load_spec(path: str | Path) -> CampaignSpec:
     """Load and validate a campaign spec; raises ConfigError naming the file, the key, the rule."""
     p = Path(path).resolve()
@@ -337,7 +351,7 @@ def load_spec(path: str | Path) -> CampaignSpec:
     ct = root.table("campaign")
     ct.unknown_keys(["name", "description", "runs", "seed", "fault_model", "path", "duration_s", "scenario",
                      "vehicle", "controllers", "controllers_rates", "controller_vehicle", "ground_clearance_m",
-                     "survival_error_m", "estimator", "seeds", "autopilot", "autopilot_version"])
+                     "survival_error_m", "estimator", "seeds", "autopilot", "autopilot_version", "sensing"])
     base = p.parent
     fault_model = ct.string("fault_model", "rotor", choices=("rotor", "paper"))
     scenarios, weights = _scenarios(ct, base)
@@ -371,7 +385,7 @@ def load_spec(path: str | Path) -> CampaignSpec:
         ground_clearance_m=ct.number("ground_clearance_m", 1.0, positive=True),
         survival_error_m=ct.number("survival_error_m", 0.5, positive=True, hi=100.0),
         estimator=ct.string("estimator", "box_ls_track", choices=ESTIMATORS),
-        distributions=dists, seeds=seeds, **_autopilot(ct),
+        distributions=dists, seeds=seeds, **_autopilot(ct), sensing=_sensing(ct, base),
     )
     _check_spec(spec, root)
     return spec
