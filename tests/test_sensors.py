@@ -253,7 +253,8 @@ def test_a_campaign_with_a_sensing_profile_records_it_and_the_estimates_error(tm
 
     spec = load_spec(FIRMWARE_PARAMS / "campaigns" / "nofault.toml")
     opts = CampaignOptions(2, 100, "rates", quiet=True, sensing="mocap_lab", controllers=("ftc_rates_tuned",))
-    run_campaign(spec, tmp_path / "c", opts)
+    summary = run_campaign(spec, tmp_path / "c", opts)
+    assert summary["sensing"] == "mocap_lab" and summary["state_estimate"]["ftc_rates_tuned"]["flights"] == 2
     recs = read_records(tmp_path / "c" / "runs.jsonl")
     assert len(recs) == 2 and all(r["sensing"] == "mocap_lab" for r in recs)
     for r in recs:  # measured 1.0 mm, 25 mm/s, 0.86 deg on the nofault helix

@@ -90,6 +90,11 @@ def summary_table(s: dict[str, Any]) -> str:
                      f"|rho error| p50 {_rate(e['rho_abs_error_p50'])}; false alarms "
                      f"{_rate(e['false_alarm_rate'])} of {e['no_fault_runs']} no-fault runs, "
                      f"{e['early_alarm_runs']} runs alarmed before the onset")
+    for name, e in (s.get("state_estimate") or {}).items():
+        lines.append(f"state estimate ({name}'s flights, {e['flights']}): RMS error p50/p90 position "
+                     f"{e['position_m_p50'] * 1000:.1f}/{e['position_m_p90'] * 1000:.1f} mm, velocity "
+                     f"{e['velocity_m_s_p50'] * 1000:.0f}/{e['velocity_m_s_p90'] * 1000:.0f} mm/s, attitude "
+                     f"{e['attitude_deg_p50']:.2f}/{e['attitude_deg_p90']:.2f} deg")
     for name, t in (s.get("paper_targets") or {}).items():
         lines.append(f"paper's targets ({name}, {t['runs']} runs all three survived): best on every axis "
                      f"{_rate(t['best_on_every_axis'])}, RMSE reductions met {_rate(t['rmse_reductions_met'])}, "

@@ -62,8 +62,25 @@ def summarize(records: list[dict[str, Any]], ident: dict[str, Any], speed: dict[
     elif ident.get("paper_reductions_pct") and {"pid", "ntsm"} <= set(names):
         out["paper_targets"] = {n: paper_targets([by_run[k] for k in feasible], n, ident["paper_reductions_pct"])
                                 for n in names if n not in ("pid", "ntsm")}
+    est = {n: estimate_stats([by_run[k][n] for k in feasible if n in by_run[k]]) for n in names}
+    if any(est.values()):
+        out["state_estimate"] = {n: e for n, e in est.items() if e}
     out["errors"] = sum(1 for r in records if "error" in r)
     out.update(speed)
+    return out
+
+
+def estimate_stats(recs: list[dict[str, Any]]) -> dict[str, Any]:
+    """With a sensing profile: the state estimate's RMS error over each flight, its median and p90
+    (position [m], velocity [m/s], attitude [deg]); empty without one."""
+    rows = [r["estimate_rms"] for r in recs if r.get("estimate_rms")]
+    if not rows:
+        return {}
+    out: dict[str, Any] = {"flights": len(rows)}
+    for key in ("position_m", "velocity_m_s", "attitude_deg"):
+        xs = sorted(float(r[key]) for r in rows)
+        out[f"{key}_p50"] = round(float(np.percentile(xs, 50)), 6)
+        out[f"{key}_p90"] = round(float(np.percentile(xs, 90)), 6)
     return out
 
 
