@@ -130,10 +130,6 @@ class ArduCopterCore:
         p = self.params
         self.rate.set_gains(p.get)
         self.motors.set_params(p.get)
-        self.accel_max = tuple(math.radians(p.get(n) / 100.0) for n in ("ATC_ACCEL_R_MAX", "ATC_ACCEL_P_MAX",
-                                                                         "ATC_ACCEL_Y_MAX"))
-        self.rate_cap = tuple(math.radians(p.get(n)) for n in ("ATC_RATE_R_MAX", "ATC_RATE_P_MAX", "ATC_RATE_Y_MAX"))
-        self.angle_p = (p.get("ATC_ANG_RLL_P"), p.get("ATC_ANG_PIT_P"), p.get("ATC_ANG_YAW_P"))
         self.hover = p.get("MOT_THST_HOVER")
         self.att.set_params(p.get)
         self.accel_z_pid.set_gains(p.get("PSC_ACCZ_P"), p.get("PSC_ACCZ_I"), 0.0, 0.0, p.get("PSC_ACCZ_IMAX"), 0.0,

@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+from companion.control.common import wrap_pi
 from sitl.autopilot.ardupilot_control import inv_sqrt_controller, sqrt_controller
 from sitl.autopilot.control import qinv, qmul
 
@@ -68,10 +69,6 @@ def rotate(q: Sequence[float], v: Sequence[float]) -> V3:
 def normalised(q: Sequence[float]) -> Quat:
     n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     return (q[0] / n, q[1] / n, q[2] / n, q[3] / n) if n > 0.0 else (1.0, 0.0, 0.0, 0.0)
-
-
-def wrap_pi(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def thrust_vector_rotation_angles(q_target: Quat, q_body: Quat) -> tuple[Quat, V3, float]:

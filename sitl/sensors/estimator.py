@@ -25,6 +25,7 @@ import math
 from collections import deque
 from collections.abc import Sequence
 
+from companion.control.common import wrap_pi
 from companion.rotation import quat_to_euler
 from sitl.autopilot.ardupilot_attitude import from_axis_angle, normalised, rotate
 from sitl.autopilot.control import qinv, qmul
@@ -65,7 +66,8 @@ class StateEstimator:
         self.q = normalised(qmul(self.q, from_axis_angle((w[0] * dt, w[1] * dt, w[2] * dt))))
         f_world = rotate(self.q, accel_body)
         a = (f_world[0], f_world[1], f_world[2] - self.g)
-        self._tilt_correction(f_world, dt)
+        # the tilt error the aiding last showed, about a horizontal world axis
+        self._correct_world(self.tilt_error, self.k_tilt, dt)
         self.a_world = a
         for i in range(3):
             _kf_predict(self.x[i], self.P[i], a[i], dt, self.q_acc[i])
@@ -73,10 +75,6 @@ class StateEstimator:
         self.history.append((t, self.q, [list(r) for r in self.x], [[list(r) for r in m] for m in self.P], a))
         while self.history and self.history[0][0] < t - HISTORY_S:
             self.history.popleft()
-
-    def _tilt_correction(self, f_world: V3, dt: float) -> None:
-        """Rotate the estimate about a horizontal world axis by the tilt error the aiding last showed."""
-        self._correct_world(self.tilt_error, self.k_tilt, dt)
 
     def _correct_world(self, e_world: Sequence[float], gain: float, dt: float) -> None:
         k = gain * dt
@@ -93,7 +91,7 @@ class StateEstimator:
         spec = self.aiding[kind]
         if kind == "heading":
             q_then = self._attitude_at(t_sample)
-            err = _wrap(value[0] - quat_to_euler(q_then)[2])
+            err = wrap_pi(value[0] - quat_to_euler(q_then)[2])
             self._correct_world((0.0, 0.0, err), self.k_head, 1.0 / spec.rate_hz)
             return
         f_then, dv = self._fuse_delayed(kind, t_sample, value, spec)
@@ -119,7 +117,7 @@ class StateEstimator:
         idx = self._history_index(t_sample)
         if idx is None:
             v0 = self.velocity
-            self._fuse_now(kind, value, spec)
+            _fuse_state(kind, self.x, self.P, value, spec)
             a = self.a_world
             return (a[0], a[1], a[2] + self.g), (self.x[0][1] - v0[0], self.x[1][1] - v0[1], self.x[2][1] - v0[2])
         t_i, q_i, x_then, P_then, a_then = self.history[idx]
@@ -137,9 +135,6 @@ class StateEstimator:
             self.history[j] = (tj, qj, [list(r) for r in x], [[list(r) for r in m] for m in P], aj)
         self.x, self.P = [list(r) for r in x], [[list(r) for r in m] for m in P]
         return (a_then[0], a_then[1], a_then[2] + self.g), dv
-
-    def _fuse_now(self, kind: str, value: Sequence[float], spec: AidingSpec) -> None:
-        _fuse_state(kind, self.x, self.P, value, spec)
 
     def _history_index(self, t_sample: float) -> int | None:
         h = self.history
@@ -203,10 +198,6 @@ def _fuse_state(kind: str, x: list[list[float]], P: list[list[list[float]]], val
         P[i][0][1] -= k0 * p1r
         P[i][1][0] -= k1 * p0r
         P[i][1][1] -= k1 * p1r
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def attitude_error_deg(q_est: Quat, q_true: Quat) -> float:

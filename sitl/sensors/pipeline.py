@@ -52,11 +52,8 @@ class SensingPipeline:
         if b is not None:
             self.est.predict(b[0], self.integ.steps * dt, b[1], b[2])
             self._note_error(new)
-        p = new.position_m
         for kind, s in self.sensors.items():
-            truth = {"position": p, "velocity": v1, "heading": (quat_to_euler(new.attitude_q)[2],),
-                     "baro": (p[2],)}[kind]
-            for ts, val in s.step(new.t_s, truth):
+            for ts, val in s.step(new.t_s, _truth(kind, new)):
                 self.est.fuse(kind, ts, val)
         return gyr
 
@@ -78,3 +75,14 @@ class SensingPipeline:
         sq = self._sq
         return {"position_m": round(math.sqrt(sq[0] / n), 6), "velocity_m_s": round(math.sqrt(sq[1] / n), 6),
                 "attitude_deg": round(math.sqrt(sq[2] / n), 4)}
+
+
+def _truth(kind: str, s: Any) -> Any:
+    """What an aiding sensor of ``kind`` measures of the plant state ``s``."""
+    if kind == "position":
+        return s.position_m
+    if kind == "velocity":
+        return s.velocity_m_s
+    if kind == "heading":
+        return (quat_to_euler(s.attitude_q)[2],)
+    return (s.position_m[2],)  # baro
